@@ -1,0 +1,47 @@
+cmake_minimum_required(VERSION 3.25)
+project(Stagger VERSION 0.1.0 LANGUAGES CXX)
+
+option(STAGGER_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(STAGGER_WARNINGS_AS_ERRORS "Treat compiler warnings as errors" ON)
+option(STAGGER_BUILD_BENCH "Build the Google Benchmark programs" ON)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(Protobuf REQUIRED)
+find_package(cppzmq REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(Threads REQUIRED)
+
+# Warnings for our own targets (not for generated protobuf code).
+add_library(stagger_warnings INTERFACE)
+target_compile_options(stagger_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor
+  # GCC 12 reports false -Wrestrict positives inside std::string concatenation (GCC bug 105329).
+  $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)
+if(STAGGER_WARNINGS_AS_ERRORS)
+  target_compile_options(stagger_warnings INTERFACE -Werror)
+endif()
+
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+add_subdirectory(proto)
+add_subdirectory(scene_model)
+add_subdirectory(dynamics_module)
+add_subdirectory(constraint_module)
+add_subdirectory(coordinator)
+
+if(STAGGER_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()
+
+if(STAGGER_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()

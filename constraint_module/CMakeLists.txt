@@ -1,0 +1,6 @@
+add_library(constraint src/solver.cpp src/staggered.cpp src/constraint_wire.cpp)
+target_include_directories(constraint PUBLIC include)
+target_link_libraries(constraint PUBLIC scene_model stagger_proto PRIVATE stagger_warnings)
+
+add_executable(constraint_module src/main.cpp)
+target_link_libraries(constraint_module PRIVATE constraint stagger_warnings)

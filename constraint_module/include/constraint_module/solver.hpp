@@ -1,0 +1,57 @@
+// The lambda-equation solvers (METHOD.md section 1). A solver turns the dynamics module's pass
+// point into lambda^{n+1} and the generalized constraint force f = B(qh)^T lambda (n).
+// Call order per step: pass() one or more times, then commit() once.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "scene_model/model.hpp"
+
+namespace stagger::constraint {
+
+struct Settings {
+  std::string method = "staggered";  // staggered | staggered-position
+  double eps = 1e-6;                 // penalty parameter (units of Phi per unit of lambda)
+  double h = 0.01;                   // step (s)
+  double t0 = 0.0;                   // start time (s)
+};
+
+/// Pass input, all at time level n+1 (iterate k): see dynamics::PassPoint.
+struct PassInput {
+  std::int64_t step = 0;
+  double t = 0.0;
+  Eigen::VectorXd q, v, w, hq, a_free;  // n each
+};
+
+struct PassOutput {
+  Eigen::VectorXd lambda;  // m
+  Eigen::VectorXd f;       // n, B(qh)^T lambda
+};
+
+struct CommitOutput {
+  Eigen::VectorXd dq, dv, f;  // n each, or empty when the method corrects nothing
+  int projection_iterations = 0;
+};
+
+class Solver {
+ public:
+  virtual ~Solver() = default;
+  /// Committed state at step 0: q, v (n), lambda (m).
+  virtual void init(const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eigen::VectorXd& lambda) = 0;
+  virtual PassOutput pass(const PassInput& in) = 0;
+  /// Commits step `step` at the final iterate q, v (n).
+  virtual CommitOutput commit(std::int64_t step, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v) = 0;
+};
+
+/// The methods built in.
+const std::vector<std::string>& methods();
+
+/// Throws std::invalid_argument for an unknown method or eps < 0.
+std::unique_ptr<Solver> make_solver(const scene_model::Model& model, const Settings& settings);
+
+}  // namespace stagger::constraint

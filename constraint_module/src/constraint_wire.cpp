@@ -1,0 +1,107 @@
+// The transport edge of the constraint module: Request -> Solver -> Reply.
+#include <memory>
+
+#include "constraint_module/server.hpp"
+#include "constraint_module/solver.hpp"
+#include "scene_model/model.hpp"
+#include "stagger/channel.hpp"
+#include "stagger/error.hpp"
+#include "stagger/vectors.hpp"
+
+namespace stagger::constraint {
+
+namespace {
+
+class Session {
+ public:
+  Session(const scene_model::Model& model, std::uint64_t digest) : model_(model), digest_(digest) {}
+
+  wire::Reply handle(const wire::Request& request) {
+    wire::Reply reply;
+    const int n = model_.n();
+    const int m = model_.m();
+    switch (request.body_case()) {
+      case wire::Request::kHello: {
+        const wire::Hello& hello = request.hello();
+        *reply.mutable_hello() = wire::answer_hello(hello, "constraint", digest_, n, m);
+        Settings settings;
+        settings.method = hello.method();
+        settings.eps = hello.eps();
+        settings.h = hello.h();
+        settings.t0 = hello.t0();
+        try {
+          solver_ = make_solver(model_, settings);
+        } catch (const std::invalid_argument& e) {
+          throw Error(ErrorCode::handshake, std::string("constraint module: Hello.method/eps: ") + e.what());
+        }
+        return reply;
+      }
+      case wire::Request::kInit: {
+        auto& solver = require_solver("Init");
+        solver.init(wire::get(request.init().q(), n, "Init.q"), wire::get(request.init().v(), n, "Init.v"),
+                    wire::get(request.init().lambda(), m, "Init.lambda"));
+        reply.mutable_ack();
+        return reply;
+      }
+      case wire::Request::kPass: {
+        auto& solver = require_solver("Pass");
+        const wire::Pass& p = request.pass();
+        const wire::DynPoint& pt = p.point();
+        PassInput in;
+        in.step = p.step();
+        in.t = p.t();
+        in.q = wire::get(pt.q(), n, "Pass.point.q");
+        in.v = wire::get(pt.v(), n, "Pass.point.v");
+        in.w = wire::get(pt.w(), n, "Pass.point.w");
+        in.hq = wire::get(pt.hq(), n, "Pass.point.hq");
+        in.a_free = wire::get(pt.a_free(), n, "Pass.point.a_free");
+        const PassOutput out = solver.pass(in);
+        wire::put(out.lambda, reply.mutable_force()->mutable_lambda());
+        wire::put(out.f, reply.mutable_force()->mutable_f());
+        return reply;
+      }
+      case wire::Request::kConCommit: {
+        auto& solver = require_solver("ConCommit");
+        const wire::ConCommit& c = request.con_commit();
+        const CommitOutput out = solver.commit(c.step(), c.t(), wire::get(c.q(), n, "ConCommit.q"),
+                                               wire::get(c.v(), n, "ConCommit.v"));
+        wire::ConCommitted* done = reply.mutable_committed();
+        if (out.dq.size() != 0) wire::put(out.dq, done->mutable_dq());
+        if (out.dv.size() != 0) wire::put(out.dv, done->mutable_dv());
+        if (out.f.size() != 0) wire::put(out.f, done->mutable_f());
+        done->set_projection_iterations(out.projection_iterations);
+        return reply;
+      }
+      case wire::Request::kShutdown:
+        reply.mutable_ack();
+        return reply;
+      default:
+        throw Error(ErrorCode::bad_message, "constraint module: unexpected request type (field " +
+                                                std::to_string(static_cast<int>(request.body_case())) + ")");
+    }
+  }
+
+ private:
+  Solver& require_solver(const char* what) {
+    if (!solver_) throw Error(ErrorCode::bad_message, std::string(what) + " before Hello");
+    return *solver_;
+  }
+
+  const scene_model::Model& model_;
+  std::uint64_t digest_;
+  std::unique_ptr<Solver> solver_;
+};
+
+}  // namespace
+
+int run_server(zmq::context_t& ctx, const std::string& endpoint, bool bind, const std::string& scene_path,
+               std::chrono::milliseconds idle_timeout) {
+  const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
+  const scene_model::Model model(loaded.scene);
+  Session session(model, scene_model::scene_digest(loaded.scene));
+  zmq::socket_t socket = wire::open_server_socket(ctx, endpoint, bind);
+  const auto result = wire::serve(socket, [&](const wire::Request& r) { return session.handle(r); }, idle_timeout);
+  return result == wire::ServeResult::shutdown ? 0 : 3;
+}
+
+}  // namespace stagger::constraint

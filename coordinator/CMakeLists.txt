@@ -1,0 +1,8 @@
+add_library(coordinator src/run.cpp src/settings.cpp src/output.cpp src/process.cpp)
+target_include_directories(coordinator PUBLIC include)
+target_link_libraries(coordinator PUBLIC scene_model stagger_proto PRIVATE stagger_warnings)
+
+# The executable links the module libraries only to run them as threads (transport inproc).
+add_executable(coordinator_exe src/main.cpp)
+set_target_properties(coordinator_exe PROPERTIES OUTPUT_NAME coordinator)
+target_link_libraries(coordinator_exe PRIVATE coordinator dynamics constraint CLI11::CLI11 stagger_warnings)

@@ -1,0 +1,85 @@
+// The coordinator: launches (or connects to) the two modules, staggers each step and writes
+// the results (METHOD.md section 1, steps 0-6).
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+
+#include <zmq.hpp>
+
+#include "scene_model/scene.hpp"
+
+namespace stagger::coordinator {
+
+/// Command-line values that override the scene's solver settings.
+struct Overrides {
+  std::optional<std::string> method;
+  std::optional<double> eps, h, end_time, tol, output_interval;
+  std::optional<int> max_passes, predictor;
+};
+
+/// The settings of a run after the scene's values, the overrides and the defaults.
+struct Settings {
+  std::string method = "staggered";
+  double eps = 1e-8;
+  double h = 0.01;
+  double end_time = 1.0;
+  double tol = 1e-10;
+  int max_passes = 30;
+  int predictor = 1;
+  std::int64_t steps = 0;           // end_time / h
+  std::int64_t output_stride = 1;   // output_interval / h
+  double initial_tolerance = 1e-8;
+};
+
+/// Resolves and validates; throws stagger::Error(bad_scene) naming the field (or the flag).
+Settings resolve_settings(const scene_model::LoadedScene& scene, const Overrides& overrides);
+
+/// A module run as a thread of the coordinator (transport inproc): the module's run_server.
+using InprocServer = std::function<int(zmq::context_t&, const std::string& endpoint, bool bind,
+                                       const std::string& scene_path, std::chrono::milliseconds idle)>;
+
+struct RunOptions {
+  scene_model::LoadedScene scene;
+  Overrides overrides;
+  std::string transport = "ipc";     // ipc | tcp | inproc
+  std::string out_dir;               // default results/<scene>-<method>
+  std::string dynamics_exe;          // default: dynamics_module beside the coordinator
+  std::string constraint_exe;        // default: constraint_module beside the coordinator
+  std::string dynamics_endpoint;     // connect to a running dynamics module instead
+  std::string constraint_endpoint;   // connect to a running constraint module instead
+  std::chrono::milliseconds timeout{10000};  // every receive
+  std::string reference;             // reference trajectory CSV (columns t and q names)
+  bool plot = true;
+  bool progress = true;              // on stderr, when it is a terminal and the run is long
+  InprocServer inproc_dynamics, inproc_constraint;
+};
+
+struct Summary {
+  std::string scene, method, transport, status = "ok", out_dir;
+  double h = 0, end_time = 0, eps = 0, tol = 0;
+  int max_passes = 0, predictor = 1;
+  std::int64_t steps = 0;           // committed steps
+  int n = 0, m = 0;
+  double passes_mean = 0;
+  int passes_max = 0;
+  std::int64_t nonconverged_steps = 0;
+  double max_constraint_violation = 0;       // max over steps and rows of |Phi|
+  std::optional<double> max_energy_drift;    // max |E - E0|, conservative scenes only
+  std::optional<double> trajectory_error_max, trajectory_error_end;  // against the reference, q only
+  double wall_time_s = 0;                    // the stepping loop
+  double setup_time_s = 0;                   // launching and handshaking
+  std::uint64_t messages = 0, bytes = 0;
+  std::string plot;                          // the PNG, or why there is none
+  std::int64_t dynamics_pid = 0, constraint_pid = 0;
+};
+
+/// Runs to the end or to the first failure. Results so far are written either way; a failure
+/// is in Summary::status (and the return value of main is non-zero). Throws stagger::Error only
+/// for bad settings found before anything starts.
+Summary run(const RunOptions& options);
+
+}  // namespace stagger::coordinator

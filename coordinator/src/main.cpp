@@ -1,0 +1,74 @@
+// coordinator: runs a scene through the dynamics and constraint modules and writes the results.
+#include <cstdio>
+#include <exception>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+#include "constraint_module/server.hpp"
+#include "coordinator/run.hpp"
+#include "dynamics_module/server.hpp"
+#include "stagger/error.hpp"
+
+namespace {
+
+template <typename T>
+void optional_option(CLI::App& app, const std::string& flag, std::optional<T>& target, const std::string& help) {
+  app.add_option_function<T>(flag, [&target](const T& value) { target = value; }, help);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace stagger;
+  CLI::App app{"Stagger coordinator: launches the dynamics and constraint modules, staggers their steps "
+               "(Park and Chiou 1988) and writes trajectory.csv, summary.json and constraint_violation.png.",
+               "coordinator"};
+  std::string scene_file, reference;
+  coordinator::RunOptions options;
+  int timeout_ms = 10000;
+  bool no_plot = false;
+  app.add_option("--scene", scene_file, "scene file (.pbtxt or .json); default: the slider-crank built in");
+  optional_option(app, "--constraint-solver", options.overrides.method, "staggered | staggered-position");
+  optional_option(app, "--eps", options.overrides.eps, "penalty parameter eps (>= 0)");
+  optional_option(app, "--step", options.overrides.h, "time step h (s)");
+  optional_option(app, "--end-time", options.overrides.end_time, "end time T (s)");
+  optional_option(app, "--tol", options.overrides.tol, "pass tolerance on max |Phi^(k) - Phi^(k-1)|");
+  optional_option(app, "--max-passes", options.overrides.max_passes, "passes per step (1 = no iteration)");
+  optional_option(app, "--predictor", options.overrides.predictor, "predictor 0..3 (METHOD.md section 1)");
+  optional_option(app, "--output-interval", options.overrides.output_interval, "time between trajectory rows (s)");
+  app.add_option("--transport", options.transport, "ipc (private directory) | tcp (127.0.0.1) | inproc (threads)")
+      ->check(CLI::IsMember({"ipc", "tcp", "inproc"}));
+  app.add_option("--out", options.out_dir, "output directory (default results/<scene>-<method>)");
+  app.add_option("--reference", options.reference, "reference trajectory CSV for the error (columns t and q names)");
+  app.add_option("--timeout-ms", timeout_ms, "receive timeout for every message")->check(CLI::PositiveNumber);
+  app.add_option("--dynamics-module", options.dynamics_exe, "dynamics module executable");
+  app.add_option("--constraint-module", options.constraint_exe, "constraint module executable");
+  app.add_option("--dynamics-endpoint", options.dynamics_endpoint, "connect to a running dynamics module (bound there)");
+  app.add_option("--constraint-endpoint", options.constraint_endpoint, "connect to a running constraint module");
+  app.add_flag("--no-plot", no_plot, "do not draw constraint_violation.png");
+  CLI11_PARSE(app, argc, argv);
+
+  options.timeout = std::chrono::milliseconds(timeout_ms);
+  options.plot = !no_plot;
+  options.inproc_dynamics = dynamics::run_server;
+  options.inproc_constraint = constraint::run_server;
+  try {
+    options.scene = scene_file.empty() ? scene_model::embedded_slider_crank() : scene_model::load_scene_file(scene_file);
+    const coordinator::Summary s = coordinator::run(options);
+    std::fprintf(stderr, "%s %s (%s): %lld steps, max|Phi| %.3g, passes %.2f (max %d), %.3f s, %llu messages -> %s\n",
+                 s.scene.c_str(), s.method.c_str(), s.transport.c_str(), static_cast<long long>(s.steps),
+                 s.max_constraint_violation, s.passes_mean, s.passes_max, s.wall_time_s,
+                 static_cast<unsigned long long>(s.messages), s.out_dir.c_str());
+    if (s.status != "ok") {
+      std::fprintf(stderr, "coordinator: run failed: %s\n", s.status.c_str());
+      return 1;
+    }
+    std::fprintf(stderr, "  results: %s/trajectory.csv, %s/summary.json\n  plot: %s\n", s.out_dir.c_str(),
+                 s.out_dir.c_str(), s.plot.c_str());
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "coordinator: %s\n", e.what());
+    return 2;
+  }
+}

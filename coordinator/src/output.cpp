@@ -1,0 +1,204 @@
+#include "output.hpp"
+
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "coordinator/process.hpp"
+#include "stagger/error.hpp"
+
+namespace stagger::coordinator {
+
+namespace {
+
+std::string json_string(const std::string& s) {
+  std::string out = "\"";
+  for (char c : s) {
+    switch (c) {
+      case '"': out += "\\\""; break;
+      case '\\': out += "\\\\"; break;
+      case '\n': out += "\\n"; break;
+      case '\t': out += "\\t"; break;
+      default:
+        if (static_cast<unsigned char>(c) < 0x20) {
+          char buf[8];
+          std::snprintf(buf, sizeof buf, "\\u%04x", c);
+          out += buf;
+        } else {
+          out += c;
+        }
+    }
+  }
+  return out + "\"";
+}
+
+std::string json_number(double x) {
+  if (!std::isfinite(x)) return "null";
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.17g", x);
+  return buf;
+}
+
+std::string json_optional(const std::optional<double>& x) { return x ? json_number(*x) : "null"; }
+
+std::string find_in_path(const std::string& program) {
+  const char* path = std::getenv("PATH");
+  std::stringstream dirs(path ? path : "/usr/bin:/bin");
+  std::string dir;
+  while (std::getline(dirs, dir, ':')) {
+    const std::string candidate = dir + "/" + program;
+    if (::access(candidate.c_str(), X_OK) == 0) return candidate;
+  }
+  return {};
+}
+
+}  // namespace
+
+TrajectoryWriter::TrajectoryWriter(const std::string& path, const scene_model::Model& model, bool energy)
+    : path_(path), energy_(energy) {
+  file_ = std::fopen(path.c_str(), "w");
+  if (!file_) throw Error(ErrorCode::io, path + ": cannot open for writing");
+  std::string header = "t";
+  for (const auto& name : model.coordinate_names()) header += "," + name;
+  for (const auto& name : model.velocity_names()) header += "," + name;
+  for (const auto& name : model.row_names()) header += ",lambda_" + name;
+  for (const auto& name : model.row_names()) header += ",phi_" + name;
+  header += ",max_abs_phi,passes";
+  if (energy_) header += ",energy";
+  max_abs_phi_column_ = 2 + 2 * model.n() + 2 * model.m();
+  std::fprintf(file_, "%s\n", header.c_str());
+}
+
+TrajectoryWriter::~TrajectoryWriter() {
+  if (file_) std::fclose(file_);
+}
+
+void TrajectoryWriter::row(double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
+                           const Eigen::VectorXd& lambda, const Eigen::VectorXd& phi, int passes, double energy) {
+  std::fprintf(file_, "%.17g", t);
+  for (double x : q) std::fprintf(file_, ",%.17g", x);
+  for (double x : v) std::fprintf(file_, ",%.17g", x);
+  for (double x : lambda) std::fprintf(file_, ",%.17g", x);
+  for (double x : phi) std::fprintf(file_, ",%.17g", x);
+  std::fprintf(file_, ",%.17g,%d", phi.size() ? phi.cwiseAbs().maxCoeff() : 0.0, passes);
+  if (energy_) std::fprintf(file_, ",%.17g", energy);
+  std::fputc('\n', file_);
+  if (++rows_since_flush_ >= 256) flush();
+}
+
+void TrajectoryWriter::flush() {
+  std::fflush(file_);
+  rows_since_flush_ = 0;
+}
+
+void write_summary(const std::string& path, const Summary& s) {
+  std::ofstream out(path);
+  if (!out) throw Error(ErrorCode::io, path + ": cannot open for writing");
+  out << "{\n"
+      << "  \"scene\": " << json_string(s.scene) << ",\n"
+      << "  \"method\": " << json_string(s.method) << ",\n"
+      << "  \"transport\": " << json_string(s.transport) << ",\n"
+      << "  \"h\": " << json_number(s.h) << ",\n"
+      << "  \"end_time\": " << json_number(s.end_time) << ",\n"
+      << "  \"eps\": " << json_number(s.eps) << ",\n"
+      << "  \"tol\": " << json_number(s.tol) << ",\n"
+      << "  \"max_passes\": " << s.max_passes << ",\n"
+      << "  \"predictor\": " << s.predictor << ",\n"
+      << "  \"n\": " << s.n << ",\n"
+      << "  \"m\": " << s.m << ",\n"
+      << "  \"steps\": " << s.steps << ",\n"
+      << "  \"passes_mean\": " << json_number(s.passes_mean) << ",\n"
+      << "  \"passes_max\": " << s.passes_max << ",\n"
+      << "  \"nonconverged_steps\": " << s.nonconverged_steps << ",\n"
+      << "  \"max_constraint_violation\": " << json_number(s.max_constraint_violation) << ",\n"
+      << "  \"max_energy_drift\": " << json_optional(s.max_energy_drift) << ",\n"
+      << "  \"trajectory_error_max\": " << json_optional(s.trajectory_error_max) << ",\n"
+      << "  \"trajectory_error_end\": " << json_optional(s.trajectory_error_end) << ",\n"
+      << "  \"wall_time_s\": " << json_number(s.wall_time_s) << ",\n"
+      << "  \"setup_time_s\": " << json_number(s.setup_time_s) << ",\n"
+      << "  \"messages\": " << s.messages << ",\n"
+      << "  \"bytes\": " << s.bytes << ",\n"
+      << "  \"dynamics_pid\": " << s.dynamics_pid << ",\n"
+      << "  \"constraint_pid\": " << s.constraint_pid << ",\n"
+      << "  \"plot\": " << json_string(s.plot) << ",\n"
+      << "  \"status\": " << json_string(s.status) << "\n"
+      << "}\n";
+  if (!out) throw Error(ErrorCode::io, path + ": write failed");
+}
+
+std::string plot_violation(const std::string& out_dir, const std::string& title, int column) {
+  const std::string gnuplot = find_in_path("gnuplot");
+  if (gnuplot.empty()) return "skipped: gnuplot not found on PATH (Debian package gnuplot-nox)";
+  const std::string script = out_dir + "/constraint_violation.gp";
+  const std::string png = out_dir + "/constraint_violation.png";
+  {
+    std::ofstream gp(script);
+    gp << "set terminal pngcairo size 960,540 noenhanced\n"
+       << "set output '" << png << "'\n"
+       << "set datafile separator ','\n"
+       << "set logscale y\n"
+       << "set format y '%.0e'\n"
+       << "set grid\n"
+       << "set xlabel 't (s)'\n"
+       << "set ylabel 'max_k |Phi_k|'\n"
+       << "set title '" << title << "'\n"
+       << "plot '" << out_dir << "/trajectory.csv' every ::1 using 1:(column(" << column
+       << ") > 0 ? column(" << column << ") : 1/0) with lines lw 2 title 'max |Phi|'\n";
+  }
+  ChildProcess child("gnuplot", {gnuplot, script});
+  const std::string how = child.stop(std::chrono::milliseconds(30000));
+  if (how != "exited with status 0") return "failed: gnuplot " + how;
+  return png;
+}
+
+Reference::Reference(const std::string& path, const std::vector<std::string>& names) {
+  std::ifstream in(path);
+  if (!in) throw Error(ErrorCode::bad_scene, path + ": cannot open the reference trajectory");
+  std::string line;
+  std::getline(in, line);
+  std::vector<std::string> header;
+  {
+    std::stringstream ss(line);
+    std::string cell;
+    while (std::getline(ss, cell, ',')) header.push_back(cell);
+  }
+  if (header.empty() || header[0] != "t") throw Error(ErrorCode::bad_scene, path + ":1: the first column must be t");
+  for (std::size_t i = 0; i < names.size(); ++i) {
+    for (std::size_t j = 1; j < header.size(); ++j) {
+      if (header[j] == names[i]) columns_.emplace_back(static_cast<int>(i), static_cast<int>(j));
+    }
+  }
+  if (columns_.empty()) throw Error(ErrorCode::bad_scene, path + ":1: no column matches a coordinate name of the scene");
+  int line_no = 1;
+  while (std::getline(in, line)) {
+    ++line_no;
+    if (line.empty()) continue;
+    std::vector<double> row;
+    std::stringstream ss(line);
+    std::string cell;
+    while (std::getline(ss, cell, ',')) {
+      char* end = nullptr;
+      row.push_back(std::strtod(cell.c_str(), &end));
+      if (end == cell.c_str()) throw Error(ErrorCode::bad_scene, path + ":" + std::to_string(line_no) + ": not a number: '" + cell + "'");
+    }
+    if (row.size() != header.size()) {
+      throw Error(ErrorCode::bad_scene, path + ":" + std::to_string(line_no) + ": " + std::to_string(row.size()) +
+                                            " columns, expected " + std::to_string(header.size()));
+    }
+    rows_[std::llround(row[0] * 1e6)] = std::move(row);
+  }
+}
+
+double Reference::error(double t, const Eigen::VectorXd& q) const {
+  const auto it = rows_.find(std::llround(t * 1e6));
+  if (it == rows_.end() || std::abs(it->second[0] - t) > 1e-9 * std::max(1.0, std::abs(t))) return -1.0;
+  double err = 0.0;
+  for (const auto& [iq, ir] : columns_) err = std::max(err, std::abs(q[iq] - it->second[ir]));
+  return err;
+}
+
+}  // namespace stagger::coordinator

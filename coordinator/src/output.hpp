@@ -1,0 +1,58 @@
+// Internal: the coordinator's outputs (trajectory.csv, summary.json, the plot) and the reference.
+#pragma once
+
+#include <cstdio>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "coordinator/run.hpp"
+#include "scene_model/model.hpp"
+
+namespace stagger::coordinator {
+
+/// trajectory.csv: t, q (n), v (n), lambda (m), phi (m), max_abs_phi, passes[, energy].
+class TrajectoryWriter {
+ public:
+  TrajectoryWriter(const std::string& path, const scene_model::Model& model, bool energy);
+  ~TrajectoryWriter();
+  TrajectoryWriter(const TrajectoryWriter&) = delete;
+  TrajectoryWriter& operator=(const TrajectoryWriter&) = delete;
+
+  void row(double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eigen::VectorXd& lambda,
+           const Eigen::VectorXd& phi, int passes, double energy);
+  void flush();
+  /// 1-based column of max_abs_phi (for gnuplot).
+  int max_abs_phi_column() const { return max_abs_phi_column_; }
+
+ private:
+  std::FILE* file_ = nullptr;
+  std::string path_;
+  bool energy_;
+  int max_abs_phi_column_ = 0;
+  int rows_since_flush_ = 0;
+};
+
+void write_summary(const std::string& path, const Summary& s);
+
+/// Draws constraint_violation.png with gnuplot; returns the PNG path or why there is none.
+std::string plot_violation(const std::string& out_dir, const std::string& title, int column);
+
+/// A reference trajectory (CSV with a header t, names...), looked up by time.
+class Reference {
+ public:
+  /// Reads `path`; keeps the columns named in `names`. Throws stagger::Error(bad_scene).
+  Reference(const std::string& path, const std::vector<std::string>& names);
+  /// Max abs difference of the matched coordinates at time t, or a negative value if the
+  /// reference has no row at t.
+  double error(double t, const Eigen::VectorXd& q) const;
+  std::size_t matched_columns() const { return columns_.size(); }
+
+ private:
+  std::vector<std::pair<int, int>> columns_;  // (index in q, index in a reference row)
+  std::map<long long, std::vector<double>> rows_;  // key: t in microseconds
+};
+
+}  // namespace stagger::coordinator

@@ -1,0 +1,479 @@
+// The coordinator's stepping loop (METHOD.md section 1): predictor, then passes of
+// dynamics -> constraint -> dynamics until max |Phi(q^(k)) - Phi(q^(k-1))| <= tol or max_passes,
+// then commit. Per pass: Pass (constraint) and Apply (dynamics), 4 messages. Per step: Predict
+// (which carries the previous commit) and ConCommit, 4 more.
+#include <stdlib.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <sstream>
+#include <thread>
+
+#include "coordinator/process.hpp"
+#include "coordinator/run.hpp"
+#include "output.hpp"
+#include "scene_model/model.hpp"
+#include "stagger/channel.hpp"
+#include "stagger/error.hpp"
+#include "stagger/vectors.hpp"
+
+namespace stagger::coordinator {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+std::string self_dir() {
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? std::string(".") : exe.parent_path().string();
+}
+
+std::string fmt(double x, int digits = 3) {
+  std::ostringstream s;
+  s.precision(digits);
+  s << x;
+  return s.str();
+}
+
+// One module: its process or thread, and the coordinator's socket to it.
+class ModuleLink {
+ public:
+  explicit ModuleLink(std::string role) : role_(std::move(role)) {}
+  ~ModuleLink() { join(); }
+
+  void launch_process(const std::string& exe, const std::string& endpoint, const std::string& scene_path) {
+    child_ = std::make_unique<ChildProcess>(role_ + " module",
+                                            std::vector<std::string>{exe, "--scene", scene_path, "--endpoint", endpoint});
+    client_->set_liveness_check([this] { child_->require_alive(); });
+  }
+
+  void launch_thread(const InprocServer& server, zmq::context_t& ctx, const std::string& endpoint,
+                     const std::string& scene_path) {
+    thread_ = std::thread([this, server, &ctx, endpoint, scene_path] {
+      try {
+        server(ctx, endpoint, false, scene_path, std::chrono::milliseconds(30000));
+      } catch (const std::exception& e) {
+        thread_error_ = e.what();
+      }
+    });
+  }
+
+  void open(zmq::context_t& ctx, const std::string& endpoint, bool bind, std::chrono::milliseconds timeout) {
+    client_ = std::make_unique<wire::Client>(ctx, role_ + " module", endpoint, bind, timeout);
+    timeout_ = timeout;
+  }
+
+  const std::string& endpoint() const { return client_->endpoint(); }
+  std::int64_t pid() const { return child_ ? child_->pid() : static_cast<std::int64_t>(::getpid()); }
+  wire::ChannelStats stats() const { return client_ ? client_->stats() : wire::ChannelStats{}; }
+
+  /// Sends a request and returns its reply, which must have body `expected`.
+  wire::Reply call(wire::Request& request, wire::Reply::BodyCase expected, const char* what, std::int64_t step, double t) {
+    std::optional<wire::Reply> reply = client_->call(request);
+    if (!reply) {
+      if (child_) child_->require_alive();
+      throw Error(ErrorCode::timeout, describe() + " did not answer " + what + " within " +
+                                          std::to_string(timeout_.count()) + " ms", step, t);
+    }
+    if (reply->has_error()) {
+      throw Error(ErrorCode::peer_failed, describe() + " refused " + what + ": " + reply->error().message(), step, t);
+    }
+    if (reply->body_case() != expected) {
+      throw Error(ErrorCode::bad_message, describe() + " answered " + what + " with the wrong message type (field " +
+                                              std::to_string(static_cast<int>(reply->body_case())) + ")", step, t);
+    }
+    return std::move(*reply);
+  }
+
+  std::string describe() const {
+    return child_ ? role_ + " module (pid " + std::to_string(child_->pid()) + ")" : role_ + " module";
+  }
+
+  /// Orderly end: Shutdown, then wait for the process (or thread) to go.
+  void shutdown() {
+    if (client_) {
+      wire::Request request;
+      request.mutable_shutdown();
+      try {
+        (void)client_->call(request);
+      } catch (const std::exception&) {
+        // the module is gone already: nothing to shut down
+      }
+    }
+    if (child_) child_->stop(std::chrono::milliseconds(2000));
+  }
+
+  /// Abort: kill the process.
+  void kill() {
+    if (child_) child_->stop(std::chrono::milliseconds(0));
+  }
+
+  void close_socket() { client_.reset(); }
+  void join() {
+    if (thread_.joinable()) thread_.join();
+  }
+
+ private:
+  std::string role_;
+  std::unique_ptr<wire::Client> client_;
+  std::unique_ptr<ChildProcess> child_;
+  std::thread thread_;
+  std::string thread_error_;
+  std::chrono::milliseconds timeout_{0};
+};
+
+// Removes the private ipc directory at the end of the run.
+struct TempDir {
+  std::string path;
+  ~TempDir() {
+    if (!path.empty()) {
+      std::error_code ec;
+      fs::remove_all(path, ec);
+    }
+  }
+};
+
+class Progress {
+ public:
+  explicit Progress(bool enabled) : enabled_(enabled && ::isatty(STDERR_FILENO)), start_(Clock::now()) {}
+  void update(std::int64_t step, std::int64_t steps, double t) {
+    if (!enabled_) return;
+    const auto now = Clock::now();
+    const double elapsed = std::chrono::duration<double>(now - start_).count();
+    if (elapsed < 1.0 || now - last_ < std::chrono::milliseconds(250)) return;
+    last_ = now;
+    const double rate = static_cast<double>(step) / elapsed;
+    const double left = rate > 0 ? static_cast<double>(steps - step) / rate : 0.0;
+    std::fprintf(stderr, "\r  t = %.3f s, %.0f steps/s, %.1f s left   ", t, rate, left);
+    shown_ = true;
+  }
+  void done() {
+    if (shown_) std::fprintf(stderr, "\r%60s\r", "");
+  }
+
+ private:
+  bool enabled_;
+  bool shown_ = false;
+  Clock::time_point start_, last_;
+};
+
+void require_initial_state(const scene_model::LoadedScene& scene, const scene_model::Model& model,
+                           const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t, double tol) {
+  if (model.m() == 0) return;
+  const Eigen::VectorXd phi = model.phi(q, v, t);
+  const Eigen::VectorXd phi_d = model.B(q, t) * v + model.phi_t(q, t);
+  const auto& nh = model.nonholonomic_rows();
+  for (int i = 0; i < model.m(); ++i) {
+    const double pos = nh[i] ? 0.0 : std::abs(phi[i]);
+    const double vel = nh[i] ? std::abs(phi[i]) : std::abs(phi_d[i]);
+    if (pos > tol || vel > tol || !std::isfinite(pos) || !std::isfinite(vel)) {
+      std::ostringstream msg;
+      msg << scene.source << ": the initial state violates constraint row '" << model.row_names()[i] << "': ";
+      if (!nh[i]) msg << "|Phi| = " << pos << ", ";
+      msg << "|dPhi/dt| = " << vel << " (solver.initial_tolerance " << tol << ")";
+      throw Error(ErrorCode::bad_scene, msg.str());
+    }
+  }
+}
+
+}  // namespace
+
+Summary run(const RunOptions& options) {
+  const auto setup_start = Clock::now();
+  const scene_model::LoadedScene& loaded = options.scene;
+  const Settings settings = resolve_settings(loaded, options.overrides);
+  std::unique_ptr<scene_model::Model> model_ptr;
+  try {
+    model_ptr = std::make_unique<scene_model::Model>(loaded.scene);
+  } catch (const scene_model::SceneError& e) {
+    throw Error(ErrorCode::bad_scene, loaded.where(e.path()) + ": " + e.what());
+  }
+  const scene_model::Model& model = *model_ptr;
+  const int n = model.n();
+  const int m = model.m();
+  const double t0 = 0.0;
+  const double h = settings.h;
+
+  Summary summary;
+  summary.scene = loaded.scene.name().empty() ? "scene" : loaded.scene.name();
+  summary.method = settings.method;
+  summary.transport = options.dynamics_endpoint.empty() ? options.transport : "connect";
+  summary.h = h;
+  summary.end_time = settings.end_time;
+  summary.eps = settings.eps;
+  summary.tol = settings.tol;
+  summary.max_passes = settings.max_passes;
+  summary.predictor = settings.predictor;
+  summary.n = n;
+  summary.m = m;
+
+  // Initial state: the scene's q0, v0 (checked), consistent a0 and lambda0.
+  Eigen::VectorXd q = model.initial_q();
+  Eigen::VectorXd v = model.initial_v();
+  require_initial_state(loaded, model, q, v, t0, settings.initial_tolerance);
+  const scene_model::InitialState init = scene_model::consistent_initial_state(model, q, v, t0);
+
+  std::optional<Reference> reference;
+  if (!options.reference.empty()) reference.emplace(options.reference, model.coordinate_names());
+
+  const std::string out_dir = options.out_dir.empty() ? "results/" + summary.scene + "-" + settings.method : options.out_dir;
+  summary.out_dir = out_dir;
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) throw Error(ErrorCode::io, out_dir + ": cannot create the output directory: " + ec.message());
+  // The resolved scene, exactly as both modules load it.
+  const std::string scene_path = fs::absolute(out_dir + "/scene.pbtxt").string();
+  {
+    scene::Scene resolved = loaded.scene;
+    scene::Solver* s = resolved.mutable_solver();
+    s->set_constraint_solver(settings.method);
+    s->set_eps(settings.eps);
+    s->set_step(h);
+    s->set_end_time(settings.end_time);
+    s->set_tol(settings.tol);
+    s->set_max_passes(settings.max_passes);
+    s->set_predictor(settings.predictor);
+    s->set_output_interval(static_cast<double>(settings.output_stride) * h);
+    std::ofstream out(scene_path);
+    out << "# Resolved from " << loaded.source << " with the command-line overrides.\n" << scene_model::to_text(resolved);
+    if (!out) throw Error(ErrorCode::io, scene_path + ": cannot write the resolved scene");
+  }
+
+  const bool energy = model.conservative();
+  TrajectoryWriter writer(out_dir + "/trajectory.csv", model, energy);
+  const std::uint64_t digest = scene_model::scene_digest(loaded.scene);
+
+  zmq::context_t ctx(1);
+  ModuleLink dyn("dynamics"), con("constraint");
+  TempDir ipc_dir;
+  bool failed = false;
+  Progress progress(options.progress);
+  std::int64_t passes_total = 0;
+  std::int64_t k = 0;
+  Clock::time_point loop_start;
+
+  try {
+    // ---- launch or connect, then handshake ----
+    if (!options.dynamics_endpoint.empty() || !options.constraint_endpoint.empty()) {
+      if (options.dynamics_endpoint.empty() || options.constraint_endpoint.empty()) {
+        throw Error(ErrorCode::bad_scene, "--dynamics-endpoint and --constraint-endpoint go together");
+      }
+      dyn.open(ctx, options.dynamics_endpoint, false, options.timeout);
+      con.open(ctx, options.constraint_endpoint, false, options.timeout);
+    } else if (options.transport == "inproc") {
+      if (!options.inproc_dynamics || !options.inproc_constraint) {
+        throw Error(ErrorCode::bad_scene, "transport inproc is not available in this program");
+      }
+      static std::atomic<int> counter{0};
+      const std::string id = std::to_string(::getpid()) + "-" + std::to_string(counter++);
+      dyn.open(ctx, "inproc://stagger-dynamics-" + id, true, options.timeout);
+      con.open(ctx, "inproc://stagger-constraint-" + id, true, options.timeout);
+      dyn.launch_thread(options.inproc_dynamics, ctx, dyn.endpoint(), scene_path);
+      con.launch_thread(options.inproc_constraint, ctx, con.endpoint(), scene_path);
+    } else if (options.transport == "ipc" || options.transport == "tcp") {
+      std::string dyn_ep = "tcp://127.0.0.1:*", con_ep = "tcp://127.0.0.1:*";
+      if (options.transport == "ipc") {
+        char tmpl[] = "/tmp/stagger-XXXXXX";  // mkdtemp: mode 0700, private to this user
+        if (!::mkdtemp(tmpl)) throw Error(ErrorCode::io, "cannot create a private ipc directory in /tmp");
+        ipc_dir.path = tmpl;
+        dyn_ep = "ipc://" + ipc_dir.path + "/dynamics";
+        con_ep = "ipc://" + ipc_dir.path + "/constraint";
+      }
+      dyn.open(ctx, dyn_ep, true, options.timeout);
+      con.open(ctx, con_ep, true, options.timeout);
+      const std::string dir = self_dir();
+      dyn.launch_process(options.dynamics_exe.empty() ? dir + "/dynamics_module" : options.dynamics_exe, dyn.endpoint(), scene_path);
+      con.launch_process(options.constraint_exe.empty() ? dir + "/constraint_module" : options.constraint_exe, con.endpoint(), scene_path);
+    } else {
+      throw Error(ErrorCode::bad_scene, "--transport: '" + options.transport + "' is not one of ipc, tcp, inproc");
+    }
+    summary.dynamics_pid = dyn.pid();
+    summary.constraint_pid = con.pid();
+
+    for (auto* link : {&dyn, &con}) {
+      wire::Request request;
+      wire::Hello* hello = request.mutable_hello();
+      hello->set_protocol_version(wire::kProtocolVersion);
+      hello->set_expected_role(link == &dyn ? "dynamics" : "constraint");
+      hello->set_scene_digest(digest);
+      hello->set_n(n);
+      hello->set_m(m);
+      hello->set_h(h);
+      hello->set_t0(t0);
+      hello->set_method(settings.method);
+      hello->set_eps(settings.eps);
+      const wire::Reply reply = link->call(request, wire::Reply::kHello, "Hello", -1, t0);
+      const wire::HelloReply& r = reply.hello();
+      if (r.protocol_version() != wire::kProtocolVersion || r.role() != hello->expected_role() ||
+          r.scene_digest() != digest || r.n() != n || r.m() != m) {
+        throw Error(ErrorCode::handshake, link->describe() + ": HelloReply does not match (role '" + r.role() +
+                                              "', protocol " + std::to_string(r.protocol_version()) + ", n " +
+                                              std::to_string(r.n()) + ", m " + std::to_string(r.m()) + ")");
+      }
+      wire::Request init_request;
+      wire::Init* in = init_request.mutable_init();
+      wire::put(q, in->mutable_q());
+      wire::put(v, in->mutable_v());
+      wire::put(init.a, in->mutable_a());
+      wire::put(init.lambda, in->mutable_lambda());
+      link->call(init_request, wire::Reply::kAck, "Init", 0, t0);
+    }
+
+    // ---- step 0 ----
+    Eigen::VectorXd lambda = init.lambda;
+    Eigen::VectorXd phi = model.phi(q, v, t0);
+    const double energy0 = energy ? model.kinetic_energy(v) + model.potential_energy(q, t0) : 0.0;
+    summary.max_constraint_violation = m ? phi.cwiseAbs().maxCoeff() : 0.0;
+    if (energy) summary.max_energy_drift = 0.0;
+    writer.row(t0, q, v, lambda, phi, 0, energy0);
+    if (reference) {
+      const double err = reference->error(t0, q);
+      if (err >= 0) summary.trajectory_error_max = summary.trajectory_error_end = err;
+    }
+
+    summary.setup_time_s = std::chrono::duration<double>(Clock::now() - setup_start).count();
+    loop_start = Clock::now();
+    wire::ConCommitted pending;  // the constraint module's corrections of the last step
+    bool have_pending = false;
+    for (k = 1; k <= settings.steps; ++k) {
+      const double t = t0 + static_cast<double>(k) * h;
+      // Predictor (carrying the commit of step k-1).
+      wire::Request predict;
+      wire::Predict* p = predict.mutable_predict();
+      p->set_step(k);
+      p->set_t(t);
+      p->set_predictor(settings.predictor);
+      if (have_pending) {
+        p->set_commit_previous(true);
+        *p->mutable_dq() = pending.dq();
+        *p->mutable_dv() = pending.dv();
+        *p->mutable_f() = pending.f();
+      }
+      wire::Reply point = dyn.call(predict, wire::Reply::kPoint, "Predict", k, t);
+      Eigen::VectorXd phi_prev = model.phi(wire::get(point.point().q(), n, "DynPoint.q"),
+                                           wire::get(point.point().v(), n, "DynPoint.v"), t);
+      int passes = 0;
+      bool converged = settings.max_passes == 1;
+      Eigen::VectorXd qk, vk, phi_k;
+      for (;;) {
+        ++passes;
+        wire::Request pass;
+        pass.mutable_pass()->set_step(k);
+        pass.mutable_pass()->set_t(t);
+        *pass.mutable_pass()->mutable_point() = point.point();
+        const wire::Reply force = con.call(pass, wire::Reply::kForce, "Pass", k, t);
+        wire::Request apply;
+        *apply.mutable_apply()->mutable_f() = force.force().f();
+        point = dyn.call(apply, wire::Reply::kPoint, "Apply", k, t);
+        lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
+        qk = wire::get(point.point().q(), n, "DynPoint.q");
+        vk = wire::get(point.point().v(), n, "DynPoint.v");
+        phi_k = model.phi(qk, vk, t);
+        if (passes >= settings.max_passes) {
+          if (passes > 1) converged = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
+          break;
+        }
+        if ((phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol) {
+          converged = true;
+          break;
+        }
+        phi_prev = phi_k;
+      }
+      // Commit in the constraint module; it may return corrections of q and v.
+      wire::Request commit;
+      wire::ConCommit* c = commit.mutable_con_commit();
+      c->set_step(k);
+      c->set_t(t);
+      wire::put(qk, c->mutable_q());
+      wire::put(vk, c->mutable_v());
+      pending = con.call(commit, wire::Reply::kCommitted, "ConCommit", k, t).committed();
+      have_pending = true;
+      q = qk + wire::get_or_zero(pending.dq(), n, "ConCommitted.dq");
+      v = vk + wire::get_or_zero(pending.dv(), n, "ConCommitted.dv");
+      phi = (pending.dq().empty() && pending.dv().empty()) ? phi_k : model.phi(q, v, t);
+
+      for (int i = 0; i < m; ++i) {
+        if (!std::isfinite(phi[i]) || !std::isfinite(lambda[i])) {
+          throw Error(ErrorCode::solver_failed, "row '" + model.row_names()[i] + "': Phi = " + fmt(phi[i]) +
+                                                    ", lambda = " + fmt(lambda[i]) + " is not finite", k, t);
+        }
+      }
+      if (!q.allFinite() || !v.allFinite()) throw Error(ErrorCode::solver_failed, "q or v is not finite", k, t);
+      passes_total += passes;
+      summary.steps = k;
+      summary.passes_max = std::max(summary.passes_max, passes);
+      if (!converged) ++summary.nonconverged_steps;
+      if (m) summary.max_constraint_violation = std::max(summary.max_constraint_violation, phi.cwiseAbs().maxCoeff());
+      double e = 0.0;
+      if (energy) {
+        e = model.kinetic_energy(v) + model.potential_energy(q, t);
+        summary.max_energy_drift = std::max(*summary.max_energy_drift, std::abs(e - energy0));
+      }
+      if (reference) {
+        const double err = reference->error(t, q);
+        if (err >= 0) {
+          summary.trajectory_error_max = std::max(summary.trajectory_error_max.value_or(0.0), err);
+          summary.trajectory_error_end = err;
+        }
+      }
+      if (k % settings.output_stride == 0 || k == settings.steps) writer.row(t, q, v, lambda, phi, passes, e);
+      progress.update(k, settings.steps, t);
+    }
+    // The last commit of the dynamics module.
+    if (have_pending) {
+      wire::Request commit;
+      wire::Commit* c = commit.mutable_commit();
+      *c->mutable_dq() = pending.dq();
+      *c->mutable_dv() = pending.dv();
+      *c->mutable_f() = pending.f();
+      dyn.call(commit, wire::Reply::kAck, "Commit", settings.steps, t0 + static_cast<double>(settings.steps) * h);
+    }
+  } catch (const Error& e) {
+    failed = true;
+    summary.status = std::string(to_string(e.code())) + ": " + e.what();
+  } catch (const std::exception& e) {
+    failed = true;
+    summary.status = std::string("error: ") + e.what();
+  }
+  progress.done();
+  if (loop_start != Clock::time_point{}) {
+    summary.wall_time_s = std::chrono::duration<double>(Clock::now() - loop_start).count();
+  }
+  summary.passes_mean = summary.steps ? static_cast<double>(passes_total) / static_cast<double>(summary.steps) : 0.0;
+  writer.flush();
+
+  // ---- teardown: orderly on success, kill on failure ----
+  for (auto* link : {&dyn, &con}) {
+    if (failed) link->kill();
+    else link->shutdown();
+  }
+  summary.messages = 0;
+  summary.bytes = 0;
+  for (auto* link : {&dyn, &con}) {
+    summary.messages += link->stats().messages;
+    summary.bytes += link->stats().bytes;
+  }
+  dyn.close_socket();
+  con.close_socket();
+  ctx.shutdown();
+  dyn.join();
+  con.join();
+
+  if (options.plot && summary.steps > 0) {
+    summary.plot = plot_violation(out_dir, summary.scene + " - " + summary.method + " (h = " + fmt(h) + " s, eps = " +
+                                               fmt(settings.eps) + ")", writer.max_abs_phi_column());
+  } else {
+    summary.plot = "skipped";
+  }
+  write_summary(out_dir + "/summary.json", summary);
+  return summary;
+}
+
+}  // namespace stagger::coordinator

@@ -1,0 +1,16 @@
+// The dynamics module's request handling (the transport edge).
+#pragma once
+
+#include <chrono>
+#include <string>
+
+#include <zmq.hpp>
+
+namespace stagger::dynamics {
+
+/// Serves the dynamics module on `endpoint` (connect, or bind if `bind`) for the scene file
+/// `scene_path` until Shutdown or `idle_timeout` without a request. Returns 0 on Shutdown.
+int run_server(zmq::context_t& ctx, const std::string& endpoint, bool bind, const std::string& scene_path,
+               std::chrono::milliseconds idle_timeout);
+
+}  // namespace stagger::dynamics

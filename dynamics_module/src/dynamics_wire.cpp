@@ -1,0 +1,97 @@
+// The transport edge of the dynamics module: Request -> Integrator -> Reply.
+#include <memory>
+#include <optional>
+
+#include "dynamics_module/integrator.hpp"
+#include "dynamics_module/server.hpp"
+#include "scene_model/model.hpp"
+#include "stagger/channel.hpp"
+#include "stagger/error.hpp"
+#include "stagger/vectors.hpp"
+
+namespace stagger::dynamics {
+
+namespace {
+
+class Session {
+ public:
+  Session(const scene_model::Model& model, std::uint64_t digest) : model_(model), digest_(digest) {}
+
+  wire::Reply handle(const wire::Request& request) {
+    wire::Reply reply;
+    const int n = model_.n();
+    switch (request.body_case()) {
+      case wire::Request::kHello:
+        *reply.mutable_hello() = wire::answer_hello(request.hello(), "dynamics", digest_, n, model_.m());
+        integrator_ = std::make_unique<Integrator>(model_, request.hello().h(), request.hello().t0());
+        return reply;
+      case wire::Request::kInit: {
+        auto& integrator = require_integrator("Init");
+        integrator.init(wire::get(request.init().q(), n, "Init.q"), wire::get(request.init().v(), n, "Init.v"),
+                        wire::get(request.init().a(), n, "Init.a"));
+        reply.mutable_ack();
+        return reply;
+      }
+      case wire::Request::kPredict: {
+        auto& integrator = require_integrator("Predict");
+        const wire::Predict& p = request.predict();
+        if (p.commit_previous()) {
+          integrator.commit(wire::get_or_zero(p.dq(), n, "Predict.dq"), wire::get_or_zero(p.dv(), n, "Predict.dv"),
+                            p.f().empty() ? Eigen::VectorXd() : wire::get(p.f(), n, "Predict.f"));
+        }
+        put_point(integrator.predict(p.step(), p.predictor()), reply.mutable_point());
+        return reply;
+      }
+      case wire::Request::kApply: {
+        auto& integrator = require_integrator("Apply");
+        put_point(integrator.apply(wire::get(request.apply().f(), n, "Apply.f")), reply.mutable_point());
+        return reply;
+      }
+      case wire::Request::kCommit: {
+        auto& integrator = require_integrator("Commit");
+        const wire::Commit& c = request.commit();
+        integrator.commit(wire::get_or_zero(c.dq(), n, "Commit.dq"), wire::get_or_zero(c.dv(), n, "Commit.dv"),
+                          c.f().empty() ? Eigen::VectorXd() : wire::get(c.f(), n, "Commit.f"));
+        reply.mutable_ack();
+        return reply;
+      }
+      case wire::Request::kShutdown:
+        reply.mutable_ack();
+        return reply;
+      default:
+        throw Error(ErrorCode::bad_message, "dynamics module: unexpected request type (field " +
+                                                std::to_string(static_cast<int>(request.body_case())) + ")");
+    }
+  }
+
+ private:
+  Integrator& require_integrator(const char* what) {
+    if (!integrator_) throw Error(ErrorCode::bad_message, std::string(what) + " before Hello");
+    return *integrator_;
+  }
+  static void put_point(const PassPoint& p, wire::DynPoint* out) {
+    wire::put(p.q, out->mutable_q());
+    wire::put(p.v, out->mutable_v());
+    wire::put(p.w, out->mutable_w());
+    wire::put(p.hq, out->mutable_hq());
+    wire::put(p.a_free, out->mutable_a_free());
+  }
+
+  const scene_model::Model& model_;
+  std::uint64_t digest_;
+  std::unique_ptr<Integrator> integrator_;
+};
+
+}  // namespace
+
+int run_server(zmq::context_t& ctx, const std::string& endpoint, bool bind, const std::string& scene_path,
+               std::chrono::milliseconds idle_timeout) {
+  const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
+  const scene_model::Model model(loaded.scene);
+  Session session(model, scene_model::scene_digest(loaded.scene));
+  zmq::socket_t socket = wire::open_server_socket(ctx, endpoint, bind);
+  const auto result = wire::serve(socket, [&](const wire::Request& r) { return session.handle(r); }, idle_timeout);
+  return result == wire::ServeResult::shutdown ? 0 : 3;
+}
+
+}  // namespace stagger::dynamics

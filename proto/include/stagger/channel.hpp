@@ -1,0 +1,75 @@
+// The transport edge: protobuf messages over ZeroMQ REQ/REP, every receive with a timeout.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+
+#include <zmq.hpp>
+
+#include "stagger_proto/messages.pb.h"
+
+namespace stagger::wire {
+
+inline constexpr std::uint32_t kProtocolVersion = 1;
+
+struct ChannelStats {
+  std::uint64_t messages = 0;  // sent + received
+  std::uint64_t bytes = 0;     // payload bytes sent + received
+};
+
+/// The coordinator's end of a link to one module: sends a Request, waits for its Reply.
+class Client {
+ public:
+  /// bind = true: bind `endpoint` (may end in ":*" for an OS-chosen tcp port); false: connect.
+  Client(zmq::context_t& ctx, std::string name, const std::string& endpoint, bool bind,
+         std::chrono::milliseconds timeout);
+
+  /// The endpoint actually bound or connected (with the OS-chosen port resolved).
+  const std::string& endpoint() const { return endpoint_; }
+  const std::string& name() const { return name_; }
+
+  /// Called about every 50 ms while waiting; may throw to abort the wait (a dead child).
+  void set_liveness_check(std::function<void()> check) { liveness_ = std::move(check); }
+
+  /// Sends `request` (its seq is set here) and returns the reply, or nullopt on timeout.
+  /// Throws stagger::Error(bad_message) if the reply does not parse or echoes another seq.
+  [[nodiscard]] std::optional<Reply> call(Request& request);
+
+  const ChannelStats& stats() const { return stats_; }
+
+ private:
+  zmq::socket_t socket_;
+  std::string name_;
+  std::string endpoint_;
+  std::chrono::milliseconds timeout_;
+  std::function<void()> liveness_;
+  std::uint64_t seq_ = 0;
+  ChannelStats stats_;
+};
+
+/// A module's request handler: returns the reply body for one request.
+using Handler = std::function<Reply(const Request&)>;
+
+enum class ServeResult { shutdown, idle_timeout };
+
+/// A module's loop: receive a Request, reply with handler(request), until Shutdown or no
+/// request for `idle_timeout`. A request that does not parse, or a handler that throws, gets
+/// an ErrorReply naming the problem; the loop goes on.
+[[nodiscard]] ServeResult serve(zmq::socket_t& socket, const Handler& handler,
+                                std::chrono::milliseconds idle_timeout);
+
+/// Opens a module's REP socket: connect to (or bind) `endpoint`.
+zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoint, bool bind);
+
+}  // namespace stagger::wire
+
+namespace stagger::wire {
+
+/// A module's answer to Hello: checks protocol version, role, scene digest and sizes, and
+/// throws stagger::Error(handshake) naming the first mismatch.
+HelloReply answer_hello(const Hello& hello, const std::string& role, std::uint64_t scene_digest, int n, int m);
+
+}  // namespace stagger::wire

@@ -1,0 +1,38 @@
+// Eigen <-> repeated double, the only conversions between numerics and the wire.
+#pragma once
+
+#include <string_view>
+
+#include <Eigen/Core>
+#include <google/protobuf/repeated_field.h>
+
+#include "stagger/error.hpp"
+
+namespace stagger::wire {
+
+using Doubles = google::protobuf::RepeatedField<double>;
+
+inline void put(const Eigen::VectorXd& x, Doubles* out) {
+  out->Resize(static_cast<int>(x.size()), 0.0);
+  for (Eigen::Index i = 0; i < x.size(); ++i) out->Set(static_cast<int>(i), x[i]);
+}
+
+/// Copies a wire vector into an Eigen vector of the expected size, else bad_message naming the
+/// message and field ("Apply.f has 3 entries, expected 4").
+inline Eigen::VectorXd get(const Doubles& in, Eigen::Index expected, std::string_view field) {
+  if (in.size() != expected) {
+    throw Error(ErrorCode::bad_message, std::string(field) + " has " + std::to_string(in.size()) +
+                                            " entries, expected " + std::to_string(expected));
+  }
+  Eigen::VectorXd x(expected);
+  for (Eigen::Index i = 0; i < expected; ++i) x[i] = in.Get(static_cast<int>(i));
+  return x;
+}
+
+/// As get(), but an empty field means "zero vector".
+inline Eigen::VectorXd get_or_zero(const Doubles& in, Eigen::Index expected, std::string_view field) {
+  if (in.empty()) return Eigen::VectorXd::Zero(expected);
+  return get(in, expected, field);
+}
+
+}  // namespace stagger::wire

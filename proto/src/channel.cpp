@@ -1,0 +1,85 @@
+#include "stagger/channel.hpp"
+
+#include <algorithm>
+
+#include "stagger/error.hpp"
+
+namespace stagger {
+
+std::string_view to_string(ErrorCode code) {
+  switch (code) {
+    case ErrorCode::bad_scene: return "bad_scene";
+    case ErrorCode::bad_message: return "bad_message";
+    case ErrorCode::handshake: return "handshake";
+    case ErrorCode::timeout: return "timeout";
+    case ErrorCode::peer_failed: return "peer_failed";
+    case ErrorCode::solver_failed: return "solver_failed";
+    case ErrorCode::io: return "io";
+    case ErrorCode::not_implemented: return "not_implemented";
+  }
+  return "unknown";
+}
+
+namespace {
+std::string with_context(const std::string& what, std::int64_t step, double t) {
+  if (step < 0) return what;
+  std::ostringstream msg;
+  msg << what << " (step " << step << ", t = " << t << " s)";
+  return msg.str();
+}
+}  // namespace
+
+Error::Error(ErrorCode code, const std::string& what, std::int64_t step, double t)
+    : std::runtime_error(with_context(what, step, t)), code_(code), step_(step), t_(t) {}
+
+namespace wire {
+
+Client::Client(zmq::context_t& ctx, std::string name, const std::string& endpoint, bool bind,
+               std::chrono::milliseconds timeout)
+    : socket_(ctx, zmq::socket_type::req), name_(std::move(name)), timeout_(timeout) {
+  socket_.set(zmq::sockopt::linger, 0);
+  socket_.set(zmq::sockopt::sndtimeo, static_cast<int>(timeout.count()));
+  if (bind) {
+    socket_.bind(endpoint);
+    endpoint_ = socket_.get(zmq::sockopt::last_endpoint);
+  } else {
+    socket_.connect(endpoint);
+    endpoint_ = endpoint;
+  }
+}
+
+std::optional<Reply> Client::call(Request& request) {
+  request.set_seq(++seq_);
+  const std::string out = request.SerializeAsString();
+  if (!socket_.send(zmq::buffer(out), zmq::send_flags::none)) return std::nullopt;
+  stats_.messages += 1;
+  stats_.bytes += out.size();
+
+  const auto deadline = std::chrono::steady_clock::now() + timeout_;
+  zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
+  for (;;) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+        deadline - std::chrono::steady_clock::now());
+    if (left.count() <= 0) return std::nullopt;
+    const auto slice = std::min(left, std::chrono::milliseconds(50));
+    if (zmq::poll(&item, 1, slice) > 0) break;
+    if (liveness_) liveness_();
+  }
+  zmq::message_t in;
+  if (!socket_.recv(in, zmq::recv_flags::dontwait)) return std::nullopt;
+  stats_.messages += 1;
+  stats_.bytes += in.size();
+  Reply reply;
+  if (!reply.ParseFromArray(in.data(), static_cast<int>(in.size()))) {
+    throw Error(ErrorCode::bad_message, name_ + ": reply of " + std::to_string(in.size()) +
+                                            " bytes does not parse as stagger.wire.Reply");
+  }
+  if (reply.seq() != request.seq()) {
+    throw Error(ErrorCode::bad_message, name_ + ": reply seq " + std::to_string(reply.seq()) +
+                                            ", expected " + std::to_string(request.seq()));
+  }
+  return reply;
+}
+
+}  // namespace wire
+}  // namespace stagger

@@ -1,0 +1,78 @@
+#include <unistd.h>
+
+#include <exception>
+
+#include "stagger/channel.hpp"
+#include "stagger/error.hpp"
+
+namespace stagger::wire {
+
+zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoint, bool bind) {
+  zmq::socket_t socket(ctx, zmq::socket_type::rep);
+  socket.set(zmq::sockopt::linger, 0);
+  socket.set(zmq::sockopt::sndtimeo, 5000);
+  if (bind) {
+    socket.bind(endpoint);
+  } else {
+    socket.connect(endpoint);
+  }
+  return socket;
+}
+
+ServeResult serve(zmq::socket_t& socket, const Handler& handler,
+                  std::chrono::milliseconds idle_timeout) {
+  zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
+  for (;;) {
+    if (zmq::poll(&item, 1, idle_timeout) == 0) return ServeResult::idle_timeout;
+    zmq::message_t in;
+    if (!socket.recv(in, zmq::recv_flags::dontwait)) continue;
+    Request request;
+    Reply reply;
+    bool stop = false;
+    if (!request.ParseFromArray(in.data(), static_cast<int>(in.size()))) {
+      reply.mutable_error()->set_message("request of " + std::to_string(in.size()) +
+                                         " bytes does not parse as stagger.wire.Request");
+    } else {
+      try {
+        reply = handler(request);
+      } catch (const std::exception& e) {
+        reply.Clear();
+        reply.mutable_error()->set_message(e.what());
+      }
+      stop = request.has_shutdown();
+    }
+    reply.set_seq(request.seq());
+    const std::string out = reply.SerializeAsString();
+    if (!socket.send(zmq::buffer(out), zmq::send_flags::none)) return ServeResult::idle_timeout;
+    if (stop) return ServeResult::shutdown;
+  }
+}
+
+}  // namespace stagger::wire
+
+namespace stagger::wire {
+
+HelloReply answer_hello(const Hello& hello, const std::string& role, std::uint64_t scene_digest, int n, int m) {
+  auto fail = [&](const std::string& what) { throw Error(ErrorCode::handshake, role + " module: " + what); };
+  if (hello.protocol_version() != kProtocolVersion) {
+    fail("Hello.protocol_version is " + std::to_string(hello.protocol_version()) + ", this module speaks " +
+         std::to_string(kProtocolVersion));
+  }
+  if (hello.expected_role() != role) fail("Hello.expected_role is '" + hello.expected_role() + "', this is the " + role + " module");
+  if (hello.scene_digest() != scene_digest) {
+    fail("Hello.scene_digest differs from the digest of the scene this module loaded: not the same scene");
+  }
+  if (hello.n() != n) fail("Hello.n is " + std::to_string(hello.n()) + ", the scene has " + std::to_string(n));
+  if (hello.m() != m) fail("Hello.m is " + std::to_string(hello.m()) + ", the scene has " + std::to_string(m));
+  if (!(hello.h() > 0.0)) fail("Hello.h must be > 0, got " + std::to_string(hello.h()));
+  HelloReply reply;
+  reply.set_protocol_version(kProtocolVersion);
+  reply.set_role(role);
+  reply.set_scene_digest(scene_digest);
+  reply.set_n(n);
+  reply.set_m(m);
+  reply.set_pid(static_cast<std::int64_t>(::getpid()));
+  return reply;
+}
+
+}  // namespace stagger::wire

@@ -1,0 +1,250 @@
+// Constraint elements. Each states its Phi, B, dPhi/dt and g (Phi_dd = B a + g, or for
+// nonholonomic rows Phi_d = B a + g).
+#include <cmath>
+
+#include "elements.hpp"
+
+namespace stagger::scene_model {
+
+namespace {
+
+// Pin joint: Phi = p_a - p_b (2 rows, m); B = J_a - J_b; g = Jdot_a v - Jdot_b v.
+class Revolute final : public ConstraintElement {
+ public:
+  Revolute(const Layout& layout, PointSpec a, PointSpec b) : layout_(layout), a_(a), b_(b) {}
+  int rows() const override { return 2; }
+  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double,
+           Eigen::Ref<Eigen::VectorXd> out) const override {
+    out = layout_.position(a_, q) - layout_.position(b_, q);
+  }
+  void jacobian(const Eigen::VectorXd& q, double, Eigen::Ref<Eigen::MatrixXd> out) const override {
+    for (int r = 0; r < 2; ++r) {
+      const Eigen::Vector2d e = Eigen::Vector2d::Unit(r);
+      layout_.add_jacobian(a_, q, e, out.row(r));
+      layout_.add_jacobian(b_, q, -e, out.row(r));
+    }
+  }
+  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double,
+         Eigen::Ref<Eigen::VectorXd> out) const override {
+    out = layout_.bias(a_, q, v) - layout_.bias(b_, q, v);
+  }
+
+ private:
+  const Layout& layout_;
+  PointSpec a_, b_;
+};
+
+// Slider: Phi = nrm . (p - p0) (m), nrm the unit normal of the line.
+class PointOnLine final : public ConstraintElement {
+ public:
+  PointOnLine(const Layout& layout, PointSpec p, Eigen::Vector2d p0, Eigen::Vector2d nrm)
+      : layout_(layout), p_(p), p0_(p0), nrm_(nrm) {}
+  int rows() const override { return 1; }
+  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double,
+           Eigen::Ref<Eigen::VectorXd> out) const override {
+    out[0] = nrm_.dot(layout_.position(p_, q) - p0_);
+  }
+  void jacobian(const Eigen::VectorXd& q, double, Eigen::Ref<Eigen::MatrixXd> out) const override {
+    layout_.add_jacobian(p_, q, nrm_, out.row(0));
+  }
+  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double,
+         Eigen::Ref<Eigen::VectorXd> out) const override {
+    out[0] = nrm_.dot(layout_.bias(p_, q, v));
+  }
+
+ private:
+  const Layout& layout_;
+  PointSpec p_;
+  Eigen::Vector2d p0_, nrm_;
+};
+
+// Distance: Phi = s (|d|^2 - L^2), d = p_a - p_b, s = 1 (squared, m^2) or 1/(2L) (scaled, m).
+// B = 2 s d^T (J_a - J_b); g = 2 s (|dd|^2 + d . (Jdot_a v - Jdot_b v)), dd = J_a v - J_b v.
+class Distance final : public ConstraintElement {
+ public:
+  Distance(const Layout& layout, PointSpec a, PointSpec b, double length, double scale)
+      : layout_(layout), a_(a), b_(b), length_(length), scale_(scale) {}
+  int rows() const override { return 1; }
+  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double,
+           Eigen::Ref<Eigen::VectorXd> out) const override {
+    const Eigen::Vector2d d = layout_.position(a_, q) - layout_.position(b_, q);
+    out[0] = scale_ * (d.squaredNorm() - length_ * length_);
+  }
+  void jacobian(const Eigen::VectorXd& q, double, Eigen::Ref<Eigen::MatrixXd> out) const override {
+    const Eigen::Vector2d d = layout_.position(a_, q) - layout_.position(b_, q);
+    layout_.add_jacobian(a_, q, 2.0 * scale_ * d, out.row(0));
+    layout_.add_jacobian(b_, q, -2.0 * scale_ * d, out.row(0));
+  }
+  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double,
+         Eigen::Ref<Eigen::VectorXd> out) const override {
+    const Eigen::Vector2d d = layout_.position(a_, q) - layout_.position(b_, q);
+    const Eigen::Vector2d dd = layout_.velocity(a_, q, v) - layout_.velocity(b_, q, v);
+    const Eigen::Vector2d bias = layout_.bias(a_, q, v) - layout_.bias(b_, q, v);
+    out[0] = 2.0 * scale_ * (dd.squaredNorm() + d.dot(bias));
+  }
+
+ private:
+  const Layout& layout_;
+  PointSpec a_, b_;
+  double length_, scale_;
+};
+
+// Relative angle: Phi = th_b - th_a - f(t) (rad); f constant (lock) or a driver.
+// dPhi/dt = -f'(t); g = -f''(t).
+class RelativeAngle final : public ConstraintElement {
+ public:
+  RelativeAngle(int ia, int ib, std::vector<double> poly, double amplitude, double omega, double phase)
+      : ia_(ia), ib_(ib), poly_(std::move(poly)), amp_(amplitude), omega_(omega), phase_(phase) {}
+  int rows() const override { return 1; }
+  bool rheonomic() const override {
+    if (amp_ != 0.0) return true;
+    for (std::size_t i = 1; i < poly_.size(); ++i) {
+      if (poly_[i] != 0.0) return true;
+    }
+    return false;
+  }
+  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double t,
+           Eigen::Ref<Eigen::VectorXd> out) const override {
+    out[0] = angle(q, ib_) - angle(q, ia_) - f(t, 0);
+  }
+  void jacobian(const Eigen::VectorXd&, double, Eigen::Ref<Eigen::MatrixXd> out) const override {
+    if (ib_ >= 0) out(0, ib_) += 1.0;
+    if (ia_ >= 0) out(0, ia_) -= 1.0;
+  }
+  void phi_t(const Eigen::VectorXd&, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
+    out[0] = -f(t, 1);
+  }
+  void g(const Eigen::VectorXd&, const Eigen::VectorXd&, double t,
+         Eigen::Ref<Eigen::VectorXd> out) const override {
+    out[0] = -f(t, 2);
+  }
+
+ private:
+  static double angle(const Eigen::VectorXd& q, int i) { return i < 0 ? 0.0 : q[i]; }
+  // The d-th time derivative of f.
+  double f(double t, int d) const {
+    double sum = 0.0;
+    for (std::size_t i = static_cast<std::size_t>(d); i < poly_.size(); ++i) {
+      double coeff = poly_[i];
+      for (int j = 0; j < d; ++j) coeff *= static_cast<double>(i - static_cast<std::size_t>(j));
+      sum += coeff * std::pow(t, static_cast<double>(i - static_cast<std::size_t>(d)));
+    }
+    const double arg = omega_ * t + phase_;
+    const double w_d = std::pow(omega_, d);
+    switch (d % 4) {
+      case 0: sum += amp_ * w_d * std::sin(arg); break;
+      case 1: sum += amp_ * w_d * std::cos(arg); break;
+      case 2: sum -= amp_ * w_d * std::sin(arg); break;
+      default: sum -= amp_ * w_d * std::cos(arg); break;
+    }
+    return sum;
+  }
+
+  int ia_, ib_;
+  std::vector<double> poly_;
+  double amp_, omega_, phase_;
+};
+
+// Knife edge (nonholonomic): Phi = -sin(th) xd + cos(th) yd (m/s); B = (-sin th, cos th, 0);
+// g = d(A v)/dq v = -(cos th xd + sin th yd) thd.
+class KnifeEdge final : public ConstraintElement {
+ public:
+  KnifeEdge(int ix, int iy, int ith) : ix_(ix), iy_(iy), ith_(ith) {}
+  int rows() const override { return 1; }
+  bool nonholonomic() const override { return true; }
+  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double,
+           Eigen::Ref<Eigen::VectorXd> out) const override {
+    const double th = q[ith_];
+    out[0] = -std::sin(th) * v[ix_] + std::cos(th) * v[iy_];
+  }
+  void jacobian(const Eigen::VectorXd& q, double, Eigen::Ref<Eigen::MatrixXd> out) const override {
+    const double th = q[ith_];
+    out(0, ix_) = -std::sin(th);
+    out(0, iy_) = std::cos(th);
+  }
+  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double,
+         Eigen::Ref<Eigen::VectorXd> out) const override {
+    const double th = q[ith_];
+    out[0] = -(std::cos(th) * v[ix_] + std::sin(th) * v[iy_]) * v[ith_];
+  }
+
+ private:
+  int ix_, iy_, ith_;
+};
+
+void require_distinct(const PointSpec& a, const PointSpec& b, const FieldPath& path) {
+  if (a.body < 0 && b.body < 0) throw SceneError(path, "both points are on the ground: the row would be constant");
+}
+
+}  // namespace
+
+std::shared_ptr<const ConstraintElement> make_constraint(const Layout& layout, const scene::Constraint& c,
+                                                         const FieldPath& path) {
+  switch (c.kind_case()) {
+    case scene::Constraint::kRevolute: {
+      const FieldPath p = path.child("revolute");
+      const PointSpec a = layout.point(c.revolute().a(), p.child("a"));
+      const PointSpec b = layout.point(c.revolute().b(), p.child("b"));
+      require_distinct(a, b, p);
+      return std::make_shared<Revolute>(layout, a, b);
+    }
+    case scene::Constraint::kPointOnLine: {
+      const FieldPath p = path.child("point_on_line");
+      const auto& s = c.point_on_line();
+      const PointSpec pt = layout.point(s.point(), p.child("point"));
+      if (pt.body < 0) throw SceneError(p.child("point"), "the point must be on a body");
+      const Eigen::Vector2d dir(s.direction().x(), s.direction().y());
+      if (!(dir.norm() > 0.0) || !std::isfinite(dir.norm())) {
+        throw SceneError(p.child("direction"), "the line direction must be a non-zero finite vector");
+      }
+      const Eigen::Vector2d nrm = Eigen::Vector2d(-dir.y(), dir.x()) / dir.norm();
+      return std::make_shared<PointOnLine>(layout, pt, Eigen::Vector2d(s.line_point().x(), s.line_point().y()),
+                                           nrm);
+    }
+    case scene::Constraint::kDistance: {
+      const FieldPath p = path.child("distance");
+      const auto& s = c.distance();
+      const PointSpec a = layout.point(s.a(), p.child("a"));
+      const PointSpec b = layout.point(s.b(), p.child("b"));
+      require_distinct(a, b, p);
+      if (!(s.length() > 0.0) || !std::isfinite(s.length())) {
+        throw SceneError(p.child("length"), "length must be > 0 (m), got " + std::to_string(s.length()));
+      }
+      const double scale = s.form() == scene::Distance::SCALED ? 1.0 / (2.0 * s.length()) : 1.0;
+      return std::make_shared<Distance>(layout, a, b, s.length(), scale);
+    }
+    case scene::Constraint::kAngleLock: {
+      const FieldPath p = path.child("angle_lock");
+      const auto& s = c.angle_lock();
+      const int ia = layout.angle_index(s.body_a(), p.child("body_a"));
+      const int ib = layout.angle_index(s.body_b(), p.child("body_b"));
+      if (ia == ib) throw SceneError(p.child("body_b"), "body_a and body_b are the same");
+      return std::make_shared<RelativeAngle>(ia, ib, std::vector<double>{s.angle()}, 0.0, 0.0, 0.0);
+    }
+    case scene::Constraint::kDrivenAngle: {
+      const FieldPath p = path.child("driven_angle");
+      const auto& s = c.driven_angle();
+      const int ia = layout.angle_index(s.body_a(), p.child("body_a"));
+      const int ib = layout.angle_index(s.body_b(), p.child("body_b"));
+      if (ia == ib) throw SceneError(p.child("body_b"), "body_a and body_b are the same");
+      return std::make_shared<RelativeAngle>(ia, ib, std::vector<double>(s.poly().begin(), s.poly().end()),
+                                             s.amplitude(), s.omega(), s.phase());
+    }
+    case scene::Constraint::kKnifeEdge: {
+      const FieldPath p = path.child("knife_edge").child("body");
+      const int b = layout.find_body(c.knife_edge().body());
+      if (b < 0) throw SceneError(p, "unknown body '" + c.knife_edge().body() + "'");
+      if (layout.bodies[b].kind != BodyKind::planar) {
+        throw SceneError(p, "a knife edge needs a planar body (x, y, angle); '" + c.knife_edge().body() +
+                                "' is not one");
+      }
+      const BodyInfo& info = layout.bodies[b];
+      return std::make_shared<KnifeEdge>(info.ix, info.iy, info.ith);
+    }
+    case scene::Constraint::KIND_NOT_SET: break;
+  }
+  throw SceneError(path, "constraint '" + c.name() +
+                             "' has no kind (revolute, point_on_line, distance, angle_lock, driven_angle, knife_edge)");
+}
+
+}  // namespace stagger::scene_model

@@ -1,0 +1,134 @@
+#include <cmath>
+
+#include "elements.hpp"
+
+namespace stagger::scene_model {
+
+namespace {
+bool is_ground(const std::string& body) { return body.empty() || body == "ground"; }
+
+// Rotation of a body-frame vector by angle th, and its derivative with respect to th.
+Eigen::Vector2d rotate(double th, const Eigen::Vector2d& l) {
+  const double c = std::cos(th), s = std::sin(th);
+  return {c * l.x() - s * l.y(), s * l.x() + c * l.y()};
+}
+Eigen::Vector2d rotate_d(double th, const Eigen::Vector2d& l) {
+  const double c = std::cos(th), s = std::sin(th);
+  return {-s * l.x() - c * l.y(), c * l.x() - s * l.y()};
+}
+}  // namespace
+
+int Layout::find_body(const std::string& name) const {
+  for (std::size_t i = 0; i < bodies.size(); ++i) {
+    if (bodies[i].name == name) return static_cast<int>(i);
+  }
+  return -1;
+}
+
+PointSpec Layout::point(const scene::PointRef& ref, const FieldPath& path) const {
+  PointSpec spec;
+  if (is_ground(ref.body())) {
+    if (!ref.point().empty()) {
+      throw SceneError(path.child("point"), "the ground has no named points; give its world point in 'at'");
+    }
+    spec.local = {ref.at().x(), ref.at().y()};
+    return spec;
+  }
+  spec.body = find_body(ref.body());
+  if (spec.body < 0) throw SceneError(path.child("body"), "unknown body '" + ref.body() + "'");
+  if (ref.has_at()) {
+    throw SceneError(path.child("at"), "'at' is for ground points; on body '" + ref.body() +
+                                           "' name one of its points");
+  }
+  if (ref.point().empty()) return spec;
+  const auto& points = bodies[spec.body].points;
+  const auto it = points.find(ref.point());
+  if (it == points.end()) {
+    throw SceneError(path.child("point"), "body '" + ref.body() + "' has no point '" + ref.point() + "'");
+  }
+  spec.local = it->second;
+  return spec;
+}
+
+int Layout::angle_index(const std::string& body, const FieldPath& path) const {
+  if (is_ground(body)) return -1;
+  const int b = find_body(body);
+  if (b < 0) throw SceneError(path, "unknown body '" + body + "'");
+  const BodyInfo& info = bodies[b];
+  if (info.kind == BodyKind::particle) {
+    throw SceneError(path, "body '" + body + "' is a particle and has no angle");
+  }
+  return info.ith;
+}
+
+Eigen::Vector2d Layout::position(const PointSpec& p, const Eigen::VectorXd& q) const {
+  if (p.body < 0) return p.local;
+  const BodyInfo& b = bodies[p.body];
+  switch (b.kind) {
+    case BodyKind::particle: return {q[b.ix], q[b.iy]};
+    case BodyKind::rotor: return b.pivot + rotate(q[b.ith], p.local);
+    case BodyKind::planar:
+      return Eigen::Vector2d(q[b.ix], q[b.iy]) + rotate(q[b.ith], p.local);
+  }
+  return p.local;
+}
+
+Eigen::Vector2d Layout::velocity(const PointSpec& p, const Eigen::VectorXd& q,
+                                 const Eigen::VectorXd& v) const {
+  if (p.body < 0) return Eigen::Vector2d::Zero();
+  const BodyInfo& b = bodies[p.body];
+  switch (b.kind) {
+    case BodyKind::particle: return {v[b.ix], v[b.iy]};
+    case BodyKind::rotor: return rotate_d(q[b.ith], p.local) * v[b.ith];
+    case BodyKind::planar:
+      return Eigen::Vector2d(v[b.ix], v[b.iy]) +
+             rotate_d(q[b.ith], p.local) * v[b.ith];
+  }
+  return Eigen::Vector2d::Zero();
+}
+
+Eigen::Vector2d Layout::bias(const PointSpec& p, const Eigen::VectorXd& q,
+                             const Eigen::VectorXd& v) const {
+  if (p.body < 0) return Eigen::Vector2d::Zero();
+  const BodyInfo& b = bodies[p.body];
+  switch (b.kind) {
+    case BodyKind::particle: return Eigen::Vector2d::Zero();
+    case BodyKind::rotor: {
+      const double w = v[b.ith];
+      return -rotate(q[b.ith], p.local) * w * w;
+    }
+    case BodyKind::planar: {
+      const double w = v[b.ith];
+      return -rotate(q[b.ith], p.local) * w * w;
+    }
+  }
+  return Eigen::Vector2d::Zero();
+}
+
+void Layout::add_jacobian(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::Vector2d& weight,
+                          RowRef row) const {
+  if (p.body < 0) return;
+  const BodyInfo& b = bodies[p.body];
+  switch (b.kind) {
+    case BodyKind::particle:
+      row[b.ix] += weight.x();
+      row[b.iy] += weight.y();
+      return;
+    case BodyKind::rotor: row[b.ith] += weight.dot(rotate_d(q[b.ith], p.local)); return;
+    case BodyKind::planar:
+      row[b.ix] += weight.x();
+      row[b.iy] += weight.y();
+      row[b.ith] += weight.dot(rotate_d(q[b.ith], p.local));
+      return;
+  }
+}
+
+void Layout::add_force(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::Vector2d& force,
+                       Eigen::Ref<Eigen::VectorXd> Q) const {
+  if (p.body < 0) return;
+  Eigen::RowVectorXd row = Eigen::RowVectorXd::Zero(n);
+  add_jacobian(p, q, force, row);
+  Q += row.transpose();
+}
+
+}  // namespace stagger::scene_model

@@ -1,0 +1,242 @@
+#include "scene_model/model.hpp"
+
+#include <cmath>
+#include <set>
+
+#include <Eigen/Dense>
+
+#include "elements.hpp"
+#include "stagger/error.hpp"
+
+namespace stagger::scene_model {
+
+namespace {
+
+void require_positive(double value, const FieldPath& path, const char* unit) {
+  if (!(value > 0.0) || !std::isfinite(value)) {
+    throw SceneError(path, std::string("must be > 0 (") + unit + "), got " + std::to_string(value));
+  }
+}
+
+std::shared_ptr<Layout> build_layout(const scene::Scene& scene) {
+  auto layout = std::make_shared<Layout>();
+  std::set<std::string> names;
+  for (int i = 0; i < scene.bodies_size(); ++i) {
+    const scene::Body& b = scene.bodies(i);
+    const FieldPath path = FieldPath{}.child("bodies", i);
+    if (b.name().empty()) throw SceneError(path.child("name"), "a body needs a name");
+    if (b.name() == "ground") throw SceneError(path.child("name"), "'ground' is reserved for the fixed frame");
+    if (!names.insert(b.name()).second) throw SceneError(path.child("name"), "duplicate body name '" + b.name() + "'");
+    BodyInfo info;
+    info.name = b.name();
+    info.offset = layout->n;
+    switch (b.kind_case()) {
+      case scene::Body::kParticle:
+        info.kind = BodyKind::particle;
+        info.ndof = 2;
+        info.ix = info.offset;
+        info.iy = info.offset + 1;
+        require_positive(b.particle().mass(), path.child("particle").child("mass"), "kg");
+        info.mass = b.particle().mass();
+        break;
+      case scene::Body::kRotor:
+        info.kind = BodyKind::rotor;
+        info.ndof = 1;
+        info.ith = info.offset;
+        require_positive(b.rotor().inertia(), path.child("rotor").child("inertia"), "kg m^2");
+        info.inertia = b.rotor().inertia();
+        info.pivot = {b.rotor().pivot().x(), b.rotor().pivot().y()};
+        if (!(b.rotor().mass() >= 0.0)) {
+          throw SceneError(path.child("rotor").child("mass"), "must be >= 0 (kg)");
+        }
+        info.mass = b.rotor().mass();
+        info.com = {b.rotor().com().x(), b.rotor().com().y()};
+        break;
+      case scene::Body::kPlanar:
+        info.kind = BodyKind::planar;
+        info.ndof = 3;
+        // Coordinates (x, y, angle), or (angle, x, y) with angle_first (the paper's crank order).
+        info.ith = b.planar().angle_first() ? info.offset : info.offset + 2;
+        info.ix = b.planar().angle_first() ? info.offset + 1 : info.offset;
+        info.iy = info.ix + 1;
+        require_positive(b.planar().mass(), path.child("planar").child("mass"), "kg");
+        require_positive(b.planar().inertia(), path.child("planar").child("inertia"), "kg m^2");
+        info.mass = b.planar().mass();
+        info.inertia = b.planar().inertia();
+        break;
+      case scene::Body::KIND_NOT_SET:
+        throw SceneError(path, "body '" + b.name() + "' has no kind (particle, rotor or planar)");
+    }
+    for (int k = 0; k < b.points_size(); ++k) {
+      const scene::Point& p = b.points(k);
+      const FieldPath pp = path.child("points", k);
+      if (p.name().empty()) throw SceneError(pp.child("name"), "a point needs a name");
+      const Eigen::Vector2d local(p.local().x(), p.local().y());
+      if (!local.allFinite()) throw SceneError(pp.child("local"), "must be finite");
+      if (info.kind == BodyKind::particle && local.norm() != 0.0) {
+        throw SceneError(pp.child("local"), "a particle has no extent: its points must be at local (0, 0)");
+      }
+      if (!info.points.emplace(p.name(), local).second) {
+        throw SceneError(pp.child("name"), "duplicate point '" + p.name() + "' on body '" + b.name() + "'");
+      }
+    }
+    layout->n += info.ndof;
+    layout->bodies.push_back(std::move(info));
+  }
+  if (layout->n == 0) throw SceneError(FieldPath{}.child("bodies"), "the scene has no bodies");
+  return layout;
+}
+
+}  // namespace
+
+Model::Model(const scene::Scene& scene) {
+  auto layout = build_layout(scene);
+  layout_ = layout;
+  n_ = layout->n;
+  mass_.resize(n_);
+  initial_q_ = Eigen::VectorXd::Zero(n_);
+  initial_v_ = Eigen::VectorXd::Zero(n_);
+  for (int i = 0; i < scene.bodies_size(); ++i) {
+    const scene::Body& b = scene.bodies(i);
+    const BodyInfo& info = layout->bodies[i];
+    const FieldPath path = FieldPath{}.child("bodies", i);
+    for (int k = 0; k < info.ndof; ++k) {
+      const int j = info.offset + k;
+      const bool angle = j == info.ith;
+      mass_[j] = angle ? info.inertia : info.mass;
+      const std::string base = angle ? "theta" : (j == info.ix ? "x" : "y");
+      coordinate_names_.push_back(b.coordinate_names_size() > k ? b.coordinate_names(k) : info.name + "." + base);
+      velocity_names_.push_back(b.velocity_names_size() > k ? b.velocity_names(k) : "d" + coordinate_names_.back());
+    }
+    auto check_count = [&](int count, const char* field) {
+      if (count != 0 && count != info.ndof) {
+        throw SceneError(path.child(field), "body '" + info.name + "' has " + std::to_string(info.ndof) +
+                                                " coordinates, got " + std::to_string(count) + " entries");
+      }
+    };
+    check_count(b.coordinate_names_size(), "coordinate_names");
+    check_count(b.velocity_names_size(), "velocity_names");
+    check_count(b.initial_position_size(), "initial_position");
+    check_count(b.initial_velocity_size(), "initial_velocity");
+    for (int k = 0; k < b.initial_position_size(); ++k) initial_q_[info.offset + k] = b.initial_position(k);
+    for (int k = 0; k < b.initial_velocity_size(); ++k) initial_v_[info.offset + k] = b.initial_velocity(k);
+    if (!initial_q_.allFinite()) throw SceneError(path.child("initial_position"), "must be finite");
+    if (!initial_v_.allFinite()) throw SceneError(path.child("initial_velocity"), "must be finite");
+  }
+  inv_mass_ = mass_.cwiseInverse();
+
+  std::set<std::string> names;
+  for (int i = 0; i < scene.constraints_size(); ++i) {
+    const scene::Constraint& c = scene.constraints(i);
+    const FieldPath path = FieldPath{}.child("constraints", i);
+    if (c.name().empty()) throw SceneError(path.child("name"), "a constraint needs a name");
+    if (!names.insert(c.name()).second) throw SceneError(path.child("name"), "duplicate constraint name '" + c.name() + "'");
+    auto element = make_constraint(*layout_, c, path);
+    row_offset_.push_back(m_);
+    for (int r = 0; r < element->rows(); ++r) {
+      row_names_.push_back(element->rows() == 1 ? c.name() : c.name() + "." + std::to_string(r + 1));
+      nonholonomic_.push_back(element->nonholonomic());
+    }
+    if (element->rheonomic()) conservative_ = false;
+    m_ += element->rows();
+    constraints_.push_back(std::move(element));
+  }
+  for (int i = 0; i < scene.forces_size(); ++i) {
+    auto element = make_force(*layout_, scene.forces(i), FieldPath{}.child("forces", i));
+    if (!element->conservative()) conservative_ = false;
+    forces_.push_back(std::move(element));
+  }
+}
+
+void Model::require_state(const char* where, const Eigen::VectorXd& q) const {
+  require_size(where, "q", q.size(), n_);
+}
+
+bool Model::has_nonholonomic() const {
+  for (bool nh : nonholonomic_) {
+    if (nh) return true;
+  }
+  return false;
+}
+
+Eigen::VectorXd Model::Q(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const {
+  require_state("Model::Q", q);
+  require_size("Model::Q", "v", v.size(), n_);
+  Eigen::VectorXd out = Eigen::VectorXd::Zero(n_);
+  for (const auto& f : forces_) f->add(q, v, t, out);
+  return out;
+}
+
+Eigen::VectorXd Model::phi(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const {
+  require_state("Model::phi", q);
+  require_size("Model::phi", "v", v.size(), n_);
+  Eigen::VectorXd out(m_);
+  for (std::size_t i = 0; i < constraints_.size(); ++i) {
+    constraints_[i]->phi(q, v, t, out.segment(row_offset_[i], constraints_[i]->rows()));
+  }
+  return out;
+}
+
+Eigen::MatrixXd Model::B(const Eigen::VectorXd& q, double t) const {
+  require_state("Model::B", q);
+  Eigen::MatrixXd out = Eigen::MatrixXd::Zero(m_, n_);
+  for (std::size_t i = 0; i < constraints_.size(); ++i) {
+    constraints_[i]->jacobian(q, t, out.middleRows(row_offset_[i], constraints_[i]->rows()));
+  }
+  return out;
+}
+
+Eigen::VectorXd Model::phi_t(const Eigen::VectorXd& q, double t) const {
+  require_state("Model::phi_t", q);
+  Eigen::VectorXd out = Eigen::VectorXd::Zero(m_);
+  for (std::size_t i = 0; i < constraints_.size(); ++i) {
+    constraints_[i]->phi_t(q, t, out.segment(row_offset_[i], constraints_[i]->rows()));
+  }
+  return out;
+}
+
+Eigen::VectorXd Model::g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const {
+  require_state("Model::g", q);
+  require_size("Model::g", "v", v.size(), n_);
+  Eigen::VectorXd out(m_);
+  for (std::size_t i = 0; i < constraints_.size(); ++i) {
+    constraints_[i]->g(q, v, t, out.segment(row_offset_[i], constraints_[i]->rows()));
+  }
+  return out;
+}
+
+double Model::kinetic_energy(const Eigen::VectorXd& v) const {
+  require_size("Model::kinetic_energy", "v", v.size(), n_);
+  return 0.5 * v.dot(mass_.cwiseProduct(v));
+}
+
+double Model::potential_energy(const Eigen::VectorXd& q, double) const {
+  require_state("Model::potential_energy", q);
+  double u = 0.0;
+  for (const auto& f : forces_) u += f->potential(q);
+  return u;
+}
+
+Eigen::MatrixXd schur(const Model& model, const Eigen::MatrixXd& B) {
+  return B * model.inv_mass().asDiagonal() * B.transpose();
+}
+
+InitialState consistent_initial_state(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
+                                      double t) {
+  const Eigen::VectorXd Q = model.Q(q, v, t);
+  InitialState s;
+  if (model.m() == 0) {
+    s.a = model.inv_mass().cwiseProduct(Q);
+    s.lambda.resize(0);
+    return s;
+  }
+  const Eigen::MatrixXd B = model.B(q, t);
+  // Eliminating a: S lambda = B M^-1 Q + g; min-norm solution for rank-deficient S.
+  const Eigen::MatrixXd S = schur(model, B);
+  const Eigen::VectorXd rhs = B * model.inv_mass().cwiseProduct(Q) + model.g(q, v, t);
+  s.lambda = Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd>(S).solve(rhs);
+  s.a = model.inv_mass().cwiseProduct(Q - B.transpose() * s.lambda);
+  return s;
+}
+
+}  // namespace stagger::scene_model

@@ -1,0 +1,140 @@
+#include "scene_model/scene.hpp"
+
+#include <fstream>
+#include <sstream>
+
+#include <google/protobuf/io/tokenizer.h>
+#include <google/protobuf/text_format.h>
+#include <google/protobuf/util/json_util.h>
+
+#include "stagger/error.hpp"
+
+namespace stagger::scene_model {
+
+namespace pb = google::protobuf;
+
+struct ParseLocations {
+  pb::TextFormat::ParseInfoTree tree;
+};
+
+FieldPath FieldPath::child(std::string name, int index) const {
+  FieldPath p = *this;
+  p.parts.emplace_back(std::move(name), index);
+  return p;
+}
+
+std::string FieldPath::str() const {
+  std::string s;
+  for (const auto& [name, index] : parts) {
+    if (!s.empty()) s += '.';
+    s += name;
+    if (index >= 0) s += "[" + std::to_string(index) + "]";
+  }
+  return s;
+}
+
+SceneError::SceneError(FieldPath path, const std::string& what)
+    : std::invalid_argument(path.str() + ": " + what), path_(std::move(path)), detail_(what) {}
+
+std::string LoadedScene::where(const FieldPath& path) const {
+  if (!locations) return source;
+  const pb::TextFormat::ParseInfoTree* tree = &locations->tree;
+  const pb::Descriptor* descriptor = scene::Scene::descriptor();
+  pb::TextFormat::ParseLocation best{-1, -1};
+  for (const auto& [name, index] : path.parts) {
+    if (tree == nullptr || descriptor == nullptr) break;
+    const pb::FieldDescriptor* field = descriptor->FindFieldByName(name);
+    if (field == nullptr) break;
+    const int at = field->is_repeated() ? std::max(index, 0) : -1;
+    const pb::TextFormat::ParseLocation loc = tree->GetLocation(field, at);
+    if (loc.line < 0) break;
+    best = loc;
+    if (field->type() != pb::FieldDescriptor::TYPE_MESSAGE) break;
+    tree = tree->GetTreeForNested(field, at);
+    descriptor = field->message_type();
+  }
+  if (best.line < 0) return source;
+  return source + ":" + std::to_string(best.line + 1) + ":" + std::to_string(best.column + 1);
+}
+
+namespace {
+
+class Collector final : public pb::io::ErrorCollector {
+ public:
+  explicit Collector(std::string source) : source_(std::move(source)) {}
+  void AddError(int line, pb::io::ColumnNumber column, const std::string& message) override {
+    if (!first_.empty()) return;
+    first_ = source_ + ":" + std::to_string(line + 1) + ":" + std::to_string(column + 1) + ": " + message;
+  }
+  void AddWarning(int, pb::io::ColumnNumber, const std::string&) override {}
+  const std::string& first() const { return first_; }
+
+ private:
+  std::string source_;
+  std::string first_;
+};
+
+}  // namespace
+
+LoadedScene parse_scene(const std::string& text, const std::string& source, const std::string& format) {
+  LoadedScene loaded;
+  loaded.source = source;
+  if (format == "json") {
+    pb::util::JsonParseOptions options;
+    options.ignore_unknown_fields = false;
+    const auto status = pb::util::JsonStringToMessage(text, &loaded.scene, options);
+    if (!status.ok()) {
+      throw Error(ErrorCode::bad_scene, source + ": JSON: " + std::string(status.message()));
+    }
+    return loaded;
+  }
+  auto locations = std::make_shared<ParseLocations>();
+  Collector collector(source);
+  pb::TextFormat::Parser parser;
+  parser.RecordErrorsTo(&collector);
+  parser.WriteLocationsTo(&locations->tree);
+  if (!parser.ParseFromString(text, &loaded.scene)) {
+    throw Error(ErrorCode::bad_scene, collector.first().empty() ? source + ": does not parse" : collector.first());
+  }
+  loaded.locations = std::move(locations);
+  return loaded;
+}
+
+LoadedScene load_scene_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(ErrorCode::bad_scene, path + ": cannot open the scene file");
+  std::ostringstream text;
+  text << in.rdbuf();
+  const bool json = path.size() >= 5 && path.compare(path.size() - 5, 5, ".json") == 0;
+  return parse_scene(text.str(), path, json ? "json" : "pbtxt");
+}
+
+std::uint64_t scene_digest(const scene::Scene& scene) {
+  scene::Scene model = scene;
+  model.clear_solver();
+  model.clear_name();
+  model.clear_description();
+  std::string bytes;
+  {
+    pb::io::StringOutputStream stream(&bytes);
+    pb::io::CodedOutputStream coded(&stream);
+    coded.SetSerializationDeterministic(true);
+    model.SerializeToCodedStream(&coded);
+  }
+  std::uint64_t h = 1469598103934665603ULL;
+  for (unsigned char c : bytes) {
+    h ^= c;
+    h *= 1099511628211ULL;
+  }
+  return h;
+}
+
+std::string to_text(const scene::Scene& scene) {
+  std::string out;
+  pb::TextFormat::Printer printer;
+  printer.SetUseShortRepeatedPrimitives(true);
+  printer.PrintToString(scene, &out);
+  return out;
+}
+
+}  // namespace stagger::scene_model
