@@ -1,1 +1,24 @@
+include(GoogleTest)
 
+# Paths the tests need: the source tree (scenes, reference CSVs) and the built executables.
+add_library(stagger_test_support INTERFACE)
+target_include_directories(stagger_test_support INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/support)
+target_compile_definitions(stagger_test_support INTERFACE
+  STAGGER_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  STAGGER_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+
+# Unit tests: one <file>_test.cpp per source file, under tests/unit/<module>/.
+file(GLOB_RECURSE UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*_test.cpp)
+if(UNIT_TEST_SOURCES)
+  add_executable(unit_tests ${UNIT_TEST_SOURCES})
+  target_link_libraries(unit_tests PRIVATE scene_model dynamics constraint coordinator stagger_test_support
+    GTest::gtest_main stagger_warnings)
+  gtest_discover_tests(unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
+endif()
+
+# Integration tests: the coordinator and its two module processes over real local sockets.
+file(GLOB INTEGRATION_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cpp)
+add_executable(integration_tests ${INTEGRATION_TEST_SOURCES})
+target_link_libraries(integration_tests PRIVATE scene_model stagger_test_support GTest::gtest_main stagger_warnings)
+add_dependencies(integration_tests coordinator_exe dynamics_module constraint_module)
+gtest_discover_tests(integration_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS integration TIMEOUT 300)

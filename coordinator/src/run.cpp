@@ -83,7 +83,9 @@ class ModuleLink {
                                           std::to_string(timeout_.count()) + " ms", step, t);
     }
     if (reply->has_error()) {
-      throw Error(ErrorCode::peer_failed, describe() + " refused " + what + ": " + reply->error().message(), step, t);
+      const bool hello = std::string_view(what) == "Hello";
+      throw Error(hello ? ErrorCode::handshake : ErrorCode::peer_failed,
+                  describe() + " refused " + what + ": " + reply->error().message(), step, t);
     }
     if (reply->body_case() != expected) {
       throw Error(ErrorCode::bad_message, describe() + " answered " + what + " with the wrong message type (field " +

@@ -10,7 +10,11 @@ namespace {
 
 [[noreturn]] void bad(const scene_model::LoadedScene& scene, const char* field, const std::string& what,
                       bool from_flag) {
-  if (from_flag) throw Error(ErrorCode::bad_scene, std::string("--") + field + ": " + what);
+  if (from_flag) {
+    std::string flag = field;
+    for (char& c : flag) c = c == '_' ? '-' : c;
+    throw Error(ErrorCode::bad_scene, "--" + flag + ": " + what);
+  }
   scene_model::FieldPath path = scene_model::FieldPath{}.child("solver").child(field);
   throw Error(ErrorCode::bad_scene, scene.where(path) + ": " + path.str() + ": " + what);
 }

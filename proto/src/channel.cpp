@@ -48,23 +48,27 @@ Client::Client(zmq::context_t& ctx, std::string name, const std::string& endpoin
   }
 }
 
+bool Client::wait_for(short events, std::chrono::steady_clock::time_point deadline) {
+  zmq::pollitem_t item{socket_.handle(), 0, events, 0};
+  for (;;) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+    if (left.count() <= 0) return false;
+    // Poll in slices so that a dead peer process is noticed long before the timeout.
+    if (zmq::poll(&item, 1, std::min(left, std::chrono::milliseconds(50))) > 0) return true;
+    if (liveness_) liveness_();
+  }
+}
+
 std::optional<Reply> Client::call(Request& request) {
   request.set_seq(++seq_);
   const std::string out = request.SerializeAsString();
-  if (!socket_.send(zmq::buffer(out), zmq::send_flags::none)) return std::nullopt;
+  const auto deadline = std::chrono::steady_clock::now() + timeout_;
+  // A REQ socket without a connected peer cannot send: wait for one, watching the peer process.
+  if (!wait_for(ZMQ_POLLOUT, deadline)) return std::nullopt;
+  if (!socket_.send(zmq::buffer(out), zmq::send_flags::dontwait)) return std::nullopt;
   stats_.messages += 1;
   stats_.bytes += out.size();
-
-  const auto deadline = std::chrono::steady_clock::now() + timeout_;
-  zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
-  for (;;) {
-    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
-        deadline - std::chrono::steady_clock::now());
-    if (left.count() <= 0) return std::nullopt;
-    const auto slice = std::min(left, std::chrono::milliseconds(50));
-    if (zmq::poll(&item, 1, slice) > 0) break;
-    if (liveness_) liveness_();
-  }
+  if (!wait_for(ZMQ_POLLIN, deadline)) return std::nullopt;
   zmq::message_t in;
   if (!socket_.recv(in, zmq::recv_flags::dontwait)) return std::nullopt;
   stats_.messages += 1;

@@ -41,6 +41,8 @@ class Client {
   const ChannelStats& stats() const { return stats_; }
 
  private:
+  bool wait_for(short events, std::chrono::steady_clock::time_point deadline);
+
   zmq::socket_t socket_;
   std::string name_;
   std::string endpoint_;
