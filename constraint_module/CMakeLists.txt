@@ -1,4 +1,5 @@
-add_library(constraint src/solver.cpp src/staggered.cpp src/constraint_wire.cpp)
+add_library(constraint src/solver.cpp src/staggered.cpp src/baumgarte.cpp src/penalty.cpp src/linalg.cpp
+  src/constraint_wire.cpp)
 target_include_directories(constraint PUBLIC include)
 target_link_libraries(constraint PUBLIC scene_model stagger_proto PRIVATE stagger_warnings)
 

@@ -29,6 +29,12 @@ class Session {
         settings.eps = hello.eps();
         settings.h = hello.h();
         settings.t0 = hello.t0();
+        for (const auto& [key, value] : hello.parameters()) {
+          if (key == "gamma") settings.gamma = value;
+          else if (key == "alpha") settings.alpha = value;
+          else if (key == "beta") settings.beta = value;
+          else throw Error(ErrorCode::handshake, "constraint module: Hello.parameters has unknown key '" + key + "'");
+        }
         try {
           solver_ = make_solver(model_, settings);
         } catch (const std::invalid_argument& e) {
@@ -58,6 +64,7 @@ class Session {
         const PassOutput out = solver.pass(in);
         wire::put(out.lambda, reply.mutable_force()->mutable_lambda());
         wire::put(out.f, reply.mutable_force()->mutable_f());
+        reply.mutable_force()->set_cond_s(out.cond_s);
         return reply;
       }
       case wire::Request::kConCommit: {

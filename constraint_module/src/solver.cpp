@@ -8,7 +8,9 @@
 namespace stagger::constraint {
 
 const std::vector<std::string>& methods() {
-  static const std::vector<std::string> kMethods{"staggered", "staggered-position"};
+  static const std::vector<std::string> kMethods{"staggered",  "staggered-position", "staggered-projected",
+                                                 "baumgarte",  "baumgarte2",         "penalty",
+                                                 "augmented-lagrangian"};
   return kMethods;
 }
 
@@ -17,11 +19,28 @@ std::unique_ptr<Solver> make_solver(const scene_model::Model& model, const Setti
     throw std::invalid_argument("make_solver: eps must be a finite value >= 0, got " + std::to_string(settings.eps));
   }
   if (!(settings.h > 0.0)) throw std::invalid_argument("make_solver: h must be > 0, got " + std::to_string(settings.h));
-  if (settings.method == "staggered") return make_staggered(model, settings, false);
-  if (settings.method == "staggered-position") return make_staggered(model, settings, true);
+  const std::string& name = settings.method;
+  if (name == "staggered") return make_staggered(model, settings, "literal");
+  if (name == "staggered-position") return make_staggered(model, settings, "position");
+  if (name == "staggered-projected") return make_staggered(model, settings, "projected");
+  if (name == "baumgarte" || name == "baumgarte2") {
+    for (double gain : {settings.gamma, settings.alpha, settings.beta}) {
+      if (!(gain >= 0.0) || !std::isfinite(gain)) {
+        throw std::invalid_argument("make_solver: Baumgarte gains gamma, alpha, beta must be >= 0");
+      }
+    }
+    return make_baumgarte(model, settings, name == "baumgarte2");
+  }
+  if (name == "penalty" || name == "augmented-lagrangian") {
+    if (!(settings.eps > 0.0)) {
+      throw std::invalid_argument("make_solver: " + name + " needs eps > 0 (lambda = Phi/eps), got " +
+                                  std::to_string(settings.eps));
+    }
+    return make_penalty(model, settings, name == "augmented-lagrangian");
+  }
   std::string known;
-  for (const auto& name : methods()) known += (known.empty() ? "" : ", ") + name;
-  throw std::invalid_argument("unknown constraint solver '" + settings.method + "' (known: " + known + ")");
+  for (const auto& m : methods()) known += (known.empty() ? "" : ", ") + m;
+  throw std::invalid_argument("unknown constraint solver '" + name + "' (known: " + known + ")");
 }
 
 }  // namespace stagger::constraint

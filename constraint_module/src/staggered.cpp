@@ -4,15 +4,14 @@
 //     (eps I + delta^2 S) lambda = eps hl + delta B w + delta dPhi/dt,   hl = lambda^n + delta lambda_d^n
 //   holonomic, position-consistent (eps Delta lambda = Delta Phi, Phi linearized at qh):
 //     (eps I + delta^2 S) lambda = eps lambda^n - Phi^n + Phi(qh) + B (hq + delta w - qh)
-//   nonholonomic (Eq. 26), both variants, row scaled by delta to keep the matrix symmetric:
+//   nonholonomic (Eq. 26), every variant, row scaled by delta to keep the matrix symmetric:
 //     (delta eps I + delta^2 S) lambda = delta eps hl + delta^2 (B a_free + g)
 // The iteration matrix D + delta^2 S is factored by Cholesky (never S^-1); lambda_d = (lambda - hl)/delta.
+// staggered-projected (METHOD.md section 5): the literal step, then at commit Newton projections
+// of q onto Phi = 0 and of v onto B v + dPhi/dt = 0 through (eps_p I + S).
 #include <cmath>
-#include <sstream>
-#include <stdexcept>
 
-#include <Eigen/Cholesky>
-
+#include "linalg.hpp"
 #include "solvers.hpp"
 #include "stagger/error.hpp"
 
@@ -20,10 +19,12 @@ namespace stagger::constraint {
 
 namespace {
 
+enum class Variant { literal, position, projected };
+
 class Staggered final : public Solver {
  public:
-  Staggered(const scene_model::Model& model, const Settings& s, bool position)
-      : model_(model), eps_(s.eps), delta_(0.5 * s.h), t0_(s.t0), position_(position) {}
+  Staggered(const scene_model::Model& model, const Settings& s, Variant variant)
+      : model_(model), eps_(s.eps), delta_(0.5 * s.h), t0_(s.t0), variant_(variant) {}
 
   void init(const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eigen::VectorXd& lambda) override {
     require_size("Staggered::init", "lambda", lambda.size(), model_.m());
@@ -36,12 +37,14 @@ class Staggered final : public Solver {
     const int m = model_.m();
     const auto& nh = model_.nonholonomic_rows();
     const Eigen::MatrixXd B = model_.B(in.q, in.t);
+    const Eigen::MatrixXd S = scene_model::schur(model_, B);
     const Eigen::VectorXd hl = lambda_ + delta_ * lambda_d_;
-    Eigen::MatrixXd A = (delta_ * delta_) * scene_model::schur(model_, B);
+    Eigen::MatrixXd A = (delta_ * delta_) * S;
     Eigen::VectorXd rhs(m);
-    Eigen::VectorXd Bw = B * in.w;
+    const Eigen::VectorXd Bw = B * in.w;
+    const bool position = variant_ == Variant::position;
     Eigen::VectorXd phi_h, free_shift, g, phi_t;
-    if (position_) {
+    if (position) {
       phi_h = model_.phi(in.q, in.v, in.t);
       free_shift = B * (in.hq + delta_ * in.w - in.q);
     } else {
@@ -52,7 +55,7 @@ class Staggered final : public Solver {
       if (nh[i]) {
         A(i, i) += delta_ * eps_;
         rhs[i] = delta_ * eps_ * hl[i] + delta_ * delta_ * (B.row(i).dot(in.a_free) + g[i]);
-      } else if (position_) {
+      } else if (position) {
         A(i, i) += eps_;
         rhs[i] = eps_ * lambda_[i] - phi_[i] + phi_h[i] + free_shift[i];
       } else {
@@ -60,17 +63,11 @@ class Staggered final : public Solver {
         rhs[i] = eps_ * hl[i] + delta_ * (Bw[i] + phi_t[i]);
       }
     }
-    const Eigen::LLT<Eigen::MatrixXd> llt(A);
-    if (llt.info() != Eigen::Success) {
-      std::ostringstream msg;
-      msg << "constraint module: Cholesky of eps*I + delta^2*S failed (not positive definite; eps = " << eps_
-          << ", min diag = " << A.diagonal().minCoeff() << "): dependent constraint rows need eps > 0";
-      throw Error(ErrorCode::solver_failed, msg.str(), in.step, in.t);
-    }
     PassOutput out;
-    out.lambda = llt.solve(rhs);
-    require_finite(out.lambda, in.step, in.t);
+    out.lambda = factor_or_throw(A, "eps*I + delta^2*S", model_.row_names(), in.step, in.t).solve(rhs);
+    require_finite(out.lambda, model_.row_names(), in.step, in.t);
     out.f = B.transpose() * out.lambda;
+    out.cond_s = condition_estimate(S);
     hl_ = hl;
     lambda_pass_ = out.lambda;
     return out;
@@ -82,34 +79,74 @@ class Staggered final : public Solver {
     }
     lambda_d_ = (lambda_pass_ - hl_) / delta_;
     lambda_ = lambda_pass_;
-    phi_ = model_.phi(q, v, t);
+    CommitOutput out;
+    if (variant_ == Variant::projected) {
+      out = project(step, t, q, v);
+      phi_ = model_.phi(q + out.dq, v + out.dv, t);
+    } else {
+      phi_ = model_.phi(q, v, t);
+    }
     lambda_pass_.resize(0);
-    return {};
+    return out;
   }
 
-
  private:
-  static void require_finite(const Eigen::VectorXd& lambda, std::int64_t step, double t) {
-    for (Eigen::Index i = 0; i < lambda.size(); ++i) {
-      if (!std::isfinite(lambda[i])) {
-        std::ostringstream msg;
-        msg << "constraint module: lambda[" << i << "] = " << lambda[i] << " is not finite";
-        throw Error(ErrorCode::solver_failed, msg.str(), step, t);
-      }
+  // METHOD.md section 5, steps 3-4: up to 3 Newton projections of q onto the holonomic rows, a fresh
+  // S and factor each (reusing the lambda solve's factor stalls at 1e-7), then v onto all rows.
+  CommitOutput project(std::int64_t step, double t, const Eigen::VectorXd& q0, const Eigen::VectorXd& v0) {
+    constexpr double kTolP = 1e-12;
+    constexpr int kMaxIterations = 3;
+    const auto& nh = model_.nonholonomic_rows();
+    const Eigen::VectorXd& Minv = model_.inv_mass();
+    std::vector<int> holo;
+    for (int i = 0; i < model_.m(); ++i) {
+      if (!nh[i]) holo.push_back(i);
     }
+    auto regularized = [&](const Eigen::MatrixXd& Bk) {
+      Eigen::MatrixXd S = Bk * Minv.asDiagonal() * Bk.transpose();
+      const double eps_p = std::max(eps_, 1e-8 * (S.size() ? S.diagonal().maxCoeff() : 0.0));
+      S.diagonal().array() += eps_p;
+      return S;
+    };
+    Eigen::VectorXd q = q0, v = v0;
+    CommitOutput out;
+    std::vector<std::string> holo_names;
+    for (int i : holo) holo_names.push_back(model_.row_names()[static_cast<std::size_t>(i)]);
+    for (int j = 0; j < kMaxIterations && !holo.empty(); ++j) {
+      const Eigen::VectorXd P = model_.phi(q, v, t)(holo);
+      if (P.lpNorm<Eigen::Infinity>() <= kTolP) break;
+      const Eigen::MatrixXd Bk = model_.B(q, t)(holo, Eigen::all);
+      const Eigen::VectorXd mu =
+          factor_or_throw(regularized(Bk), "eps_p*I + S (position projection)", holo_names, step, t).solve(P);
+      q -= Minv.cwiseProduct(Bk.transpose() * mu);
+      ++out.projection_iterations;
+    }
+    const Eigen::MatrixXd B = model_.B(q, t);
+    Eigen::VectorXd rate = B * v + model_.phi_t(q, t);
+    const Eigen::VectorXd nu =
+        factor_or_throw(regularized(B), "eps_p*I + S (velocity projection)", model_.row_names(), step, t).solve(rate);
+    v -= Minv.cwiseProduct(B.transpose() * nu);
+    out.dq = q - q0;
+    out.dv = v - v0;
+    out.f = B.transpose() * lambda_;
+    return out;
   }
 
   const scene_model::Model& model_;
   double eps_, delta_, t0_;
-  bool position_;
+  Variant variant_;
   Eigen::VectorXd lambda_, lambda_d_, phi_;  // committed at step n
   Eigen::VectorXd hl_, lambda_pass_;         // of the step in progress
 };
 
 }  // namespace
 
-std::unique_ptr<Solver> make_staggered(const scene_model::Model& model, const Settings& settings, bool position) {
-  return std::make_unique<Staggered>(model, settings, position);
+std::unique_ptr<Solver> make_staggered(const scene_model::Model& model, const Settings& settings,
+                                       const std::string& variant) {
+  const Variant v = variant == "position" ? Variant::position
+                    : variant == "projected" ? Variant::projected
+                                             : Variant::literal;
+  return std::make_unique<Staggered>(model, settings, v);
 }
 
 }  // namespace stagger::constraint

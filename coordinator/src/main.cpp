@@ -29,7 +29,12 @@ int main(int argc, char** argv) {
   int timeout_ms = 10000;
   bool no_plot = false;
   app.add_option("--scene", scene_file, "scene file (.pbtxt or .json); default: the slider-crank built in");
-  optional_option(app, "--constraint-solver", options.overrides.method, "staggered | staggered-position");
+  optional_option(app, "--constraint-solver", options.overrides.method,
+                  "staggered | staggered-position | staggered-projected | baumgarte | baumgarte2 | penalty | "
+                  "augmented-lagrangian (or any name a --constraint-module understands)");
+  optional_option(app, "--gamma", options.overrides.gamma, "Baumgarte gain gamma (1/s), Eq. (14)/(19)");
+  optional_option(app, "--alpha", options.overrides.alpha, "second-order Baumgarte alpha (1/s)");
+  optional_option(app, "--beta", options.overrides.beta, "second-order Baumgarte beta (1/s)");
   optional_option(app, "--eps", options.overrides.eps, "penalty parameter eps (>= 0)");
   optional_option(app, "--step", options.overrides.h, "time step h (s)");
   optional_option(app, "--end-time", options.overrides.end_time, "end time T (s)");

@@ -115,6 +115,7 @@ void write_summary(const std::string& path, const Summary& s) {
       << "  \"passes_max\": " << s.passes_max << ",\n"
       << "  \"nonconverged_steps\": " << s.nonconverged_steps << ",\n"
       << "  \"max_constraint_violation\": " << json_number(s.max_constraint_violation) << ",\n"
+      << "  \"max_cond_s\": " << json_number(s.max_cond_s) << ",\n"
       << "  \"max_energy_drift\": " << json_optional(s.max_energy_drift) << ",\n"
       << "  \"trajectory_error_max\": " << json_optional(s.trajectory_error_max) << ",\n"
       << "  \"trajectory_error_end\": " << json_optional(s.trajectory_error_end) << ",\n"

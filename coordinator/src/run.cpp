@@ -83,9 +83,13 @@ class ModuleLink {
                                           std::to_string(timeout_.count()) + " ms", step, t);
     }
     if (reply->has_error()) {
-      const bool hello = std::string_view(what) == "Hello";
-      throw Error(hello ? ErrorCode::handshake : ErrorCode::peer_failed,
-                  describe() + " refused " + what + ": " + reply->error().message(), step, t);
+      // The module's message already says the step and t where it knows them.
+      const std::string& code = reply->error().code();
+      const ErrorCode c = std::string_view(what) == "Hello" ? ErrorCode::handshake
+                          : code == "solver_failed"         ? ErrorCode::solver_failed
+                          : code == "bad_message"           ? ErrorCode::bad_message
+                                                            : ErrorCode::peer_failed;
+      throw Error(c, describe() + " refused " + what + ": " + reply->error().message());
     }
     if (reply->body_case() != expected) {
       throw Error(ErrorCode::bad_message, describe() + " answered " + what + " with the wrong message type (field " +
@@ -311,6 +315,11 @@ Summary run(const RunOptions& options) {
       hello->set_t0(t0);
       hello->set_method(settings.method);
       hello->set_eps(settings.eps);
+      if (link == &con) {
+        (*hello->mutable_parameters())["gamma"] = settings.gamma;
+        (*hello->mutable_parameters())["alpha"] = settings.alpha;
+        (*hello->mutable_parameters())["beta"] = settings.beta;
+      }
       const wire::Reply reply = link->call(request, wire::Reply::kHello, "Hello", -1, t0);
       const wire::HelloReply& r = reply.hello();
       if (r.protocol_version() != wire::kProtocolVersion || r.role() != hello->expected_role() ||
@@ -375,6 +384,7 @@ Summary run(const RunOptions& options) {
         *apply.mutable_apply()->mutable_f() = force.force().f();
         point = dyn.call(apply, wire::Reply::kPoint, "Apply", k, t);
         lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
+        summary.max_cond_s = std::max(summary.max_cond_s, force.force().cond_s());
         qk = wire::get(point.point().q(), n, "DynPoint.q");
         vk = wire::get(point.point().v(), n, "DynPoint.v");
         phi_k = model.phi(qk, vk, t);
@@ -408,6 +418,12 @@ Summary run(const RunOptions& options) {
         }
       }
       if (!q.allFinite() || !v.allFinite()) throw Error(ErrorCode::solver_failed, "q or v is not finite", k, t);
+      if (m && phi.cwiseAbs().maxCoeff() > settings.max_violation) {
+        Eigen::Index row = 0;
+        const double worst = phi.cwiseAbs().maxCoeff(&row);
+        throw Error(ErrorCode::solver_failed, "diverged (unstable): |Phi| of row '" + model.row_names()[row] + "' = " +
+                                                  fmt(worst) + " exceeds solver.max_violation " + fmt(settings.max_violation), k, t);
+      }
       passes_total += passes;
       summary.steps = k;
       summary.passes_max = std::max(summary.passes_max, passes);

@@ -75,6 +75,23 @@ Settings resolve_settings(const scene_model::LoadedScene& scene, const Overrides
   if (!ok || r.output_stride < 1) {
     bad(scene, "output_interval", num(interval) + " s is not a whole multiple of the step " + num(r.h) + " s", o.output_interval.has_value());
   }
+  struct Gain {
+    const char* field;
+    const std::optional<double>& flag;
+    bool has;
+    double value;
+    double* target;
+  };
+  for (const Gain& gain : {Gain{"gamma", o.gamma, s.has_gamma(), s.gamma(), &r.gamma},
+                           Gain{"alpha", o.alpha, s.has_alpha(), s.alpha(), &r.alpha},
+                           Gain{"beta", o.beta, s.has_beta(), s.beta(), &r.beta}}) {
+    *gain.target = pick(gain.flag, gain.has, gain.value, *gain.target);
+    if (!(*gain.target >= 0.0) || !std::isfinite(*gain.target)) {
+      bad(scene, gain.field, "must be a finite value >= 0 (1/s), got " + num(*gain.target), gain.flag.has_value());
+    }
+  }
+  r.max_violation = s.has_max_violation() ? s.max_violation() : r.max_violation;
+  if (!(r.max_violation > 0.0)) bad(scene, "max_violation", "must be > 0", false);
   r.initial_tolerance = s.has_initial_tolerance() ? s.initial_tolerance() : r.initial_tolerance;
   if (!(r.initial_tolerance >= 0.0)) bad(scene, "initial_tolerance", "must be >= 0", false);
   return r;

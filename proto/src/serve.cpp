@@ -35,6 +35,10 @@ ServeResult serve(zmq::socket_t& socket, const Handler& handler,
     } else {
       try {
         reply = handler(request);
+      } catch (const Error& e) {
+        reply.Clear();
+        reply.mutable_error()->set_message(e.what());
+        reply.mutable_error()->set_code(std::string(to_string(e.code())));
       } catch (const std::exception& e) {
         reply.Clear();
         reply.mutable_error()->set_message(e.what());

@@ -15,10 +15,13 @@
 namespace stagger::constraint {
 
 struct Settings {
-  std::string method = "staggered";  // staggered | staggered-position
+  std::string method = "staggered";  // see methods()
   double eps = 1e-6;                 // penalty parameter (units of Phi per unit of lambda)
   double h = 0.01;                   // step (s)
   double t0 = 0.0;                   // start time (s)
+  double gamma = 10.0;               // Baumgarte gain, Eq. (14)/(19) and the nonholonomic Eq. (12) (1/s)
+  double alpha = 30.0;               // second-order Baumgarte: Phi_dd + 2 alpha Phi_d + beta^2 Phi = 0 (1/s)
+  double beta = 30.0;                // (1/s)
 };
 
 /// Pass input, all at time level n+1 (iterate k): see dynamics::PassPoint.
@@ -31,6 +34,7 @@ struct PassInput {
 struct PassOutput {
   Eigen::VectorXd lambda;  // m
   Eigen::VectorXd f;       // n, B(qh)^T lambda
+  double cond_s = 0.0;     // estimate of cond(S) at qh (0: not computed, m > 64)
 };
 
 struct CommitOutput {

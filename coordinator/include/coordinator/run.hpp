@@ -17,7 +17,7 @@ namespace stagger::coordinator {
 /// Command-line values that override the scene's solver settings.
 struct Overrides {
   std::optional<std::string> method;
-  std::optional<double> eps, h, end_time, tol, output_interval;
+  std::optional<double> eps, h, end_time, tol, output_interval, gamma, alpha, beta;
   std::optional<int> max_passes, predictor;
 };
 
@@ -33,6 +33,8 @@ struct Settings {
   std::int64_t steps = 0;           // end_time / h
   std::int64_t output_stride = 1;   // output_interval / h
   double initial_tolerance = 1e-8;
+  double gamma = 10.0, alpha = 30.0, beta = 30.0;  // Baumgarte gains (1/s)
+  double max_violation = 1.0;                      // diverged past this max |Phi|
 };
 
 /// Resolves and validates; throws stagger::Error(bad_scene) naming the field (or the flag).
@@ -68,6 +70,7 @@ struct Summary {
   int passes_max = 0;
   std::int64_t nonconverged_steps = 0;
   double max_constraint_violation = 0;       // max over steps and rows of |Phi|
+  double max_cond_s = 0;                     // max estimate of cond(S) over passes (0: not computed)
   std::optional<double> max_energy_drift;    // max |E - E0|, conservative scenes only
   std::optional<double> trajectory_error_max, trajectory_error_end;  // against the reference, q only
   double wall_time_s = 0;                    // the stepping loop

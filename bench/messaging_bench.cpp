@@ -1,0 +1,106 @@
+// The messaging floor against Stagger's cost per pass, measured in one run:
+//  - BM_RawRoundTrip/<transport>/<bytes>: a REQ/REP round trip of a payload of Stagger's sizes
+//    (a DynPoint of the crank is about 180 bytes) to an echo thread;
+//  - BM_StaggerPass/<transport>: the coordinator with both modules (threads for inproc, child
+//    processes for ipc and tcp) on the crank, 1 s at h = 0.01, reported per pass (counter
+//    us_per_pass) and per step.
+// Run: build/bin/messaging_bench --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+#include <benchmark/benchmark.h>
+
+#include <filesystem>
+#include <string>
+#include <thread>
+
+#include <zmq.hpp>
+
+#include "constraint_module/server.hpp"
+#include "coordinator/run.hpp"
+#include "dynamics_module/server.hpp"
+#include "scene_model/scene.hpp"
+
+namespace {
+
+const char* kTransports[] = {"inproc", "ipc", "tcp"};
+
+void BM_RawRoundTrip(benchmark::State& state) {
+  const std::string transport = kTransports[state.range(0)];
+  const auto bytes = static_cast<std::size_t>(state.range(1));
+  zmq::context_t ctx(1);
+  zmq::socket_t req(ctx, zmq::socket_type::req);
+  req.set(zmq::sockopt::linger, 0);
+  std::string dir;
+  std::string endpoint;
+  if (transport == "inproc") {
+    endpoint = "inproc://bench-echo";
+  } else if (transport == "ipc") {
+    char tmpl[] = "/tmp/stagger-bench-XXXXXX";
+    dir = ::mkdtemp(tmpl);
+    endpoint = "ipc://" + dir + "/echo";
+  } else {
+    endpoint = "tcp://127.0.0.1:*";
+  }
+  req.bind(endpoint);
+  endpoint = req.get(zmq::sockopt::last_endpoint);
+  std::thread echo([&ctx, endpoint] {
+    zmq::socket_t rep(ctx, zmq::socket_type::rep);
+    rep.set(zmq::sockopt::linger, 0);
+    rep.connect(endpoint);
+    for (;;) {
+      zmq::message_t msg;
+      if (!rep.recv(msg)) return;
+      const bool stop = msg.size() == 0;
+      (void)rep.send(msg, zmq::send_flags::none);
+      if (stop) return;
+    }
+  });
+  const std::string payload(bytes, 'x');
+  zmq::message_t reply;
+  for (auto _ : state) {
+    (void)req.send(zmq::buffer(payload), zmq::send_flags::none);
+    (void)req.recv(reply);
+  }
+  (void)req.send(zmq::message_t(), zmq::send_flags::none);
+  (void)req.recv(reply);
+  echo.join();
+  if (!dir.empty()) std::filesystem::remove_all(dir);
+  state.SetLabel(transport);
+}
+BENCHMARK(BM_RawRoundTrip)->ArgsProduct({{0, 1, 2}, {64, 256, 1024}})->Unit(benchmark::kMicrosecond);
+
+void BM_StaggerPass(benchmark::State& state) {
+  using namespace stagger;
+  coordinator::RunOptions options;
+  options.scene = scene_model::load_scene_file(std::string(STAGGER_SOURCE_DIR) + "/scenes/slider_crank.pbtxt");
+  options.transport = kTransports[state.range(0)];
+  options.overrides.end_time = 1.0;
+  options.overrides.h = 0.01;
+  options.overrides.tol = 1e-10;
+  options.overrides.max_passes = 10;
+  options.plot = false;
+  options.progress = false;
+  options.out_dir = (std::filesystem::temp_directory_path() / "stagger-bench-pass").string();
+  options.dynamics_exe = std::string(STAGGER_BIN_DIR) + "/dynamics_module";
+  options.constraint_exe = std::string(STAGGER_BIN_DIR) + "/constraint_module";
+  options.inproc_dynamics = dynamics::run_server;
+  options.inproc_constraint = constraint::run_server;
+  double loop_s = 0, passes = 0, steps = 0;
+  for (auto _ : state) {
+    const coordinator::Summary s = coordinator::run(options);
+    if (s.status != "ok") {
+      state.SkipWithError(s.status.c_str());
+      return;
+    }
+    loop_s += s.wall_time_s;
+    passes += s.passes_mean * static_cast<double>(s.steps);
+    steps += static_cast<double>(s.steps);
+  }
+  state.counters["us_per_pass"] = 1e6 * loop_s / passes;
+  state.counters["us_per_step"] = 1e6 * loop_s / steps;
+  state.counters["passes_per_step"] = passes / steps;
+  state.SetLabel(options.transport);
+}
+BENCHMARK(BM_StaggerPass)->DenseRange(0, 2)->Unit(benchmark::kMillisecond)->Iterations(3);
+
+}  // namespace
+
+BENCHMARK_MAIN();

@@ -1,0 +1,53 @@
+#include "linalg.hpp"
+
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include <Eigen/Eigenvalues>
+
+#include "stagger/error.hpp"
+
+namespace stagger::constraint {
+
+double condition_estimate(const Eigen::MatrixXd& S) {
+  if (S.rows() == 0 || S.rows() > kConditionMaxRows) return 0.0;
+  const Eigen::LLT<Eigen::MatrixXd> llt(S);
+  if (llt.info() != Eigen::Success) return std::numeric_limits<double>::infinity();
+  const double rcond = llt.rcond();
+  return rcond > 0.0 ? 1.0 / rcond : std::numeric_limits<double>::infinity();
+}
+
+Eigen::LLT<Eigen::MatrixXd> factor_or_throw(const Eigen::MatrixXd& A, const std::string& what,
+                                            const std::vector<std::string>& row_names, std::int64_t step, double t) {
+  Eigen::LLT<Eigen::MatrixXd> llt(A);
+  if (llt.info() == Eigen::Success) return llt;
+  std::ostringstream msg;
+  msg << "constraint module: plain Cholesky of " << what << " failed: the matrix is singular or not positive definite";
+  if (A.rows() <= kConditionMaxRows) {
+    // The rows that take part in the (near) null space: the eigenvector of the smallest eigenvalue.
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(A);
+    const Eigen::VectorXd& values = eig.eigenvalues();
+    const Eigen::VectorXd null = eig.eigenvectors().col(0);
+    const double cond = values[0] > 0 ? values[values.size() - 1] / values[0] : std::numeric_limits<double>::infinity();
+    msg << " (cond " << cond << ", smallest eigenvalue " << values[0] << "); dependent rows:";
+    for (Eigen::Index i = 0; i < null.size(); ++i) {
+      if (std::abs(null[i]) > 0.1) msg << " '" << row_names[static_cast<std::size_t>(i)] << "'";
+    }
+  }
+  throw Error(ErrorCode::solver_failed, msg.str(), step, t);
+}
+
+void require_finite(const Eigen::VectorXd& lambda, const std::vector<std::string>& row_names, std::int64_t step,
+                    double t) {
+  for (Eigen::Index i = 0; i < lambda.size(); ++i) {
+    if (!std::isfinite(lambda[i])) {
+      std::ostringstream msg;
+      msg << "constraint module: lambda of row '" << row_names[static_cast<std::size_t>(i)] << "' = " << lambda[i]
+          << " is not finite";
+      throw Error(ErrorCode::solver_failed, msg.str(), step, t);
+    }
+  }
+}
+
+}  // namespace stagger::constraint
