@@ -75,6 +75,12 @@ class Baumgarte final : public Solver {
     return {};
   }
 
+  void remap(const std::vector<int>& old_of_new, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
+             double t) override {
+    integral_ = remap_rows(integral_, old_of_new);
+    phi_ = model_.phi(q, v, t);
+  }
+
  private:
   const scene_model::Model& model_;
   double delta_, t0_;

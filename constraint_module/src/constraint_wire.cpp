@@ -3,6 +3,7 @@
 
 #include "constraint_module/server.hpp"
 #include "constraint_module/solver.hpp"
+#include "scene_model/events.hpp"
 #include "scene_model/model.hpp"
 #include "stagger/channel.hpp"
 #include "stagger/error.hpp"
@@ -14,7 +15,8 @@ namespace {
 
 class Session {
  public:
-  Session(const scene_model::Model& model, std::uint64_t digest) : model_(model), digest_(digest) {}
+  Session(const scene::Scene& scene, std::uint64_t digest)
+      : model_(scene), events_(scene, model_), digest_(digest) {}
 
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;
@@ -44,8 +46,8 @@ class Session {
       }
       case wire::Request::kInit: {
         auto& solver = require_solver("Init");
-        solver.init(wire::get(request.init().q(), n, "Init.q"), wire::get(request.init().v(), n, "Init.v"),
-                    wire::get(request.init().lambda(), m, "Init.lambda"));
+        q_prev_ = wire::get(request.init().q(), n, "Init.q");
+        solver.init(q_prev_, wire::get(request.init().v(), n, "Init.v"), wire::get(request.init().lambda(), m, "Init.lambda"));
         reply.mutable_ack();
         return reply;
       }
@@ -73,6 +75,16 @@ class Session {
         const CommitOutput out = solver.commit(c.step(), c.t(), wire::get(c.q(), n, "ConCommit.q"),
                                                wire::get(c.v(), n, "ConCommit.v"));
         wire::ConCommitted* done = reply.mutable_committed();
+        if (!events_.empty()) {
+          // The committed state, computed as the coordinator and the dynamics module compute it.
+          Eigen::VectorXd q = wire::get(c.q(), n, "ConCommit.q"), v = wire::get(c.v(), n, "ConCommit.v");
+          if (out.dq.size() != 0) q += out.dq;
+          if (out.dv.size() != 0) v += out.dv;
+          const scene_model::Model before = model_;
+          for (const auto& name : events_.update(q_prev_, q, model_)) done->add_events(name);
+          if (done->events_size() > 0) solver.remap(scene_model::row_map(before, model_), q, v, c.t());
+          q_prev_ = q;
+        }
         if (out.dq.size() != 0) wire::put(out.dq, done->mutable_dq());
         if (out.dv.size() != 0) wire::put(out.dv, done->mutable_dv());
         if (out.f.size() != 0) wire::put(out.f, done->mutable_f());
@@ -94,9 +106,11 @@ class Session {
     return *solver_;
   }
 
-  const scene_model::Model& model_;
+  scene_model::Model model_;  // the solver holds a reference: replaced in place on an event
+  scene_model::EventMonitor events_;
   std::uint64_t digest_;
   std::unique_ptr<Solver> solver_;
+  Eigen::VectorXd q_prev_;
 };
 
 }  // namespace
@@ -104,8 +118,7 @@ class Session {
 int run_server(zmq::context_t& ctx, const std::string& endpoint, bool bind, const std::string& scene_path,
                std::chrono::milliseconds idle_timeout) {
   const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
-  const scene_model::Model model(loaded.scene);
-  Session session(model, scene_model::scene_digest(loaded.scene));
+  Session session(loaded.scene, scene_model::scene_digest(loaded.scene));
   zmq::socket_t socket = wire::open_server_socket(ctx, endpoint, bind);
   const auto result = wire::serve(socket, [&](const wire::Request& r) { return session.handle(r); }, idle_timeout);
   return result == wire::ServeResult::shutdown ? 0 : 3;

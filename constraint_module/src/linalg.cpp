@@ -12,10 +12,10 @@ namespace stagger::constraint {
 
 double condition_estimate(const Eigen::MatrixXd& S) {
   if (S.rows() == 0 || S.rows() > kConditionMaxRows) return 0.0;
-  const Eigen::LLT<Eigen::MatrixXd> llt(S);
-  if (llt.info() != Eigen::Success) return std::numeric_limits<double>::infinity();
-  const double rcond = llt.rcond();
-  return rcond > 0.0 ? 1.0 / rcond : std::numeric_limits<double>::infinity();
+  // The 2-norm condition number from the eigenvalues of the symmetric S (small m only).
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(S, Eigen::EigenvaluesOnly);
+  const double lo = eig.eigenvalues()[0], hi = eig.eigenvalues()[S.rows() - 1];
+  return lo > 0.0 ? hi / lo : std::numeric_limits<double>::infinity();
 }
 
 Eigen::LLT<Eigen::MatrixXd> factor_or_throw(const Eigen::MatrixXd& A, const std::string& what,

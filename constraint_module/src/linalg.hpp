@@ -10,8 +10,8 @@
 
 namespace stagger::constraint {
 
-/// Estimate of cond(S) = 1/rcond of its Cholesky factor; infinity where S is not positive
-/// definite. Computed only for m <= kConditionMaxRows (else 0: not computed).
+/// cond_2(S) = largest / smallest eigenvalue; infinity where S is not positive definite.
+/// Computed only for m <= kConditionMaxRows (else 0: not computed).
 inline constexpr int kConditionMaxRows = 64;
 double condition_estimate(const Eigen::MatrixXd& S);
 

@@ -50,6 +50,11 @@ class Penalty final : public Solver {
     return {};
   }
 
+  void remap(const std::vector<int>& old_of_new, const Eigen::VectorXd&, const Eigen::VectorXd&, double) override {
+    lambda_ = remap_rows(lambda_, old_of_new);
+    lambda_pass_ = lambda_;
+  }
+
  private:
   const scene_model::Model& model_;
   double eps_;

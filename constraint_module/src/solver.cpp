@@ -7,6 +7,14 @@
 
 namespace stagger::constraint {
 
+Eigen::VectorXd remap_rows(const Eigen::VectorXd& old, const std::vector<int>& old_of_new) {
+  Eigen::VectorXd out = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(old_of_new.size()));
+  for (std::size_t i = 0; i < old_of_new.size(); ++i) {
+    if (old_of_new[i] >= 0) out[static_cast<Eigen::Index>(i)] = old[old_of_new[i]];
+  }
+  return out;
+}
+
 const std::vector<std::string>& methods() {
   static const std::vector<std::string> kMethods{"staggered",  "staggered-position", "staggered-projected",
                                                  "baumgarte",  "baumgarte2",         "penalty",

@@ -90,6 +90,13 @@ class Staggered final : public Solver {
     return out;
   }
 
+  void remap(const std::vector<int>& old_of_new, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
+             double t) override {
+    lambda_ = remap_rows(lambda_, old_of_new);
+    lambda_d_ = remap_rows(lambda_d_, old_of_new);
+    phi_ = model_.phi(q, v, t);
+  }
+
  private:
   // METHOD.md section 5, steps 3-4: up to 3 Newton projections of q onto the holonomic rows, a fresh
   // S and factor each (reusing the lambda solve's factor stalls at 1e-7), then v onto all rows.

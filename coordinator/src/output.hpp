@@ -13,7 +13,8 @@
 
 namespace stagger::coordinator {
 
-/// trajectory.csv: t, q (n), v (n), lambda (m), phi (m), max_abs_phi, passes[, energy].
+/// trajectory.csv: t, q (n), v (n), lambda and phi of every row of the scene (0 where a row is not
+/// active), max_abs_phi, passes, active_rows, events[, energy].
 class TrajectoryWriter {
  public:
   TrajectoryWriter(const std::string& path, const scene_model::Model& model, bool energy);
@@ -21,8 +22,10 @@ class TrajectoryWriter {
   TrajectoryWriter(const TrajectoryWriter&) = delete;
   TrajectoryWriter& operator=(const TrajectoryWriter&) = delete;
 
+  /// lambda, phi (m): the active rows; row_ids (m) their indices among all rows.
   void row(double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eigen::VectorXd& lambda,
-           const Eigen::VectorXd& phi, int passes, double energy);
+           const Eigen::VectorXd& phi, const std::vector<int>& row_ids, int passes, const std::string& events,
+           double energy);
   void flush();
   /// 1-based column of max_abs_phi (for gnuplot).
   int max_abs_phi_column() const { return max_abs_phi_column_; }
@@ -31,6 +34,7 @@ class TrajectoryWriter {
   std::FILE* file_ = nullptr;
   std::string path_;
   bool energy_;
+  std::size_t all_rows_ = 0;
   int max_abs_phi_column_ = 0;
   int rows_since_flush_ = 0;
 };

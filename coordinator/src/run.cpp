@@ -17,6 +17,7 @@
 #include "coordinator/process.hpp"
 #include "coordinator/run.hpp"
 #include "output.hpp"
+#include "scene_model/events.hpp"
 #include "scene_model/model.hpp"
 #include "stagger/channel.hpp"
 #include "stagger/error.hpp"
@@ -196,14 +197,17 @@ Summary run(const RunOptions& options) {
   const scene_model::LoadedScene& loaded = options.scene;
   const Settings settings = resolve_settings(loaded, options.overrides);
   std::unique_ptr<scene_model::Model> model_ptr;
+  std::unique_ptr<scene_model::EventMonitor> events_ptr;
   try {
     model_ptr = std::make_unique<scene_model::Model>(loaded.scene);
+    events_ptr = std::make_unique<scene_model::EventMonitor>(loaded.scene, *model_ptr);
   } catch (const scene_model::SceneError& e) {
     throw Error(ErrorCode::bad_scene, loaded.where(e.path()) + ": " + e.what());
   }
-  const scene_model::Model& model = *model_ptr;
+  scene_model::Model& model = *model_ptr;  // its active rows change on events
+  scene_model::EventMonitor& events = *events_ptr;
   const int n = model.n();
-  const int m = model.m();
+  int m = model.m();
   const double t0 = 0.0;
   const double h = settings.h;
 
@@ -343,7 +347,7 @@ Summary run(const RunOptions& options) {
     const double energy0 = energy ? model.kinetic_energy(v) + model.potential_energy(q, t0) : 0.0;
     summary.max_constraint_violation = m ? phi.cwiseAbs().maxCoeff() : 0.0;
     if (energy) summary.max_energy_drift = 0.0;
-    writer.row(t0, q, v, lambda, phi, 0, energy0);
+    writer.row(t0, q, v, lambda, phi, model.active_row_ids(), 0, "", energy0);
     if (reference) {
       const double err = reference->error(t0, q);
       if (err >= 0) summary.trajectory_error_max = summary.trajectory_error_end = err;
@@ -351,6 +355,7 @@ Summary run(const RunOptions& options) {
 
     summary.setup_time_s = std::chrono::duration<double>(Clock::now() - setup_start).count();
     loop_start = Clock::now();
+    Eigen::VectorXd q_committed = q;
     wire::ConCommitted pending;  // the constraint module's corrections of the last step
     bool have_pending = false;
     for (k = 1; k <= settings.steps; ++k) {
@@ -410,7 +415,6 @@ Summary run(const RunOptions& options) {
       q = qk + wire::get_or_zero(pending.dq(), n, "ConCommitted.dq");
       v = vk + wire::get_or_zero(pending.dv(), n, "ConCommitted.dv");
       phi = (pending.dq().empty() && pending.dv().empty()) ? phi_k : model.phi(q, v, t);
-
       for (int i = 0; i < m; ++i) {
         if (!std::isfinite(phi[i]) || !std::isfinite(lambda[i])) {
           throw Error(ErrorCode::solver_failed, "row '" + model.row_names()[i] + "': Phi = " + fmt(phi[i]) +
@@ -441,7 +445,28 @@ Summary run(const RunOptions& options) {
           summary.trajectory_error_end = err;
         }
       }
-      if (k % settings.output_stride == 0 || k == settings.steps) writer.row(t, q, v, lambda, phi, passes, e);
+      // Output of this step with the rows it was computed with; then the events at the committed q.
+      const std::vector<int> row_ids = model.active_row_ids();
+      std::string fired_names;
+      if (!events.empty()) {
+        const std::vector<std::string> fired = events.update(q_committed, q, model);
+        std::vector<std::string> reported(pending.events().begin(), pending.events().end());
+        if (fired != reported) {
+          auto join = [](const std::vector<std::string>& list) {
+            std::string out;
+            for (const auto& name : list) out += (out.empty() ? "" : ";") + name;
+            return out.empty() ? std::string("none") : out;
+          };
+          throw Error(ErrorCode::bad_message, con.describe() + " fired events [" + join(reported) +
+                                                  "], the coordinator [" + join(fired) + "]", k, t);
+        }
+        for (const auto& name : fired) fired_names += (fired_names.empty() ? "" : ";") + name;
+      }
+      q_committed = q;
+      if (k % settings.output_stride == 0 || k == settings.steps || !fired_names.empty()) {
+        writer.row(t, q, v, lambda, phi, row_ids, passes, fired_names, e);
+      }
+      m = model.m();
       progress.update(k, settings.steps, t);
     }
     // The last commit of the dynamics module.

@@ -4,6 +4,7 @@
 
 #include "dynamics_module/integrator.hpp"
 #include "dynamics_module/server.hpp"
+#include "scene_model/events.hpp"
 #include "scene_model/model.hpp"
 #include "stagger/channel.hpp"
 #include "stagger/error.hpp"
@@ -15,7 +16,7 @@ namespace {
 
 class Session {
  public:
-  Session(const scene_model::Model& model, std::uint64_t digest) : model_(model), digest_(digest) {}
+  Session(const scene::Scene& scene, std::uint64_t digest) : model_(scene), events_(scene, model_), digest_(digest) {}
 
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;
@@ -36,8 +37,8 @@ class Session {
         auto& integrator = require_integrator("Predict");
         const wire::Predict& p = request.predict();
         if (p.commit_previous()) {
-          integrator.commit(wire::get_or_zero(p.dq(), n, "Predict.dq"), wire::get_or_zero(p.dv(), n, "Predict.dv"),
-                            p.f().empty() ? Eigen::VectorXd() : wire::get(p.f(), n, "Predict.f"));
+          commit(integrator, wire::get_or_zero(p.dq(), n, "Predict.dq"), wire::get_or_zero(p.dv(), n, "Predict.dv"),
+                 p.f().empty() ? Eigen::VectorXd() : wire::get(p.f(), n, "Predict.f"));
         }
         put_point(integrator.predict(p.step(), p.predictor()), reply.mutable_point());
         return reply;
@@ -50,8 +51,8 @@ class Session {
       case wire::Request::kCommit: {
         auto& integrator = require_integrator("Commit");
         const wire::Commit& c = request.commit();
-        integrator.commit(wire::get_or_zero(c.dq(), n, "Commit.dq"), wire::get_or_zero(c.dv(), n, "Commit.dv"),
-                          c.f().empty() ? Eigen::VectorXd() : wire::get(c.f(), n, "Commit.f"));
+        commit(integrator, wire::get_or_zero(c.dq(), n, "Commit.dq"), wire::get_or_zero(c.dv(), n, "Commit.dv"),
+               c.f().empty() ? Eigen::VectorXd() : wire::get(c.f(), n, "Commit.f"));
         reply.mutable_ack();
         return reply;
       }
@@ -65,6 +66,14 @@ class Session {
   }
 
  private:
+  // Commits, then applies the scene's events at the committed q: the forces they add or remove
+  // are this module's part (the constraint rows are the constraint module's).
+  void commit(Integrator& integrator, const Eigen::VectorXd& dq, const Eigen::VectorXd& dv, const Eigen::VectorXd& f) {
+    const Eigen::VectorXd q_prev = integrator.q();
+    integrator.commit(dq, dv, f);
+    if (!events_.empty()) (void)events_.update(q_prev, integrator.q(), model_);
+  }
+
   Integrator& require_integrator(const char* what) {
     if (!integrator_) throw Error(ErrorCode::bad_message, std::string(what) + " before Hello");
     return *integrator_;
@@ -77,7 +86,8 @@ class Session {
     wire::put(p.a_free, out->mutable_a_free());
   }
 
-  const scene_model::Model& model_;
+  scene_model::Model model_;  // the integrator holds a reference: replaced in place on an event
+  scene_model::EventMonitor events_;
   std::uint64_t digest_;
   std::unique_ptr<Integrator> integrator_;
 };
@@ -87,8 +97,7 @@ class Session {
 int run_server(zmq::context_t& ctx, const std::string& endpoint, bool bind, const std::string& scene_path,
                std::chrono::milliseconds idle_timeout) {
   const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
-  const scene_model::Model model(loaded.scene);
-  Session session(model, scene_model::scene_digest(loaded.scene));
+  Session session(loaded.scene, scene_model::scene_digest(loaded.scene));
   zmq::socket_t socket = wire::open_server_socket(ctx, endpoint, bind);
   const auto result = wire::serve(socket, [&](const wire::Request& r) { return session.handle(r); }, idle_timeout);
   return result == wire::ServeResult::shutdown ? 0 : 3;

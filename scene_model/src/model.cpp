@@ -126,26 +126,106 @@ Model::Model(const scene::Scene& scene) {
   inv_mass_ = mass_.cwiseInverse();
 
   std::set<std::string> names;
+  int all_rows = 0;
   for (int i = 0; i < scene.constraints_size(); ++i) {
     const scene::Constraint& c = scene.constraints(i);
     const FieldPath path = FieldPath{}.child("constraints", i);
     if (c.name().empty()) throw SceneError(path.child("name"), "a constraint needs a name");
     if (!names.insert(c.name()).second) throw SceneError(path.child("name"), "duplicate constraint name '" + c.name() + "'");
-    auto element = make_constraint(*layout_, c, path);
-    row_offset_.push_back(m_);
-    for (int r = 0; r < element->rows(); ++r) {
-      row_names_.push_back(element->rows() == 1 ? c.name() : c.name() + "." + std::to_string(r + 1));
-      nonholonomic_.push_back(element->nonholonomic());
+    ConstraintEntry entry{c.name(), make_constraint(*layout_, c, path), !c.inactive(), all_rows};
+    for (int r = 0; r < entry.element->rows(); ++r) {
+      all_row_names_.push_back(entry.element->rows() == 1 ? c.name() : c.name() + "." + std::to_string(r + 1));
     }
-    if (element->rheonomic()) conservative_ = false;
-    m_ += element->rows();
-    constraints_.push_back(std::move(element));
+    all_rows += entry.element->rows();
+    all_constraints_.push_back(std::move(entry));
   }
+  std::set<std::string> force_names;
   for (int i = 0; i < scene.forces_size(); ++i) {
-    auto element = make_force(*layout_, scene.forces(i), FieldPath{}.child("forces", i));
-    if (!element->conservative()) conservative_ = false;
-    forces_.push_back(std::move(element));
+    const scene::Force& f = scene.forces(i);
+    const FieldPath path = FieldPath{}.child("forces", i);
+    if (!f.name().empty() && !force_names.insert(f.name()).second) {
+      throw SceneError(path.child("name"), "duplicate force name '" + f.name() + "'");
+    }
+    all_forces_.push_back(ForceEntry{f.name(), make_force(*layout_, f, path), !f.inactive()});
   }
+  // A lock is a plastic impact, a release lets go: energy is not conserved across events.
+  has_events_ = scene.events_size() > 0;
+  rebuild();
+}
+
+void Model::rebuild() {
+  constraints_.clear();
+  forces_.clear();
+  row_offset_.clear();
+  row_names_.clear();
+  nonholonomic_.clear();
+  row_ids_.clear();
+  m_ = 0;
+  conservative_ = !has_events_;
+  for (const auto& c : all_constraints_) {
+    if (!c.active) continue;
+    row_offset_.push_back(m_);
+    for (int r = 0; r < c.element->rows(); ++r) {
+      row_names_.push_back(all_row_names_[static_cast<std::size_t>(c.first_row + r)]);
+      row_ids_.push_back(c.first_row + r);
+      nonholonomic_.push_back(c.element->nonholonomic());
+    }
+    if (c.element->rheonomic()) conservative_ = false;
+    m_ += c.element->rows();
+    constraints_.push_back(c.element);
+  }
+  for (const auto& f : all_forces_) {
+    if (!f.active) continue;
+    if (!f.element->conservative()) conservative_ = false;
+    forces_.push_back(f.element);
+  }
+}
+
+bool Model::has_constraint(const std::string& name) const {
+  for (const auto& c : all_constraints_) {
+    if (c.name == name) return true;
+  }
+  return false;
+}
+
+bool Model::has_force(const std::string& name) const {
+  for (const auto& f : all_forces_) {
+    if (!f.name.empty() && f.name == name) return true;
+  }
+  return false;
+}
+
+Model Model::changed(const std::vector<std::string>& add_constraints, const std::vector<std::string>& release_constraints,
+                     const std::vector<std::string>& add_forces, const std::vector<std::string>& remove_forces) const {
+  Model copy = *this;
+  auto set_constraint = [&](const std::string& name, bool active) {
+    for (auto& c : copy.all_constraints_) {
+      if (c.name == name) {
+        c.active = active;
+        return;
+      }
+    }
+    throw SceneError(FieldPath{}.child("events"), "no constraint named '" + name + "'");
+  };
+  auto set_force = [&](const std::string& name, bool active) {
+    for (auto& f : copy.all_forces_) {
+      if (!f.name.empty() && f.name == name) {
+        f.active = active;
+        return;
+      }
+    }
+    throw SceneError(FieldPath{}.child("events"), "no force named '" + name + "'");
+  };
+  for (const auto& name : add_constraints) set_constraint(name, true);
+  for (const auto& name : release_constraints) set_constraint(name, false);
+  for (const auto& name : add_forces) set_force(name, true);
+  for (const auto& name : remove_forces) set_force(name, false);
+  copy.rebuild();
+  return copy;
+}
+
+int Model::angle_coordinate(const std::string& body, const FieldPath& path) const {
+  return layout_->angle_index(body, path);
 }
 
 void Model::require_state(const char* where, const Eigen::VectorXd& q) const {

@@ -50,7 +50,15 @@ class Solver {
   virtual PassOutput pass(const PassInput& in) = 0;
   /// Commits step `step` at the final iterate q, v (n).
   virtual CommitOutput commit(std::int64_t step, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v) = 0;
+  /// After an event changed the model's rows (between steps): row i of the new set was row
+  /// old_of_new[i] before, or is new (-1) and starts with lambda = lambda_d = 0 (METHOD.md
+  /// section 1). q, v (n) are the committed state at t.
+  virtual void remap(const std::vector<int>& old_of_new, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
+                     double t) = 0;
 };
+
+/// Entry i of the result is old[old_of_new[i]], or 0 for a new row.
+Eigen::VectorXd remap_rows(const Eigen::VectorXd& old, const std::vector<int>& old_of_new);
 
 /// The methods built in.
 const std::vector<std::string>& methods();

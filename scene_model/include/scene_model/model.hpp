@@ -61,19 +61,49 @@ class Model {
   const Eigen::VectorXd& initial_q() const { return initial_q_; }
   const Eigen::VectorXd& initial_v() const { return initial_v_; }
 
+  // ---- the active set: constraints and forces an event adds or releases ----
+  /// All rows of the scene, active or not (names for the outputs), and for each active row its
+  /// index among them (m).
+  const std::vector<std::string>& all_row_names() const { return all_row_names_; }
+  const std::vector<int>& active_row_ids() const { return row_ids_; }
+  /// A copy with constraints and forces (by name) switched on or off. Throws SceneError for an
+  /// unknown name.
+  Model changed(const std::vector<std::string>& add_constraints, const std::vector<std::string>& release_constraints,
+                const std::vector<std::string>& add_forces, const std::vector<std::string>& remove_forces) const;
+  bool has_constraint(const std::string& name) const;
+  bool has_force(const std::string& name) const;
+  /// Index of a body's angle in q; -1 for "" or "ground". Throws SceneError (at `path`) otherwise.
+  int angle_coordinate(const std::string& body, const FieldPath& path) const;
+
  private:
+  struct ConstraintEntry {
+    std::string name;
+    std::shared_ptr<const ConstraintElement> element;
+    bool active = true;
+    int first_row = 0;  // among all rows
+  };
+  struct ForceEntry {
+    std::string name;
+    std::shared_ptr<const ForceElement> element;
+    bool active = true;
+  };
   void require_state(const char* where, const Eigen::VectorXd& q) const;
+  void rebuild();  // the active lists and row bookkeeping from the entries
 
   std::shared_ptr<const Layout> layout_;
-  std::vector<std::shared_ptr<const ConstraintElement>> constraints_;
+  std::vector<ConstraintEntry> all_constraints_;
+  std::vector<ForceEntry> all_forces_;
+  std::vector<std::shared_ptr<const ConstraintElement>> constraints_;  // active
   std::vector<int> row_offset_;
-  std::vector<std::shared_ptr<const ForceElement>> forces_;
+  std::vector<std::shared_ptr<const ForceElement>> forces_;  // active
   int n_ = 0;
   int m_ = 0;
   Eigen::VectorXd mass_, inv_mass_, initial_q_, initial_v_;
   std::vector<bool> nonholonomic_;
   bool conservative_ = true;
-  std::vector<std::string> coordinate_names_, velocity_names_, row_names_;
+  bool has_events_ = false;
+  std::vector<std::string> coordinate_names_, velocity_names_, row_names_, all_row_names_;
+  std::vector<int> row_ids_;
 };
 
 /// Consistent initial accelerations and multipliers (METHOD.md section 1): the index-1 system

@@ -1,0 +1,40 @@
+// Run-time changes of the constraint set. Every process (coordinator, dynamics, constraint) runs
+// its own monitor on the same committed q, so they agree bit for bit without a message.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "scene_model/model.hpp"
+
+namespace stagger::scene_model {
+
+class EventMonitor {
+ public:
+  /// Validates the scene's events against the model (names, bodies); throws SceneError.
+  EventMonitor(const scene::Scene& scene, const Model& model);
+
+  bool empty() const { return events_.empty(); }
+
+  /// After each committed step, with the previous and the new committed q (n): fires the events
+  /// whose angle changed sign (each at most once), replaces `model` by the changed model, and
+  /// returns the names of the events fired.
+  std::vector<std::string> update(const Eigen::VectorXd& q_prev, const Eigen::VectorXd& q, Model& model);
+
+ private:
+  struct Entry {
+    std::string name;
+    int ia = -1, ib = -1;
+    double value = 0.0;
+    std::vector<std::string> add_constraints, release_constraints, add_forces, remove_forces;
+    bool fired = false;
+  };
+  std::vector<Entry> events_;
+};
+
+/// For each row of `after`, its row index in `before` (-1: a new row).
+std::vector<int> row_map(const Model& before, const Model& after);
+
+}  // namespace stagger::scene_model

@@ -1,0 +1,63 @@
+#include "scene_model/events.hpp"
+
+namespace stagger::scene_model {
+
+EventMonitor::EventMonitor(const scene::Scene& scene, const Model& model) {
+  for (int i = 0; i < scene.events_size(); ++i) {
+    const scene::Event& e = scene.events(i);
+    const FieldPath path = FieldPath{}.child("events", i);
+    if (!e.has_when_angle_crosses()) throw SceneError(path, "event '" + e.name() + "' has no trigger (when_angle_crosses)");
+    Entry entry;
+    entry.name = e.name().empty() ? "event" + std::to_string(i) : e.name();
+    const FieldPath trig = path.child("when_angle_crosses");
+    entry.ia = model.angle_coordinate(e.when_angle_crosses().body_a(), trig.child("body_a"));
+    entry.ib = model.angle_coordinate(e.when_angle_crosses().body_b(), trig.child("body_b"));
+    if (entry.ia == entry.ib) throw SceneError(trig.child("body_b"), "body_a and body_b are the same");
+    entry.value = e.when_angle_crosses().value();
+    auto names = [&](const google::protobuf::RepeatedPtrField<std::string>& list, const char* field, bool constraint) {
+      std::vector<std::string> out;
+      for (int k = 0; k < list.size(); ++k) {
+        const bool known = constraint ? model.has_constraint(list[k]) : model.has_force(list[k]);
+        if (!known) {
+          throw SceneError(path.child(field, k), std::string("no ") + (constraint ? "constraint" : "force") +
+                                                     " named '" + list[k] + "'");
+        }
+        out.push_back(list[k]);
+      }
+      return out;
+    };
+    entry.add_constraints = names(e.add_constraints(), "add_constraints", true);
+    entry.release_constraints = names(e.release_constraints(), "release_constraints", true);
+    entry.add_forces = names(e.add_forces(), "add_forces", false);
+    entry.remove_forces = names(e.remove_forces(), "remove_forces", false);
+    events_.push_back(std::move(entry));
+  }
+}
+
+std::vector<std::string> EventMonitor::update(const Eigen::VectorXd& q_prev, const Eigen::VectorXd& q, Model& model) {
+  std::vector<std::string> fired;
+  for (Entry& e : events_) {
+    if (e.fired) continue;
+    auto r = [&](const Eigen::VectorXd& x) { return (e.ib >= 0 ? x[e.ib] : 0.0) - (e.ia >= 0 ? x[e.ia] : 0.0) - e.value; };
+    const double before = r(q_prev), after = r(q);
+    if ((before > 0.0 && after <= 0.0) || (before < 0.0 && after >= 0.0)) {
+      e.fired = true;
+      model = model.changed(e.add_constraints, e.release_constraints, e.add_forces, e.remove_forces);
+      fired.push_back(e.name);
+    }
+  }
+  return fired;
+}
+
+std::vector<int> row_map(const Model& before, const Model& after) {
+  std::vector<int> map(after.active_row_ids().size(), -1);
+  const auto& old_ids = before.active_row_ids();
+  for (std::size_t i = 0; i < map.size(); ++i) {
+    for (std::size_t j = 0; j < old_ids.size(); ++j) {
+      if (old_ids[j] == after.active_row_ids()[i]) map[i] = static_cast<int>(j);
+    }
+  }
+  return map;
+}
+
+}  // namespace stagger::scene_model
