@@ -46,6 +46,7 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"ipc", "tcp", "inproc"}));
   app.add_option("--out", options.out_dir, "output directory (default results/<scene>-<method>)");
   app.add_option("--reference", options.reference, "reference trajectory CSV for the error (columns t and q names)");
+  app.add_option("--trace", options.trace, "write every exchanged message (module, step, type, body bytes) to this CSV");
   app.add_option("--timeout-ms", timeout_ms, "receive timeout for every message")->check(CLI::PositiveNumber);
   app.add_option("--dynamics-module", options.dynamics_exe, "dynamics module executable");
   app.add_option("--constraint-module", options.constraint_exe, "constraint module executable");

@@ -122,6 +122,8 @@ void write_summary(const std::string& path, const Summary& s) {
       << "  \"passes_mean\": " << json_number(s.passes_mean) << ",\n"
       << "  \"passes_max\": " << s.passes_max << ",\n"
       << "  \"nonconverged_steps\": " << s.nonconverged_steps << ",\n"
+      << "  \"projection_iterations_mean\": " << json_number(s.projection_iterations_mean) << ",\n"
+      << "  \"projection_iterations_max\": " << s.projection_iterations_max << ",\n"
       << "  \"max_constraint_violation\": " << json_number(s.max_constraint_violation) << ",\n"
       << "  \"max_cond_s\": " << json_number(s.max_cond_s) << ",\n"
       << "  \"max_energy_drift\": " << json_optional(s.max_energy_drift) << ",\n"

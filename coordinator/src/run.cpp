@@ -75,9 +75,24 @@ class ModuleLink {
   std::int64_t pid() const { return child_ ? child_->pid() : static_cast<std::int64_t>(::getpid()); }
   wire::ChannelStats stats() const { return client_ ? client_->stats() : wire::ChannelStats{}; }
 
+  /// Writes a line per call to `trace` (may be null): module, step, request and reply types and
+  /// the sizes of their bodies (the envelope's seq excluded).
+  void set_trace(std::FILE* trace) { trace_ = trace; }
+
   /// Sends a request and returns its reply, which must have body `expected`.
   wire::Reply call(wire::Request& request, wire::Reply::BodyCase expected, const char* what, std::int64_t step, double t) {
     std::optional<wire::Reply> reply = client_->call(request);
+    if (trace_ && reply) {
+      wire::Request req = request;
+      wire::Reply rep = *reply;
+      req.clear_seq();
+      rep.clear_seq();
+      const auto* req_field = wire::Request::descriptor()->FindFieldByNumber(static_cast<int>(request.body_case()));
+      const auto* rep_field = wire::Reply::descriptor()->FindFieldByNumber(static_cast<int>(reply->body_case()));
+      std::fprintf(trace_, "%s,%lld,%s,%zu,%s,%zu\n", role_.c_str(), static_cast<long long>(step),
+                   req_field ? req_field->name().c_str() : "?", req.ByteSizeLong(),
+                   rep_field ? rep_field->name().c_str() : "?", rep.ByteSizeLong());
+    }
     if (!reply) {
       if (child_) child_->require_alive();
       throw Error(ErrorCode::timeout, describe() + " did not answer " + what + " within " +
@@ -134,6 +149,7 @@ class ModuleLink {
   std::thread thread_;
   std::string thread_error_;
   std::chrono::milliseconds timeout_{0};
+  std::FILE* trace_ = nullptr;
 };
 
 // Removes the private ipc directory at the end of the run.
@@ -260,12 +276,21 @@ Summary run(const RunOptions& options) {
   TrajectoryWriter writer(out_dir + "/trajectory.csv", model, energy);
   const std::uint64_t digest = scene_model::scene_digest(loaded.scene);
 
+  std::unique_ptr<std::FILE, int (*)(std::FILE*)> trace(nullptr, &std::fclose);
+  if (!options.trace.empty()) {
+    trace.reset(std::fopen(options.trace.c_str(), "w"));
+    if (!trace) throw Error(ErrorCode::io, options.trace + ": cannot open the trace for writing");
+    std::fprintf(trace.get(), "module,step,request,request_bytes,reply,reply_bytes\n");
+  }
   zmq::context_t ctx(1);
   ModuleLink dyn("dynamics"), con("constraint");
+  dyn.set_trace(trace.get());
+  con.set_trace(trace.get());
   TempDir ipc_dir;
   bool failed = false;
   Progress progress(options.progress);
   std::int64_t passes_total = 0;
+  std::int64_t projections_total = 0;
   std::int64_t k = 0;
   Clock::time_point loop_start;
 
@@ -412,6 +437,8 @@ Summary run(const RunOptions& options) {
       wire::put(vk, c->mutable_v());
       pending = con.call(commit, wire::Reply::kCommitted, "ConCommit", k, t).committed();
       have_pending = true;
+      projections_total += pending.projection_iterations();
+      summary.projection_iterations_max = std::max(summary.projection_iterations_max, pending.projection_iterations());
       q = qk + wire::get_or_zero(pending.dq(), n, "ConCommitted.dq");
       v = vk + wire::get_or_zero(pending.dv(), n, "ConCommitted.dv");
       phi = (pending.dq().empty() && pending.dv().empty()) ? phi_k : model.phi(q, v, t);
@@ -490,6 +517,8 @@ Summary run(const RunOptions& options) {
     summary.wall_time_s = std::chrono::duration<double>(Clock::now() - loop_start).count();
   }
   summary.passes_mean = summary.steps ? static_cast<double>(passes_total) / static_cast<double>(summary.steps) : 0.0;
+  summary.projection_iterations_mean =
+      summary.steps ? static_cast<double>(projections_total) / static_cast<double>(summary.steps) : 0.0;
   writer.flush();
 
   // ---- teardown: orderly on success, kill on failure ----

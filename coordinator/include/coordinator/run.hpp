@@ -55,6 +55,7 @@ struct RunOptions {
   std::string constraint_endpoint;   // connect to a running constraint module instead
   std::chrono::milliseconds timeout{10000};  // every receive
   std::string reference;             // reference trajectory CSV (columns t and q names)
+  std::string trace;                 // write one CSV line per exchanged message (debugging)
   bool plot = true;
   bool progress = true;              // on stderr, when it is a terminal and the run is long
   InprocServer inproc_dynamics, inproc_constraint;
@@ -69,6 +70,8 @@ struct Summary {
   double passes_mean = 0;
   int passes_max = 0;
   std::int64_t nonconverged_steps = 0;
+  double projection_iterations_mean = 0;     // staggered-projected: Newton projections of q per step
+  int projection_iterations_max = 0;
   double max_constraint_violation = 0;       // max over steps and rows of |Phi|
   double max_cond_s = 0;                     // max estimate of cond(S) over passes (0: not computed)
   std::optional<double> max_energy_drift;    // max |E - E0|, conservative scenes only
