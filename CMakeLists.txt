@@ -40,6 +40,18 @@ if(STAGGER_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
 
+# The example of a user's own constraint solver is a separate CMake project (only the .proto files).
+option(STAGGER_BUILD_EXAMPLES "Build examples/ as separate projects" ON)
+if(STAGGER_BUILD_EXAMPLES)
+  include(ExternalProject)
+  ExternalProject_Add(penalty_solver_example
+    SOURCE_DIR ${PROJECT_SOURCE_DIR}/examples/penalty_solver
+    BINARY_DIR ${CMAKE_BINARY_DIR}/examples/penalty_solver
+    CMAKE_ARGS -DCMAKE_BUILD_TYPE=${CMAKE_BUILD_TYPE} -DCMAKE_CXX_COMPILER=${CMAKE_CXX_COMPILER}
+    INSTALL_COMMAND ""
+    BUILD_ALWAYS ON)
+endif()
+
 if(STAGGER_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)

@@ -5,7 +5,8 @@ add_library(stagger_test_support INTERFACE)
 target_include_directories(stagger_test_support INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/support)
 target_compile_definitions(stagger_test_support INTERFACE
   STAGGER_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-  STAGGER_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+  STAGGER_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+  STAGGER_EXAMPLES_DIR="${CMAKE_BINARY_DIR}/examples")
 
 # Unit tests: one <file>_test.cpp per source file, under tests/unit/<module>/.
 file(GLOB_RECURSE UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*_test.cpp)
@@ -21,4 +22,8 @@ file(GLOB INTEGRATION_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}
 add_executable(integration_tests ${INTEGRATION_TEST_SOURCES})
 target_link_libraries(integration_tests PRIVATE scene_model stagger_test_support GTest::gtest_main stagger_warnings)
 add_dependencies(integration_tests coordinator_exe dynamics_module constraint_module)
+if(STAGGER_BUILD_EXAMPLES)
+  add_dependencies(integration_tests penalty_solver_example)
+  target_compile_definitions(integration_tests PRIVATE STAGGER_HAVE_EXAMPLES=1)
+endif()
 gtest_discover_tests(integration_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS integration TIMEOUT 300)
