@@ -41,6 +41,10 @@ int main(int argc, char** argv) {
   optional_option(app, "--tol", options.overrides.tol, "pass tolerance on max |Phi^(k) - Phi^(k-1)|");
   optional_option(app, "--max-passes", options.overrides.max_passes, "passes per step (1 = no iteration)");
   optional_option(app, "--predictor", options.overrides.predictor, "predictor 0..3 (METHOD.md section 1)");
+  app.add_option_function<std::string>(
+         "--iteration", [&options](const std::string& v) { options.overrides.iteration = v; },
+         "fixed-point (block Gauss-Seidel between the modules) | newton (on the interface force, FD Jacobian)")
+      ->check(CLI::IsMember({"fixed-point", "newton"}));
   optional_option(app, "--output-interval", options.overrides.output_interval, "time between trajectory rows (s)");
   app.add_option("--transport", options.transport, "ipc (private directory) | tcp (127.0.0.1) | inproc (threads)")
       ->check(CLI::IsMember({"ipc", "tcp", "inproc"}));

@@ -116,6 +116,7 @@ void write_summary(const std::string& path, const Summary& s) {
       << "  \"tol\": " << json_number(s.tol) << ",\n"
       << "  \"max_passes\": " << s.max_passes << ",\n"
       << "  \"predictor\": " << s.predictor << ",\n"
+      << "  \"iteration\": " << json_string(s.iteration) << ",\n"
       << "  \"n\": " << s.n << ",\n"
       << "  \"m\": " << s.m << ",\n"
       << "  \"steps\": " << s.steps << ",\n"

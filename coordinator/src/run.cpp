@@ -14,6 +14,8 @@
 #include <sstream>
 #include <thread>
 
+#include <Eigen/LU>
+
 #include "coordinator/process.hpp"
 #include "coordinator/run.hpp"
 #include "output.hpp"
@@ -26,6 +28,7 @@
 namespace stagger::coordinator {
 
 namespace fs = std::filesystem;
+using Doubles = google::protobuf::RepeatedField<double>;
 using Clock = std::chrono::steady_clock;
 
 namespace {
@@ -237,6 +240,7 @@ Summary run(const RunOptions& options) {
   summary.tol = settings.tol;
   summary.max_passes = settings.max_passes;
   summary.predictor = settings.predictor;
+  summary.iteration = settings.newton ? "newton" : "fixed-point";
   summary.n = n;
   summary.m = m;
 
@@ -403,30 +407,76 @@ Summary run(const RunOptions& options) {
       int passes = 0;
       bool converged = settings.max_passes == 1;
       Eigen::VectorXd qk, vk, phi_k;
-      for (;;) {
-        ++passes;
+      // One pass of each module: constraint at the point, then dynamics with the given force.
+      auto constraint_pass = [&](const wire::DynPoint& at) {
         wire::Request pass;
         pass.mutable_pass()->set_step(k);
         pass.mutable_pass()->set_t(t);
-        *pass.mutable_pass()->mutable_point() = point.point();
-        const wire::Reply force = con.call(pass, wire::Reply::kForce, "Pass", k, t);
-        wire::Request apply;
-        *apply.mutable_apply()->mutable_f() = force.force().f();
-        point = dyn.call(apply, wire::Reply::kPoint, "Apply", k, t);
-        lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
+        *pass.mutable_pass()->mutable_point() = at;
+        wire::Reply force = con.call(pass, wire::Reply::kForce, "Pass", k, t);
         summary.max_cond_s = std::max(summary.max_cond_s, force.force().cond_s());
+        return force;
+      };
+      auto dynamics_apply = [&](const Doubles& f) {
+        wire::Request apply;
+        *apply.mutable_apply()->mutable_f() = f;
+        point = dyn.call(apply, wire::Reply::kPoint, "Apply", k, t);
         qk = wire::get(point.point().q(), n, "DynPoint.q");
         vk = wire::get(point.point().v(), n, "DynPoint.v");
         phi_k = model.phi(qk, vk, t);
-        if (passes >= settings.max_passes) {
-          if (passes > 1) converged = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
-          break;
+      };
+      if (!settings.newton) {
+        // Block Gauss-Seidel between the modules (METHOD.md section 1, step 5).
+        for (;;) {
+          ++passes;
+          const wire::Reply force = constraint_pass(point.point());
+          dynamics_apply(force.force().f());
+          lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
+          if (passes >= settings.max_passes) {
+            if (passes > 1) converged = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
+            break;
+          }
+          if ((phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol) {
+            converged = true;
+            break;
+          }
+          phi_prev = phi_k;
         }
-        if ((phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol) {
-          converged = true;
-          break;
+      } else {
+        // Newton on the interface: R(f) = F(f) - f = 0, F(f) the constraint module's force at the
+        // point the dynamics module reaches with f. Its root is the fixed point of the loop above.
+        // Jacobian by forward differences (n evaluations of F); a "pass" is one Newton iteration.
+        wire::Reply force = constraint_pass(point.point());
+        Eigen::VectorXd f = wire::get(force.force().f(), n, "ConForce.f");
+        Doubles wire_f;
+        for (;;) {
+          ++passes;
+          wire::put(f, &wire_f);
+          dynamics_apply(wire_f);
+          force = constraint_pass(point.point());
+          const Eigen::VectorXd r = wire::get(force.force().f(), n, "ConForce.f") - f;
+          const bool small = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
+          if (small || passes >= settings.max_passes) {
+            converged = small || settings.max_passes == 1;
+            break;
+          }
+          phi_prev = phi_k;
+          Eigen::MatrixXd J(n, n);
+          for (int j = 0; j < n; ++j) {
+            const double d = 1e-7 * (1.0 + std::abs(f[j]));
+            Eigen::VectorXd fj = f;
+            fj[j] += d;
+            wire::put(fj, &wire_f);
+            dynamics_apply(wire_f);
+            const wire::Reply perturbed = constraint_pass(point.point());
+            J.col(j) = (wire::get(perturbed.force().f(), n, "ConForce.f") - fj - r) / d;
+          }
+          f -= J.fullPivLu().solve(r);
         }
-        phi_prev = phi_k;
+        // Leave both modules as after a fixed-point pass: the dynamics module applies the force of
+        // the constraint module's last pass.
+        dynamics_apply(force.force().f());
+        lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
       }
       // Commit in the constraint module; it may return corrections of q and v.
       wire::Request commit;

@@ -90,6 +90,15 @@ Settings resolve_settings(const scene_model::LoadedScene& scene, const Overrides
       bad(scene, gain.field, "must be a finite value >= 0 (1/s), got " + num(*gain.target), gain.flag.has_value());
     }
   }
+  const std::string iteration = o.iteration ? *o.iteration : (s.has_iteration() ? s.iteration() : "fixed-point");
+  if (iteration != "fixed-point" && iteration != "newton") {
+    bad(scene, "iteration", "must be fixed-point or newton, got '" + iteration + "'", o.iteration.has_value());
+  }
+  r.newton = iteration == "newton";
+  if (r.newton && r.method == "augmented-lagrangian") {
+    bad(scene, "iteration", "newton needs passes without memory; augmented-lagrangian updates lambda each pass",
+        o.iteration.has_value());
+  }
   r.max_violation = s.has_max_violation() ? s.max_violation() : r.max_violation;
   if (!(r.max_violation > 0.0)) bad(scene, "max_violation", "must be > 0", false);
   r.initial_tolerance = s.has_initial_tolerance() ? s.initial_tolerance() : r.initial_tolerance;

@@ -300,3 +300,27 @@ TEST(Solvers, AugmentedLagrangianBeatsPenalty) {
 
 }  // namespace
 }  // namespace stagger::test
+
+namespace stagger::test {
+namespace {
+
+// T11: the fixed-point iteration between the modules and Newton on the coupled system converge to
+// the same discrete solution (pendulum and crank, tol 1e-10): max |Phi| equal within 1% (there:
+// within 0.1%). Newton needs about 2-3 iterations where fixed point needs 3-4 passes.
+TEST(Solvers, T11_FixedPointAndNewtonAgree) {
+  for (const std::string& scene : {kPendulum, kCrank}) {
+    const std::string base = scene + " --eps 1e-8 --step 0.01 --end-time 5 --tol 1e-10 --max-passes 30";
+    const Outputs fp = run_ok("t11fp", base + " --iteration fixed-point");
+    const Outputs newton = run_ok("t11n", base + " --iteration newton");
+    const double a = fp.summary.number("max_constraint_violation"), b = newton.summary.number("max_constraint_violation");
+    EXPECT_NEAR(b, a, 0.01 * a) << scene;
+    EXPECT_NEAR(newton.summary.number("trajectory_error_max"), fp.summary.number("trajectory_error_max"),
+                1e-6 + 0.01 * fp.summary.number("trajectory_error_max"));
+    EXPECT_LE(newton.summary.number("passes_mean"), 3.5) << scene;
+    EXPECT_EQ(newton.summary.text("iteration"), "newton");
+    EXPECT_EQ(newton.summary.number("nonconverged_steps"), 0.0);
+  }
+}
+
+}  // namespace
+}  // namespace stagger::test

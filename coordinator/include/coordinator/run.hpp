@@ -19,6 +19,7 @@ struct Overrides {
   std::optional<std::string> method;
   std::optional<double> eps, h, end_time, tol, output_interval, gamma, alpha, beta;
   std::optional<int> max_passes, predictor;
+  std::optional<std::string> iteration;  // fixed-point | newton
 };
 
 /// The settings of a run after the scene's values, the overrides and the defaults.
@@ -30,6 +31,7 @@ struct Settings {
   double tol = 1e-10;
   int max_passes = 30;
   int predictor = 1;
+  bool newton = false;              // iteration: fixed-point (default) or newton
   std::int64_t steps = 0;           // end_time / h
   std::int64_t output_stride = 1;   // output_interval / h
   double initial_tolerance = 1e-8;
@@ -65,6 +67,7 @@ struct Summary {
   std::string scene, method, transport, status = "ok", out_dir;
   double h = 0, end_time = 0, eps = 0, tol = 0;
   int max_passes = 0, predictor = 1;
+  std::string iteration = "fixed-point";
   std::int64_t steps = 0;           // committed steps
   int n = 0, m = 0;
   double passes_mean = 0;
