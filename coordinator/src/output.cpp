@@ -67,7 +67,7 @@ TrajectoryWriter::TrajectoryWriter(const std::string& path, const scene_model::M
   for (const auto& name : model.velocity_names()) header += "," + name;
   for (const auto& name : model.all_row_names()) header += ",lambda_" + name;
   for (const auto& name : model.all_row_names()) header += ",phi_" + name;
-  header += ",max_abs_phi,passes,active_rows,events";
+  header += ",max_abs_phi,passes,active_rows,cond_s,events";
   if (energy_) header += ",energy";
   all_rows_ = model.all_row_names().size();
   max_abs_phi_column_ = 2 + 2 * model.n() + 2 * static_cast<int>(all_rows_);
@@ -80,7 +80,7 @@ TrajectoryWriter::~TrajectoryWriter() {
 
 void TrajectoryWriter::row(double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
                            const Eigen::VectorXd& lambda, const Eigen::VectorXd& phi, const std::vector<int>& row_ids,
-                           int passes, const std::string& events, double energy) {
+                           int passes, double cond_s, const std::string& events, double energy) {
   std::vector<double> all_lambda(all_rows_, 0.0), all_phi(all_rows_, 0.0);
   for (std::size_t i = 0; i < row_ids.size(); ++i) {
     all_lambda[static_cast<std::size_t>(row_ids[i])] = lambda[static_cast<Eigen::Index>(i)];
@@ -91,8 +91,8 @@ void TrajectoryWriter::row(double t, const Eigen::VectorXd& q, const Eigen::Vect
   for (double x : v) std::fprintf(file_, ",%.17g", x);
   for (double x : all_lambda) std::fprintf(file_, ",%.17g", x);
   for (double x : all_phi) std::fprintf(file_, ",%.17g", x);
-  std::fprintf(file_, ",%.17g,%d,%zu,%s", phi.size() ? phi.cwiseAbs().maxCoeff() : 0.0, passes, row_ids.size(),
-               events.c_str());
+  std::fprintf(file_, ",%.17g,%d,%zu,%.6g,%s", phi.size() ? phi.cwiseAbs().maxCoeff() : 0.0, passes, row_ids.size(),
+               cond_s, events.c_str());
   if (energy_) std::fprintf(file_, ",%.17g", energy);
   std::fputc('\n', file_);
   if (++rows_since_flush_ >= 256) flush();

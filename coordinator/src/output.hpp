@@ -14,7 +14,8 @@
 namespace stagger::coordinator {
 
 /// trajectory.csv: t, q (n), v (n), lambda and phi of every row of the scene (0 where a row is not
-/// active), max_abs_phi, passes, active_rows, events[, energy].
+/// active), max_abs_phi, passes, active_rows, cond_s (max over the step's passes; 0: not computed),
+/// events[, energy].
 class TrajectoryWriter {
  public:
   TrajectoryWriter(const std::string& path, const scene_model::Model& model, bool energy);
@@ -24,8 +25,8 @@ class TrajectoryWriter {
 
   /// lambda, phi (m): the active rows; row_ids (m) their indices among all rows.
   void row(double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eigen::VectorXd& lambda,
-           const Eigen::VectorXd& phi, const std::vector<int>& row_ids, int passes, const std::string& events,
-           double energy);
+           const Eigen::VectorXd& phi, const std::vector<int>& row_ids, int passes, double cond_s,
+           const std::string& events, double energy);
   void flush();
   /// 1-based column of max_abs_phi (for gnuplot).
   int max_abs_phi_column() const { return max_abs_phi_column_; }

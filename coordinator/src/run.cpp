@@ -376,7 +376,7 @@ Summary run(const RunOptions& options) {
     const double energy0 = energy ? model.kinetic_energy(v) + model.potential_energy(q, t0) : 0.0;
     summary.max_constraint_violation = m ? phi.cwiseAbs().maxCoeff() : 0.0;
     if (energy) summary.max_energy_drift = 0.0;
-    writer.row(t0, q, v, lambda, phi, model.active_row_ids(), 0, "", energy0);
+    writer.row(t0, q, v, lambda, phi, model.active_row_ids(), 0, 0.0, "", energy0);
     if (reference) {
       const double err = reference->error(t0, q);
       if (err >= 0) summary.trajectory_error_max = summary.trajectory_error_end = err;
@@ -405,6 +405,7 @@ Summary run(const RunOptions& options) {
       Eigen::VectorXd phi_prev = model.phi(wire::get(point.point().q(), n, "DynPoint.q"),
                                            wire::get(point.point().v(), n, "DynPoint.v"), t);
       int passes = 0;
+      double step_cond_s = 0.0;
       bool converged = settings.max_passes == 1;
       Eigen::VectorXd qk, vk, phi_k;
       // One pass of each module: constraint at the point, then dynamics with the given force.
@@ -414,7 +415,8 @@ Summary run(const RunOptions& options) {
         pass.mutable_pass()->set_t(t);
         *pass.mutable_pass()->mutable_point() = at;
         wire::Reply force = con.call(pass, wire::Reply::kForce, "Pass", k, t);
-        summary.max_cond_s = std::max(summary.max_cond_s, force.force().cond_s());
+        step_cond_s = std::max(step_cond_s, force.force().cond_s());
+        summary.max_cond_s = std::max(summary.max_cond_s, step_cond_s);
         return force;
       };
       auto dynamics_apply = [&](const Doubles& f) {
@@ -443,40 +445,47 @@ Summary run(const RunOptions& options) {
           phi_prev = phi_k;
         }
       } else {
-        // Newton on the interface: R(f) = F(f) - f = 0, F(f) the constraint module's force at the
-        // point the dynamics module reaches with f. Its root is the fixed point of the loop above.
-        // Jacobian by forward differences (n evaluations of F); a "pass" is one Newton iteration.
-        wire::Reply force = constraint_pass(point.point());
-        Eigen::VectorXd f = wire::get(force.force().f(), n, "ConForce.f");
-        Doubles wire_f;
+        // Newton on the coupled system, in the unknowns x = (qh, vh) of the pass point: one pass maps
+        // x to G(x) (constraint module at x, then dynamics with Q at x), and the fixed-point loop
+        // above iterates x <- G(x). Newton solves G(x) - x = 0 with a forward-difference Jacobian
+        // (2n evaluations of G, each Evaluate + Pass + Apply). A "pass" is one Newton iteration.
+        auto evaluate = [&](const Eigen::VectorXd& xq, const Eigen::VectorXd& xv) {
+          wire::Request request;
+          wire::put(xq, request.mutable_evaluate()->mutable_q());
+          wire::put(xv, request.mutable_evaluate()->mutable_v());
+          return dyn.call(request, wire::Reply::kPoint, "Evaluate", k, t);
+        };
+        auto stack = [&](const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
+          Eigen::VectorXd x(2 * n);
+          x << a, b;
+          return x;
+        };
+        Eigen::VectorXd x = stack(wire::get(point.point().q(), n, "DynPoint.q"), wire::get(point.point().v(), n, "DynPoint.v"));
+        wire::Reply at = point;  // the DynPoint at x
         for (;;) {
           ++passes;
-          wire::put(f, &wire_f);
-          dynamics_apply(wire_f);
-          force = constraint_pass(point.point());
-          const Eigen::VectorXd r = wire::get(force.force().f(), n, "ConForce.f") - f;
+          const wire::Reply force = constraint_pass(at.point());
+          dynamics_apply(force.force().f());
+          lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
+          const Eigen::VectorXd r = stack(qk, vk) - x;
           const bool small = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
           if (small || passes >= settings.max_passes) {
             converged = small || settings.max_passes == 1;
-            break;
+            break;  // the modules hold the pass just made: commit it
           }
-          phi_prev = phi_k;
-          Eigen::MatrixXd J(n, n);
-          for (int j = 0; j < n; ++j) {
-            const double d = 1e-7 * (1.0 + std::abs(f[j]));
-            Eigen::VectorXd fj = f;
-            fj[j] += d;
-            wire::put(fj, &wire_f);
-            dynamics_apply(wire_f);
-            const wire::Reply perturbed = constraint_pass(point.point());
-            J.col(j) = (wire::get(perturbed.force().f(), n, "ConForce.f") - fj - r) / d;
+          Eigen::MatrixXd J(2 * n, 2 * n);
+          for (int j = 0; j < 2 * n; ++j) {
+            const double d = 1e-7 * (1.0 + std::abs(x[j]));
+            Eigen::VectorXd xj = x;
+            xj[j] += d;
+            const wire::Reply pj = evaluate(xj.head(n), xj.tail(n));
+            dynamics_apply(constraint_pass(pj.point()).force().f());
+            J.col(j) = (stack(qk, vk) - xj - r) / d;
           }
-          f -= J.fullPivLu().solve(r);
+          x -= J.fullPivLu().solve(r);
+          phi_prev = model.phi(x.head(n), x.tail(n), t);
+          at = evaluate(x.head(n), x.tail(n));
         }
-        // Leave both modules as after a fixed-point pass: the dynamics module applies the force of
-        // the constraint module's last pass.
-        dynamics_apply(force.force().f());
-        lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
       }
       // Commit in the constraint module; it may return corrections of q and v.
       wire::Request commit;
@@ -541,7 +550,7 @@ Summary run(const RunOptions& options) {
       }
       q_committed = q;
       if (k % settings.output_stride == 0 || k == settings.steps || !fired_names.empty()) {
-        writer.row(t, q, v, lambda, phi, row_ids, passes, fired_names, e);
+        writer.row(t, q, v, lambda, phi, row_ids, passes, step_cond_s, fired_names, e);
       }
       m = model.m();
       progress.update(k, settings.steps, t);

@@ -43,6 +43,13 @@ class Session {
         put_point(integrator.predict(p.step(), p.predictor()), reply.mutable_point());
         return reply;
       }
+      case wire::Request::kEvaluate: {
+        auto& integrator = require_integrator("Evaluate");
+        put_point(integrator.evaluate(wire::get(request.evaluate().q(), n, "Evaluate.q"),
+                                      wire::get(request.evaluate().v(), n, "Evaluate.v")),
+                  reply.mutable_point());
+        return reply;
+      }
       case wire::Request::kApply: {
         auto& integrator = require_integrator("Apply");
         put_point(integrator.apply(wire::get(request.apply().f(), n, "Apply.f")), reply.mutable_point());

@@ -51,6 +51,13 @@ PassPoint Integrator::predict(std::int64_t step, int predictor) {
   }
 }
 
+PassPoint Integrator::evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) {
+  if (pending_step_ < 0) throw Error(ErrorCode::bad_message, "Evaluate before Predict: no step in progress");
+  require_size("Integrator::evaluate", "q", q.size(), model_.n());
+  require_size("Integrator::evaluate", "v", v.size(), model_.n());
+  return point_at(q, v);
+}
+
 PassPoint Integrator::apply(const Eigen::VectorXd& f) {
   if (pending_step_ < 0) throw Error(ErrorCode::bad_message, "Apply before Predict: no step in progress");
   require_size("Integrator::apply", "f", f.size(), model_.n());

@@ -33,6 +33,10 @@ class Integrator {
   /// (METHOD.md section 1; 1 = qh = q + h v + h^2/2 a, vh = v + h a).
   PassPoint predict(std::int64_t step, int predictor);
 
+  /// Moves the pass point of the step in progress to (q, v) (n each); the next apply() evaluates
+  /// Q there. For Newton iteration, where the coordinator chooses the points.
+  PassPoint evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v);
+
   /// One pass: applies the constraint force f (n) and returns the new iterate as the next point.
   PassPoint apply(const Eigen::VectorXd& f);
 
