@@ -46,11 +46,13 @@ std::shared_ptr<Layout> build_layout(const scene::Scene& scene) {
         require_positive(b.rotor().inertia(), path.child("rotor").child("inertia"), "kg m^2");
         info.inertia = b.rotor().inertia();
         info.pivot = {b.rotor().pivot().x(), b.rotor().pivot().y()};
-        if (!(b.rotor().mass() >= 0.0)) {
-          throw SceneError(path.child("rotor").child("mass"), "must be >= 0 (kg)");
+        if (!(b.rotor().mass() >= 0.0) || !std::isfinite(b.rotor().mass())) {
+          throw SceneError(path.child("rotor").child("mass"), "must be a finite value >= 0 (kg)");
         }
+        if (!info.pivot.allFinite()) throw SceneError(path.child("rotor").child("pivot"), "must be finite");
         info.mass = b.rotor().mass();
         info.com = {b.rotor().com().x(), b.rotor().com().y()};
+        if (!info.com.allFinite()) throw SceneError(path.child("rotor").child("com"), "must be finite");
         break;
       case scene::Body::kPlanar:
         info.kind = BodyKind::planar;
