@@ -20,7 +20,7 @@
 
 namespace {
 
-const char* kTransports[] = {"inproc", "ipc", "tcp"};
+const char* kTransports[] = {"inproc", "ipc", "tcp", "direct"};
 
 void BM_RawRoundTrip(benchmark::State& state) {
   const std::string transport = kTransports[state.range(0)];
@@ -83,6 +83,8 @@ void BM_StaggerPass(benchmark::State& state) {
   options.constraint_exe = std::string(STAGGER_BIN_DIR) + "/constraint_module";
   options.inproc_dynamics = dynamics::run_server;
   options.inproc_constraint = constraint::run_server;
+  options.direct_dynamics = dynamics::make_handler;
+  options.direct_constraint = constraint::make_handler;
   double loop_s = 0, passes = 0, steps = 0;
   for (auto _ : state) {
     const coordinator::Summary s = coordinator::run(options);
@@ -99,7 +101,7 @@ void BM_StaggerPass(benchmark::State& state) {
   state.counters["passes_per_step"] = passes / steps;
   state.SetLabel(options.transport);
 }
-BENCHMARK(BM_StaggerPass)->DenseRange(0, 2)->Unit(benchmark::kMillisecond)->Iterations(3);
+BENCHMARK(BM_StaggerPass)->DenseRange(0, 3)->Unit(benchmark::kMillisecond)->Iterations(3);
 
 }  // namespace
 

@@ -115,13 +115,17 @@ class Session {
 
 }  // namespace
 
+wire::Handler make_handler(const std::string& scene_path) {
+  const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
+  auto session = std::make_shared<Session>(loaded.scene, scene_model::scene_digest(loaded.scene));
+  return [session](const wire::Request& r) { return session->handle(r); };
+}
+
 int run_server(zmq::context_t& ctx, const std::string& endpoint, bool bind, const std::string& scene_path,
                std::chrono::milliseconds idle_timeout) {
-  const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
-  Session session(loaded.scene, scene_model::scene_digest(loaded.scene));
+  const wire::Handler handler = make_handler(scene_path);
   zmq::socket_t socket = wire::open_server_socket(ctx, endpoint, bind);
-  const auto result = wire::serve(socket, [&](const wire::Request& r) { return session.handle(r); }, idle_timeout);
-  return result == wire::ServeResult::shutdown ? 0 : 3;
+  return wire::serve(socket, handler, idle_timeout) == wire::ServeResult::shutdown ? 0 : 3;
 }
 
 }  // namespace stagger::constraint

@@ -46,8 +46,9 @@ int main(int argc, char** argv) {
          "fixed-point (block Gauss-Seidel between the modules) | newton (on the interface force, FD Jacobian)")
       ->check(CLI::IsMember({"fixed-point", "newton"}));
   optional_option(app, "--output-interval", options.overrides.output_interval, "time between trajectory rows (s)");
-  app.add_option("--transport", options.transport, "ipc (private directory) | tcp (127.0.0.1) | inproc (threads)")
-      ->check(CLI::IsMember({"ipc", "tcp", "inproc"}));
+  app.add_option("--transport", options.transport,
+                 "ipc (private directory) | tcp (127.0.0.1) | inproc (threads) | direct (calls, no sockets)")
+      ->check(CLI::IsMember({"ipc", "tcp", "inproc", "direct"}));
   app.add_option("--out", options.out_dir, "output directory (default results/<scene>-<method>)");
   app.add_option("--reference", options.reference, "reference trajectory CSV for the error (columns t and q names)");
   app.add_option("--trace", options.trace, "write every exchanged message (module, step, type, body bytes) to this CSV");
@@ -63,6 +64,8 @@ int main(int argc, char** argv) {
   options.plot = !no_plot;
   options.inproc_dynamics = dynamics::run_server;
   options.inproc_constraint = constraint::run_server;
+  options.direct_dynamics = dynamics::make_handler;
+  options.direct_constraint = constraint::make_handler;
   try {
     options.scene = scene_file.empty() ? scene_model::embedded_slider_crank() : scene_model::load_scene_file(scene_file);
     const coordinator::Summary s = coordinator::run(options);

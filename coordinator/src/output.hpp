@@ -8,6 +8,7 @@
 
 #include <Eigen/Core>
 
+#include "coordinator/reference.hpp"
 #include "coordinator/run.hpp"
 #include "scene_model/model.hpp"
 
@@ -44,20 +45,5 @@ void write_summary(const std::string& path, const Summary& s);
 
 /// Draws constraint_violation.png with gnuplot; returns the PNG path or why there is none.
 std::string plot_violation(const std::string& out_dir, const std::string& title, int column);
-
-/// A reference trajectory (CSV with a header t, names...), looked up by time.
-class Reference {
- public:
-  /// Reads `path`; keeps the columns named in `names`. Throws stagger::Error(bad_scene).
-  Reference(const std::string& path, const std::vector<std::string>& names);
-  /// Max abs difference of the matched coordinates at time t, or a negative value if the
-  /// reference has no row at t.
-  double error(double t, const Eigen::VectorXd& q) const;
-  std::size_t matched_columns() const { return columns_.size(); }
-
- private:
-  std::vector<std::pair<int, int>> columns_;  // (index in q, index in a reference row)
-  std::map<long long, std::vector<double>> rows_;  // key: t in microseconds
-};
 
 }  // namespace stagger::coordinator

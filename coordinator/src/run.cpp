@@ -69,6 +69,8 @@ class ModuleLink {
     });
   }
 
+  void open_direct(wire::Handler handler) { client_ = std::make_unique<wire::Client>(role_ + " module", std::move(handler)); }
+
   void open(zmq::context_t& ctx, const std::string& endpoint, bool bind, std::chrono::milliseconds timeout) {
     client_ = std::make_unique<wire::Client>(ctx, role_ + " module", endpoint, bind, timeout);
     timeout_ = timeout;
@@ -306,6 +308,12 @@ Summary run(const RunOptions& options) {
       }
       dyn.open(ctx, options.dynamics_endpoint, false, options.timeout);
       con.open(ctx, options.constraint_endpoint, false, options.timeout);
+    } else if (options.transport == "direct") {
+      if (!options.direct_dynamics || !options.direct_constraint) {
+        throw Error(ErrorCode::bad_scene, "transport direct is not available in this program");
+      }
+      dyn.open_direct(options.direct_dynamics(scene_path));
+      con.open_direct(options.direct_constraint(scene_path));
     } else if (options.transport == "inproc") {
       if (!options.inproc_dynamics || !options.inproc_constraint) {
         throw Error(ErrorCode::bad_scene, "transport inproc is not available in this program");
@@ -331,7 +339,7 @@ Summary run(const RunOptions& options) {
       dyn.launch_process(options.dynamics_exe.empty() ? dir + "/dynamics_module" : options.dynamics_exe, dyn.endpoint(), scene_path);
       con.launch_process(options.constraint_exe.empty() ? dir + "/constraint_module" : options.constraint_exe, con.endpoint(), scene_path);
     } else {
-      throw Error(ErrorCode::bad_scene, "--transport: '" + options.transport + "' is not one of ipc, tcp, inproc");
+      throw Error(ErrorCode::bad_scene, "--transport: '" + options.transport + "' is not one of ipc, tcp, inproc, direct");
     }
     summary.dynamics_pid = dyn.pid();
     summary.constraint_pid = con.pid();

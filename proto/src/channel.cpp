@@ -48,6 +48,9 @@ Client::Client(zmq::context_t& ctx, std::string name, const std::string& endpoin
   }
 }
 
+Client::Client(std::string name, Handler handler)
+    : direct_(std::move(handler)), name_(std::move(name)), endpoint_("direct"), timeout_(0) {}
+
 bool Client::wait_for(short events, std::chrono::steady_clock::time_point deadline) {
   zmq::pollitem_t item{socket_.handle(), 0, events, 0};
   for (;;) {
@@ -62,6 +65,15 @@ bool Client::wait_for(short events, std::chrono::steady_clock::time_point deadli
 std::optional<Reply> Client::call(Request& request) {
   request.set_seq(++seq_);
   const std::string out = request.SerializeAsString();
+  if (direct_) {
+    bool shutdown = false;
+    const std::string in = handle_bytes(direct_, out.data(), out.size(), &shutdown);
+    stats_.messages += 2;
+    stats_.bytes += out.size() + in.size();
+    Reply reply;
+    if (!reply.ParseFromString(in)) throw Error(ErrorCode::bad_message, name_ + ": reply does not parse");
+    return reply;
+  }
   const auto deadline = std::chrono::steady_clock::now() + timeout_;
   // A REQ socket without a connected peer cannot send: wait for one, watching the peer process.
   if (!wait_for(ZMQ_POLLOUT, deadline)) return std::nullopt;

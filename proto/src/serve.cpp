@@ -19,34 +19,38 @@ zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoin
   return socket;
 }
 
-ServeResult serve(zmq::socket_t& socket, const Handler& handler,
-                  std::chrono::milliseconds idle_timeout) {
+std::string handle_bytes(const Handler& handler, const void* data, std::size_t size, bool* shutdown) {
+  Request request;
+  Reply reply;
+  *shutdown = false;
+  if (!request.ParseFromArray(data, static_cast<int>(size))) {
+    reply.mutable_error()->set_message("request of " + std::to_string(size) +
+                                       " bytes does not parse as stagger.wire.Request");
+  } else {
+    try {
+      reply = handler(request);
+    } catch (const Error& e) {
+      reply.Clear();
+      reply.mutable_error()->set_message(e.what());
+      reply.mutable_error()->set_code(std::string(to_string(e.code())));
+    } catch (const std::exception& e) {
+      reply.Clear();
+      reply.mutable_error()->set_message(e.what());
+    }
+    *shutdown = request.has_shutdown();
+  }
+  reply.set_seq(request.seq());
+  return reply.SerializeAsString();
+}
+
+ServeResult serve(zmq::socket_t& socket, const Handler& handler, std::chrono::milliseconds idle_timeout) {
   zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
   for (;;) {
     if (zmq::poll(&item, 1, idle_timeout) == 0) return ServeResult::idle_timeout;
     zmq::message_t in;
     if (!socket.recv(in, zmq::recv_flags::dontwait)) continue;
-    Request request;
-    Reply reply;
     bool stop = false;
-    if (!request.ParseFromArray(in.data(), static_cast<int>(in.size()))) {
-      reply.mutable_error()->set_message("request of " + std::to_string(in.size()) +
-                                         " bytes does not parse as stagger.wire.Request");
-    } else {
-      try {
-        reply = handler(request);
-      } catch (const Error& e) {
-        reply.Clear();
-        reply.mutable_error()->set_message(e.what());
-        reply.mutable_error()->set_code(std::string(to_string(e.code())));
-      } catch (const std::exception& e) {
-        reply.Clear();
-        reply.mutable_error()->set_message(e.what());
-      }
-      stop = request.has_shutdown();
-    }
-    reply.set_seq(request.seq());
-    const std::string out = reply.SerializeAsString();
+    const std::string out = handle_bytes(handler, in.data(), in.size(), &stop);
     if (!socket.send(zmq::buffer(out), zmq::send_flags::none)) return ServeResult::idle_timeout;
     if (stop) return ServeResult::shutdown;
   }

@@ -22,11 +22,11 @@ std::string slurp(const std::string& path) {
 const std::string kCrankOneSecond = "--scene " + source_path("scenes/slider_crank.pbtxt") +
                                     " --end-time 1 --step 0.01 --eps 1e-6 --tol 1e-10 --max-passes 10";
 
-// inproc (threads), ipc and tcp run the same code on the same messages: the trajectories must
+// direct (calls), inproc (threads), ipc and tcp run the same code on the same messages: the trajectories must
 // agree bit for bit (the CSV prints every double with 17 significant digits).
-TEST(Transport, InprocIpcTcpBitIdentical) {
+TEST(Transport, DirectInprocIpcTcpBitIdentical) {
   std::string first;
-  for (const char* transport : {"inproc", "ipc", "tcp"}) {
+  for (const char* transport : {"direct", "inproc", "ipc", "tcp"}) {
     const std::string out = fresh_dir(std::string("bits-") + transport);
     const CommandResult r = run_coordinator(kCrankOneSecond + " --transport " + transport, out);
     ASSERT_EQ(r.exit_code, 0) << r.output;
@@ -34,7 +34,7 @@ TEST(Transport, InprocIpcTcpBitIdentical) {
     const std::string csv = slurp(out + "/trajectory.csv");
     ASSERT_GT(csv.size(), 1000u);
     if (first.empty()) first = csv;
-    EXPECT_EQ(csv, first) << transport << " differs from inproc";
+    EXPECT_EQ(csv, first) << transport << " differs from direct";
   }
 }
 

@@ -6,7 +6,12 @@
 
 #include <zmq.hpp>
 
+#include "stagger/channel.hpp"
+
 namespace stagger::constraint {
+
+/// The module's request handler for the scene file `scene_path`, for transport "direct".
+wire::Handler make_handler(const std::string& scene_path);
 
 /// Serves the constraint module on `endpoint` for the scene file `scene_path` until Shutdown or
 /// `idle_timeout` without a request. Returns 0 on Shutdown.

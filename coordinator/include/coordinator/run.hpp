@@ -11,6 +11,7 @@
 #include <zmq.hpp>
 
 #include "scene_model/scene.hpp"
+#include "stagger_proto/messages.pb.h"
 
 namespace stagger::coordinator {
 
@@ -46,10 +47,13 @@ Settings resolve_settings(const scene_model::LoadedScene& scene, const Overrides
 using InprocServer = std::function<int(zmq::context_t&, const std::string& endpoint, bool bind,
                                        const std::string& scene_path, std::chrono::milliseconds idle)>;
 
+/// A module's request handler made from a scene file (transport direct): the module's make_handler.
+using DirectHandler = std::function<std::function<wire::Reply(const wire::Request&)>(const std::string& scene_path)>;
+
 struct RunOptions {
   scene_model::LoadedScene scene;
   Overrides overrides;
-  std::string transport = "ipc";     // ipc | tcp | inproc
+  std::string transport = "ipc";     // ipc | tcp | inproc | direct
   std::string out_dir;               // default results/<scene>-<method>
   std::string dynamics_exe;          // default: dynamics_module beside the coordinator
   std::string constraint_exe;        // default: constraint_module beside the coordinator
@@ -61,6 +65,7 @@ struct RunOptions {
   bool plot = true;
   bool progress = true;              // on stderr, when it is a terminal and the run is long
   InprocServer inproc_dynamics, inproc_constraint;
+  DirectHandler direct_dynamics, direct_constraint;
 };
 
 struct Summary {

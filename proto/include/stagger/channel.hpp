@@ -20,9 +20,16 @@ struct ChannelStats {
   std::uint64_t bytes = 0;     // payload bytes sent + received
 };
 
+/// A module's request handler: returns the reply body for one request.
+using Handler = std::function<Reply(const Request&)>;
+
 /// The coordinator's end of a link to one module: sends a Request, waits for its Reply.
 class Client {
  public:
+  /// Transport "direct": no socket; each request is serialized, handed to `handler` in this
+  /// thread and its reply serialized back (the same bytes as on a socket, counted alike).
+  Client(std::string name, Handler handler);
+
   /// bind = true: bind `endpoint` (may end in ":*" for an OS-chosen tcp port); false: connect.
   Client(zmq::context_t& ctx, std::string name, const std::string& endpoint, bool bind,
          std::chrono::milliseconds timeout);
@@ -44,6 +51,7 @@ class Client {
   bool wait_for(short events, std::chrono::steady_clock::time_point deadline);
 
   zmq::socket_t socket_;
+  Handler direct_;
   std::string name_;
   std::string endpoint_;
   std::chrono::milliseconds timeout_;
@@ -52,8 +60,9 @@ class Client {
   ChannelStats stats_;
 };
 
-/// A module's request handler: returns the reply body for one request.
-using Handler = std::function<Reply(const Request&)>;
+/// Handles one serialized request: parses it, calls the handler (an exception becomes an
+/// ErrorReply), returns the serialized reply. `shutdown` is set for a Shutdown request.
+std::string handle_bytes(const Handler& handler, const void* data, std::size_t size, bool* shutdown);
 
 enum class ServeResult { shutdown, idle_timeout };
 
