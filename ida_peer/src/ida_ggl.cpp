@@ -91,6 +91,8 @@ Result run_ida_ggl(const scene_model::LoadedScene& scene, double rtol, std::opti
   IDASetId(mem, id);
   IDASetSuppressAlg(mem, SUNTRUE);
   IDASetMaxNumSteps(mem, 1000000);
+  IDASetMaxConvFails(mem, 100);
+  IDASetInitStep(mem, 1e-4 * std::sqrt(rtol));
 
   const double E0 = model.conservative() ? model.kinetic_energy(v0) + model.potential_energy(q0, 0.0) : 0.0;
   if (model.conservative()) result.max_energy_drift = 0.0;
