@@ -7,6 +7,7 @@
 #include "scene_model/model.hpp"
 #include "stagger/channel.hpp"
 #include "stagger/error.hpp"
+#include "stagger/fault.hpp"
 #include "stagger/vectors.hpp"
 
 namespace stagger::constraint {
@@ -118,7 +119,7 @@ class Session {
 wire::Handler make_handler(const std::string& scene_path) {
   const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
   auto session = std::make_shared<Session>(loaded.scene, scene_model::scene_digest(loaded.scene));
-  return [session](const wire::Request& r) { return session->handle(r); };
+  return fault::wrap("constraint", [session](const wire::Request& r) { return session->handle(r); });
 }
 
 int run_server(zmq::context_t& ctx, const std::string& endpoint, bool bind, const std::string& scene_path,

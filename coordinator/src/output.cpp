@@ -62,6 +62,8 @@ TrajectoryWriter::TrajectoryWriter(const std::string& path, const scene_model::M
     : path_(path), energy_(energy) {
   file_ = std::fopen(path.c_str(), "w");
   if (!file_) throw Error(ErrorCode::io, path + ": cannot open for writing");
+  std::setvbuf(file_, nullptr, _IONBF, 0);
+  last_flush_ = std::chrono::steady_clock::now();
   std::string header = "t";
   for (const auto& name : model.coordinate_names()) header += "," + name;
   for (const auto& name : model.velocity_names()) header += "," + name;
@@ -71,11 +73,21 @@ TrajectoryWriter::TrajectoryWriter(const std::string& path, const scene_model::M
   if (energy_) header += ",energy";
   all_rows_ = model.all_row_names().size();
   max_abs_phi_column_ = 2 + 2 * model.n() + 2 * static_cast<int>(all_rows_);
-  std::fprintf(file_, "%s\n", header.c_str());
+  pending_ = header + "\n";
+  flush();
 }
 
 TrajectoryWriter::~TrajectoryWriter() {
-  if (file_) std::fclose(file_);
+  if (file_) {
+    flush();
+    std::fclose(file_);
+  }
+}
+
+void TrajectoryWriter::append(const char* format, double x) {
+  char buf[40];
+  const int len = std::snprintf(buf, sizeof buf, format, x);
+  pending_.append(buf, static_cast<std::size_t>(len));
 }
 
 void TrajectoryWriter::row(double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
@@ -86,21 +98,29 @@ void TrajectoryWriter::row(double t, const Eigen::VectorXd& q, const Eigen::Vect
     all_lambda[static_cast<std::size_t>(row_ids[i])] = lambda[static_cast<Eigen::Index>(i)];
     all_phi[static_cast<std::size_t>(row_ids[i])] = phi[static_cast<Eigen::Index>(i)];
   }
-  std::fprintf(file_, "%.17g", t);
-  for (double x : q) std::fprintf(file_, ",%.17g", x);
-  for (double x : v) std::fprintf(file_, ",%.17g", x);
-  for (double x : all_lambda) std::fprintf(file_, ",%.17g", x);
-  for (double x : all_phi) std::fprintf(file_, ",%.17g", x);
-  std::fprintf(file_, ",%.17g,%d,%zu,%.6g,%s", phi.size() ? phi.cwiseAbs().maxCoeff() : 0.0, passes, row_ids.size(),
-               cond_s, events.c_str());
-  if (energy_) std::fprintf(file_, ",%.17g", energy);
-  std::fputc('\n', file_);
-  if (++rows_since_flush_ >= 256) flush();
+  append("%.17g", t);
+  for (double x : q) append(",%.17g", x);
+  for (double x : v) append(",%.17g", x);
+  for (double x : all_lambda) append(",%.17g", x);
+  for (double x : all_phi) append(",%.17g", x);
+  append(",%.17g", phi.size() ? phi.cwiseAbs().maxCoeff() : 0.0);
+  pending_ += "," + std::to_string(passes) + "," + std::to_string(row_ids.size());
+  append(",%.6g", cond_s);
+  pending_ += "," + events;
+  if (energy_) append(",%.17g", energy);
+  pending_ += '\n';
+  // Whole rows only, at most 0.1 s or 1 MB behind: a reader (or a crash) never sees half a row.
+  if (pending_.size() > (1u << 20) || std::chrono::steady_clock::now() - last_flush_ > std::chrono::milliseconds(100)) {
+    flush();
+  }
 }
 
 void TrajectoryWriter::flush() {
-  std::fflush(file_);
-  rows_since_flush_ = 0;
+  if (!pending_.empty() && std::fwrite(pending_.data(), 1, pending_.size(), file_) != pending_.size()) {
+    throw Error(ErrorCode::io, path_ + ": write failed");
+  }
+  pending_.clear();
+  last_flush_ = std::chrono::steady_clock::now();
 }
 
 void write_summary(const std::string& path, const Summary& s) {

@@ -1,6 +1,7 @@
 // Internal: the coordinator's outputs (trajectory.csv, summary.json, the plot) and the reference.
 #pragma once
 
+#include <chrono>
 #include <cstdio>
 #include <map>
 #include <string>
@@ -33,12 +34,15 @@ class TrajectoryWriter {
   int max_abs_phi_column() const { return max_abs_phi_column_; }
 
  private:
-  std::FILE* file_ = nullptr;
+  void append(const char* format, double x);
+
+  std::FILE* file_ = nullptr;  // unbuffered: each flush writes whole rows in one write
+  std::string pending_;        // complete rows not yet written
+  std::chrono::steady_clock::time_point last_flush_;
   std::string path_;
   bool energy_;
   std::size_t all_rows_ = 0;
   int max_abs_phi_column_ = 0;
-  int rows_since_flush_ = 0;
 };
 
 void write_summary(const std::string& path, const Summary& s);

@@ -23,6 +23,7 @@
 #include "scene_model/model.hpp"
 #include "stagger/channel.hpp"
 #include "stagger/error.hpp"
+#include "stagger/fault.hpp"
 #include "stagger/vectors.hpp"
 
 namespace stagger::coordinator {
@@ -86,7 +87,14 @@ class ModuleLink {
 
   /// Sends a request and returns its reply, which must have body `expected`.
   wire::Reply call(wire::Request& request, wire::Reply::BodyCase expected, const char* what, std::int64_t step, double t) {
-    std::optional<wire::Reply> reply = client_->call(request);
+    std::optional<wire::Reply> reply;
+    try {
+      reply = client_->call(request);
+    } catch (const Error& e) {
+      // A dead process (from the liveness check) or a reply that does not parse: say where.
+      const std::string msg = e.what();
+      throw Error(e.code(), (msg.rfind(describe(), 0) == 0 ? msg : describe() + ": " + msg) + " during " + what, step, t);
+    }
     if (trace_ && reply) {
       wire::Request req = request;
       wire::Reply rep = *reply;
@@ -343,6 +351,10 @@ Summary run(const RunOptions& options) {
     }
     summary.dynamics_pid = dyn.pid();
     summary.constraint_pid = con.pid();
+    {
+      std::ofstream pids(out_dir + "/pids");
+      pids << "coordinator " << ::getpid() << "\ndynamics " << dyn.pid() << "\nconstraint " << con.pid() << "\n";
+    }
 
     for (auto* link : {&dyn, &con}) {
       wire::Request request;
@@ -397,6 +409,7 @@ Summary run(const RunOptions& options) {
     bool have_pending = false;
     for (k = 1; k <= settings.steps; ++k) {
       const double t = t0 + static_cast<double>(k) * h;
+      fault::at_step("coordinator", k);
       // Predictor (carrying the commit of step k-1).
       wire::Request predict;
       wire::Predict* p = predict.mutable_predict();

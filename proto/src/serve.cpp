@@ -40,6 +40,10 @@ std::string handle_bytes(const Handler& handler, const void* data, std::size_t s
     *shutdown = request.has_shutdown();
   }
   reply.set_seq(request.seq());
+  // Fault injection (tests only): a reply that is not a message.
+  if (reply.has_error() && reply.error().message().find("__garbage__") != std::string::npos) {
+    return std::string("\xff\xfe not a protobuf message", 26);
+  }
   return reply.SerializeAsString();
 }
 

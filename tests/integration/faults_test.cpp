@@ -1,0 +1,145 @@
+// Faults: a module killed, stopped, exiting or answering garbage at a given step, and the
+// coordinator killed. Injected deterministically with STAGGER_FAULT_INJECT="role:action:step"
+// (proto/include/stagger/fault.hpp), so no test sleeps to line up with a run. Every fault must
+// stop the run within 2 s of its cause, name the module, its pid and what happened, the step and
+// t, keep every committed step readable in trajectory.csv, and leave no process behind.
+#include <gtest/gtest.h>
+
+#include <dirent.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <map>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "test_support.hpp"
+
+namespace stagger::test {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+const std::string kPendulum = "--scene " + source_path("scenes/pendulum.pbtxt") + " --step 0.01 --end-time 10";
+
+// True while a process exists and is not a zombie.
+bool alive(long pid) {
+  std::ifstream stat("/proc/" + std::to_string(pid) + "/stat");
+  if (!stat) return false;
+  std::string line;
+  std::getline(stat, line);
+  const auto close = line.rfind(')');
+  return close != std::string::npos && close + 2 < line.size() && line[close + 2] != 'Z';
+}
+
+// Live processes whose command line mentions `needle` (the run's unique output directory).
+int processes_mentioning(const std::string& needle) {
+  int count = 0;
+  DIR* proc = ::opendir("/proc");
+  while (dirent* e = ::readdir(proc)) {
+    const long pid = std::strtol(e->d_name, nullptr, 10);
+    if (pid <= 0 || pid == ::getpid()) continue;
+    std::ifstream cmd(std::string("/proc/") + e->d_name + "/cmdline");
+    std::string text((std::istreambuf_iterator<char>(cmd)), std::istreambuf_iterator<char>());
+    if (text.find(needle) != std::string::npos && alive(pid)) ++count;
+  }
+  ::closedir(proc);
+  return count;
+}
+
+std::map<std::string, long> pids(const std::string& out) {
+  std::map<std::string, long> p;
+  std::ifstream in(out + "/pids");
+  std::string role;
+  long pid = 0;
+  while (in >> role >> pid) p[role] = pid;
+  return p;
+}
+
+// Every line of the trajectory has the header's number of fields: no half-written row.
+void expect_whole_rows(const std::string& path, std::size_t expected_rows) {
+  std::ifstream in(path);
+  std::string line;
+  std::getline(in, line);
+  const auto fields = std::count(line.begin(), line.end(), ',');
+  std::size_t rows = 0;
+  while (std::getline(in, line)) {
+    ++rows;
+    EXPECT_EQ(std::count(line.begin(), line.end(), ','), fields) << "row " << rows << ": " << line;
+  }
+  EXPECT_EQ(rows, expected_rows);
+}
+
+struct FaultCase {
+  const char* fault;
+  const char* code;
+  std::vector<std::string> expected;
+  std::size_t rows;  // committed steps 0 .. step-1
+};
+
+TEST(Faults, ModuleFailuresStopTheRunCleanly) {
+  const std::vector<FaultCase> cases = {
+      {"dynamics:kill:50", "peer_failed", {"dynamics module (pid ", "killed by signal 9 (SIGKILL)", "step 50, t = 0.5 s"}, 50},
+      {"constraint:kill:50", "peer_failed", {"constraint module (pid ", "killed by signal 9 (SIGKILL)", "step 50, t = 0.5 s"}, 50},
+      {"constraint:exit:20", "peer_failed", {"constraint module (pid ", "exited with status 42", "step 20, t = 0.2 s"}, 20},
+      {"dynamics:stop:50", "timeout", {"dynamics module (pid ", "did not answer Predict within 1000 ms", "step 50, t = 0.5 s"}, 50},
+      {"constraint:stop:70", "timeout", {"constraint module (pid ", "did not answer Pass within 1000 ms", "step 70, t = 0.7 s"}, 70},
+      {"dynamics:garbage:30", "bad_message", {"dynamics module (pid ", "does not parse as stagger.wire.Reply", "step 30"}, 30},
+      {"constraint:garbage:40", "bad_message", {"constraint module (pid ", "does not parse", "step 40"}, 40},
+  };
+  for (const auto& c : cases) {
+    const std::string out = fresh_dir(std::string("fault-") + c.fault);
+    const auto start = Clock::now();
+    const CommandResult r = run_command(std::string("env STAGGER_FAULT_INJECT=") + c.fault + " " + bin_path("coordinator") +
+                                        " --no-plot --timeout-ms 1000 --out " + out + " " + kPendulum);
+    const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
+    EXPECT_EQ(r.exit_code, 1) << c.fault << ": " << r.output;
+    // Stops within 2 s of the fault (plus the 1 s receive timeout for a stopped module).
+    EXPECT_LT(seconds, std::string(c.fault).find("stop") != std::string::npos ? 3.0 : 2.0) << c.fault;
+    const Summary s(out + "/summary.json");
+    EXPECT_EQ(s.text("status").rfind(c.code, 0), 0u) << c.fault << ": " << s.text("status");
+    for (const auto& want : c.expected) {
+      EXPECT_NE(r.output.find(want), std::string::npos) << c.fault << ": expected '" << want << "' in " << r.output;
+    }
+    EXPECT_EQ(s.number("steps"), static_cast<double>(c.rows - 1)) << c.fault;
+    expect_whole_rows(out + "/trajectory.csv", c.rows);
+    // Both modules are gone: the failed one and the survivor, which the coordinator stops.
+    for (const auto& [role, pid] : pids(out)) EXPECT_FALSE(alive(pid)) << c.fault << ": " << role << " " << pid;
+    EXPECT_EQ(processes_mentioning(out), 0) << c.fault;
+  }
+}
+
+// The coordinator killed mid-run: both modules notice (PR_SET_PDEATHSIG) and are gone within 2 s;
+// the rows written so far are whole.
+TEST(Faults, CoordinatorKilledTakesItsModulesAlong) {
+  const std::string out = fresh_dir("fault-coordinator");
+  const CommandResult r = run_command("env STAGGER_FAULT_INJECT=coordinator:kill:300 " + bin_path("coordinator") +
+                                      " --no-plot --out " + out + " " + kPendulum);
+  EXPECT_EQ(r.exit_code, 128 + SIGKILL) << r.output;
+  const auto p = pids(out);
+  ASSERT_EQ(p.size(), 3u);
+  const auto deadline = Clock::now() + std::chrono::seconds(2);
+  while ((alive(p.at("dynamics")) || alive(p.at("constraint"))) && Clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));  // polling a bounded deadline, not synchronising
+  }
+  EXPECT_FALSE(alive(p.at("dynamics")));
+  EXPECT_FALSE(alive(p.at("constraint")));
+  EXPECT_EQ(processes_mentioning(out), 0);
+  // No summary (the coordinator died), but the trajectory has whole rows only (flushed every 0.1 s).
+  std::ifstream in(out + "/trajectory.csv");
+  std::string header, line;
+  std::getline(in, header);
+  const auto fields = std::count(header.begin(), header.end(), ',');
+  int rows = 0;
+  while (std::getline(in, line)) {
+    ++rows;
+    EXPECT_EQ(std::count(line.begin(), line.end(), ','), fields) << line;
+  }
+  EXPECT_LT(rows, 300);
+}
+
+}  // namespace
+}  // namespace stagger::test
