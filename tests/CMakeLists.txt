@@ -20,7 +20,7 @@ endif()
 # Integration tests: the coordinator and its two module processes over real local sockets.
 file(GLOB INTEGRATION_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cpp)
 add_executable(integration_tests ${INTEGRATION_TEST_SOURCES})
-target_link_libraries(integration_tests PRIVATE scene_model stagger_test_support GTest::gtest_main stagger_warnings)
+target_link_libraries(integration_tests PRIVATE scene_model stagger_proto stagger_test_support GTest::gtest_main stagger_warnings)
 add_dependencies(integration_tests coordinator_exe dynamics_module constraint_module)
 if(STAGGER_BUILD_EXAMPLES)
   add_dependencies(integration_tests penalty_solver_example)

@@ -48,7 +48,8 @@ class Session {
       case wire::Request::kInit: {
         auto& solver = require_solver("Init");
         q_prev_ = wire::get(request.init().q(), n, "Init.q");
-        solver.init(q_prev_, wire::get(request.init().v(), n, "Init.v"), wire::get(request.init().lambda(), m, "Init.lambda"));
+        const Eigen::VectorXd v0 = wire::get(request.init().v(), n, "Init.v");
+        solver.init(q_prev_, v0, wire::get(request.init().lambda(), m, "Init.lambda"));
         reply.mutable_ack();
         return reply;
       }
@@ -73,12 +74,13 @@ class Session {
       case wire::Request::kConCommit: {
         auto& solver = require_solver("ConCommit");
         const wire::ConCommit& c = request.con_commit();
-        const CommitOutput out = solver.commit(c.step(), c.t(), wire::get(c.q(), n, "ConCommit.q"),
-                                               wire::get(c.v(), n, "ConCommit.v"));
+        const Eigen::VectorXd q_in = wire::get(c.q(), n, "ConCommit.q");
+        const Eigen::VectorXd v_in = wire::get(c.v(), n, "ConCommit.v");
+        const CommitOutput out = solver.commit(c.step(), c.t(), q_in, v_in);
         wire::ConCommitted* done = reply.mutable_committed();
         if (!events_.empty()) {
           // The committed state, computed as the coordinator and the dynamics module compute it.
-          Eigen::VectorXd q = wire::get(c.q(), n, "ConCommit.q"), v = wire::get(c.v(), n, "ConCommit.v");
+          Eigen::VectorXd q = q_in, v = v_in;
           if (out.dq.size() != 0) q += out.dq;
           if (out.dv.size() != 0) v += out.dv;
           const scene_model::Model before = model_;

@@ -29,8 +29,9 @@ class Session {
         return reply;
       case wire::Request::kInit: {
         auto& integrator = require_integrator("Init");
-        integrator.init(wire::get(request.init().q(), n, "Init.q"), wire::get(request.init().v(), n, "Init.v"),
-                        wire::get(request.init().a(), n, "Init.a"));
+        const Eigen::VectorXd q = wire::get(request.init().q(), n, "Init.q");
+        const Eigen::VectorXd v = wire::get(request.init().v(), n, "Init.v");
+        integrator.init(q, v, wire::get(request.init().a(), n, "Init.a"));
         reply.mutable_ack();
         return reply;
       }
@@ -38,17 +39,18 @@ class Session {
         auto& integrator = require_integrator("Predict");
         const wire::Predict& p = request.predict();
         if (p.commit_previous()) {
-          commit(integrator, wire::get_or_zero(p.dq(), n, "Predict.dq"), wire::get_or_zero(p.dv(), n, "Predict.dv"),
-                 p.f().empty() ? Eigen::VectorXd() : wire::get(p.f(), n, "Predict.f"));
+          const Eigen::VectorXd dq = wire::get_or_zero(p.dq(), n, "Predict.dq");
+          const Eigen::VectorXd dv = wire::get_or_zero(p.dv(), n, "Predict.dv");
+          commit(integrator, dq, dv, p.f().empty() ? Eigen::VectorXd() : wire::get(p.f(), n, "Predict.f"));
         }
         put_point(integrator.predict(p.step(), p.predictor()), reply.mutable_point());
         return reply;
       }
       case wire::Request::kEvaluate: {
         auto& integrator = require_integrator("Evaluate");
-        put_point(integrator.evaluate(wire::get(request.evaluate().q(), n, "Evaluate.q"),
-                                      wire::get(request.evaluate().v(), n, "Evaluate.v")),
-                  reply.mutable_point());
+        const Eigen::VectorXd q = wire::get(request.evaluate().q(), n, "Evaluate.q");
+        const Eigen::VectorXd v = wire::get(request.evaluate().v(), n, "Evaluate.v");
+        put_point(integrator.evaluate(q, v), reply.mutable_point());
         return reply;
       }
       case wire::Request::kApply: {
@@ -59,8 +61,9 @@ class Session {
       case wire::Request::kCommit: {
         auto& integrator = require_integrator("Commit");
         const wire::Commit& c = request.commit();
-        commit(integrator, wire::get_or_zero(c.dq(), n, "Commit.dq"), wire::get_or_zero(c.dv(), n, "Commit.dv"),
-               c.f().empty() ? Eigen::VectorXd() : wire::get(c.f(), n, "Commit.f"));
+        const Eigen::VectorXd dq = wire::get_or_zero(c.dq(), n, "Commit.dq");
+        const Eigen::VectorXd dv = wire::get_or_zero(c.dv(), n, "Commit.dv");
+        commit(integrator, dq, dv, c.f().empty() ? Eigen::VectorXd() : wire::get(c.f(), n, "Commit.f"));
         reply.mutable_ack();
         return reply;
       }
