@@ -81,6 +81,18 @@ class Baumgarte final : public Solver {
     phi_ = model_.phi(q, v, t);
   }
 
+  std::vector<double> save() const override {
+    std::vector<double> out;
+    pack(out, phi_);
+    pack(out, integral_);
+    return out;
+  }
+  void restore(const std::vector<double>& state) override {
+    std::size_t at = 0;
+    phi_ = unpack(state, at);
+    integral_ = unpack(state, at);
+  }
+
  private:
   const scene_model::Model& model_;
   double delta_, t0_;

@@ -77,21 +77,48 @@ class Session {
         const Eigen::VectorXd q_in = wire::get(c.q(), n, "ConCommit.q");
         const Eigen::VectorXd v_in = wire::get(c.v(), n, "ConCommit.v");
         const CommitOutput out = solver.commit(c.step(), c.t(), q_in, v_in);
+        committed_step_ = c.step();
         wire::ConCommitted* done = reply.mutable_committed();
+        // The committed state, computed as the coordinator and the dynamics module compute it.
+        Eigen::VectorXd q = q_in, v = v_in;
+        if (out.dq.size() != 0) q += out.dq;
+        if (out.dv.size() != 0) v += out.dv;
         if (!events_.empty()) {
-          // The committed state, computed as the coordinator and the dynamics module compute it.
-          Eigen::VectorXd q = q_in, v = v_in;
-          if (out.dq.size() != 0) q += out.dq;
-          if (out.dv.size() != 0) v += out.dv;
           const scene_model::Model before = model_;
           for (const auto& name : events_.update(q_prev_, q, model_)) done->add_events(name);
           if (done->events_size() > 0) solver.remap(scene_model::row_map(before, model_), q, v, c.t());
-          q_prev_ = q;
         }
+        q_prev_ = q;
         if (out.dq.size() != 0) wire::put(out.dq, done->mutable_dq());
         if (out.dv.size() != 0) wire::put(out.dv, done->mutable_dv());
         if (out.f.size() != 0) wire::put(out.f, done->mutable_f());
         done->set_projection_iterations(out.projection_iterations);
+        return reply;
+      }
+      case wire::Request::kSnapshot: {
+        auto& solver = require_solver("Snapshot");
+        wire::ModuleState* state = reply.mutable_state();
+        state->set_role("constraint");
+        state->set_step(committed_step_);
+        std::vector<double> values;
+        pack(values, q_prev_);
+        const std::vector<double> own = solver.save();
+        values.insert(values.end(), own.begin(), own.end());
+        for (double value : values) state->add_values(value);
+        for (bool fired : events_.fired()) state->add_events_fired(fired);
+        return reply;
+      }
+      case wire::Request::kRestore: {
+        auto& solver = require_solver("Restore");
+        const wire::ModuleState& state = request.restore().state();
+        if (state.role() != "constraint") throw Error(ErrorCode::bad_message, "Restore.state is not a constraint state");
+        const std::vector<double> values(state.values().begin(), state.values().end());
+        std::size_t at = 0;
+        q_prev_ = unpack(values, at);
+        events_.restore(std::vector<bool>(state.events_fired().begin(), state.events_fired().end()), model_);
+        solver.restore(std::vector<double>(values.begin() + static_cast<std::ptrdiff_t>(at), values.end()));
+        committed_step_ = state.step();
+        reply.mutable_ack();
         return reply;
       }
       case wire::Request::kShutdown:
@@ -114,6 +141,7 @@ class Session {
   std::uint64_t digest_;
   std::unique_ptr<Solver> solver_;
   Eigen::VectorXd q_prev_;
+  std::int64_t committed_step_ = 0;
 };
 
 }  // namespace

@@ -55,6 +55,17 @@ class Penalty final : public Solver {
     lambda_pass_ = lambda_;
   }
 
+  std::vector<double> save() const override {
+    std::vector<double> out;
+    pack(out, lambda_);
+    return out;
+  }
+  void restore(const std::vector<double>& state) override {
+    std::size_t at = 0;
+    lambda_ = unpack(state, at);
+    lambda_pass_ = lambda_;
+  }
+
  private:
   const scene_model::Model& model_;
   double eps_;

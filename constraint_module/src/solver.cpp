@@ -15,6 +15,20 @@ Eigen::VectorXd remap_rows(const Eigen::VectorXd& old, const std::vector<int>& o
   return out;
 }
 
+void pack(std::vector<double>& out, const Eigen::VectorXd& x) {
+  out.push_back(static_cast<double>(x.size()));
+  out.insert(out.end(), x.data(), x.data() + x.size());
+}
+
+Eigen::VectorXd unpack(const std::vector<double>& in, std::size_t& at) {
+  if (at >= in.size()) throw std::invalid_argument("restore: the saved state is too short");
+  const auto size = static_cast<std::size_t>(in[at++]);
+  if (at + size > in.size()) throw std::invalid_argument("restore: the saved state is too short");
+  Eigen::VectorXd x = Eigen::Map<const Eigen::VectorXd>(in.data() + at, static_cast<Eigen::Index>(size));
+  at += size;
+  return x;
+}
+
 const std::vector<std::string>& methods() {
   static const std::vector<std::string> kMethods{"staggered",  "staggered-position", "staggered-projected",
                                                  "baumgarte",  "baumgarte2",         "penalty",

@@ -97,6 +97,20 @@ class Staggered final : public Solver {
     phi_ = model_.phi(q, v, t);
   }
 
+  std::vector<double> save() const override {
+    std::vector<double> out;
+    pack(out, lambda_);
+    pack(out, lambda_d_);
+    pack(out, phi_);
+    return out;
+  }
+  void restore(const std::vector<double>& state) override {
+    std::size_t at = 0;
+    lambda_ = unpack(state, at);
+    lambda_d_ = unpack(state, at);
+    phi_ = unpack(state, at);
+  }
+
  private:
   // METHOD.md section 5, steps 3-4: up to 3 Newton projections of q onto the holonomic rows, a fresh
   // S and factor each (reusing the lambda solve's factor stalls at 1e-7), then v onto all rows.

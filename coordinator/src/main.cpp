@@ -58,6 +58,10 @@ int main(int argc, char** argv) {
   app.add_option("--dynamics-endpoint", options.dynamics_endpoint, "connect to a running dynamics module (bound there)");
   app.add_option("--constraint-endpoint", options.constraint_endpoint, "connect to a running constraint module");
   app.add_flag("--no-plot", no_plot, "do not draw constraint_violation.png");
+  std::string resume_dir;
+  app.add_option("--checkpoint-every", options.checkpoint_every,
+                 "write the state of all three processes to OUT/checkpoint.pb every N steps")->check(CLI::NonNegativeNumber);
+  app.add_option("--resume", resume_dir, "continue the run in DIR from its last checkpoint (bit-identical)");
   CLI11_PARSE(app, argc, argv);
 
   options.timeout = std::chrono::milliseconds(timeout_ms);
@@ -67,7 +71,15 @@ int main(int argc, char** argv) {
   options.direct_dynamics = dynamics::make_handler;
   options.direct_constraint = constraint::make_handler;
   try {
-    options.scene = scene_file.empty() ? scene_model::embedded_slider_crank() : scene_model::load_scene_file(scene_file);
+    if (!resume_dir.empty()) {
+      // The run's own resolved scene; its settings, not the command line's, define the run.
+      options.scene = scene_model::load_scene_file(resume_dir + "/scene.pbtxt");
+      options.overrides = coordinator::Overrides{};
+      options.out_dir = resume_dir;
+      options.resume = true;
+    } else {
+      options.scene = scene_file.empty() ? scene_model::embedded_slider_crank() : scene_model::load_scene_file(scene_file);
+    }
     const coordinator::Summary s = coordinator::run(options);
     std::fprintf(stderr, "%s %s (%s): %lld steps, max|Phi| %.3g, passes %.2f (max %d), %.3f s, %llu messages -> %s\n",
                  s.scene.c_str(), s.method.c_str(), s.transport.c_str(), static_cast<long long>(s.steps),

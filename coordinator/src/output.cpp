@@ -58,8 +58,19 @@ std::string find_in_path(const std::string& program) {
 
 }  // namespace
 
-TrajectoryWriter::TrajectoryWriter(const std::string& path, const scene_model::Model& model, bool energy)
+TrajectoryWriter::TrajectoryWriter(const std::string& path, const scene_model::Model& model, bool energy,
+                                   double resume_after)
     : path_(path), energy_(energy) {
+  std::string kept;  // a resumed run: the rows up to the checkpoint
+  if (resume_after >= 0.0) {
+    std::ifstream in(path);
+    std::string line;
+    std::getline(in, line);  // the header, written again below
+    while (std::getline(in, line)) {
+      if (std::strtod(line.c_str(), nullptr) > resume_after + 1e-9 * std::max(1.0, resume_after)) break;
+      kept += line + "\n";
+    }
+  }
   file_ = std::fopen(path.c_str(), "w");
   if (!file_) throw Error(ErrorCode::io, path + ": cannot open for writing");
   std::setvbuf(file_, nullptr, _IONBF, 0);
@@ -73,7 +84,7 @@ TrajectoryWriter::TrajectoryWriter(const std::string& path, const scene_model::M
   if (energy_) header += ",energy";
   all_rows_ = model.all_row_names().size();
   max_abs_phi_column_ = 2 + 2 * model.n() + 2 * static_cast<int>(all_rows_);
-  pending_ = header + "\n";
+  pending_ = header + "\n" + kept;
   flush();
 }
 

@@ -20,7 +20,8 @@ namespace stagger::coordinator {
 /// events[, energy].
 class TrajectoryWriter {
  public:
-  TrajectoryWriter(const std::string& path, const scene_model::Model& model, bool energy);
+  /// resume_after >= 0: keep the rows of an existing file up to that time and append after them.
+  TrajectoryWriter(const std::string& path, const scene_model::Model& model, bool energy, double resume_after = -1.0);
   ~TrajectoryWriter();
   TrajectoryWriter(const TrajectoryWriter&) = delete;
   TrajectoryWriter& operator=(const TrajectoryWriter&) = delete;

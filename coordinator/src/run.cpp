@@ -287,8 +287,20 @@ Summary run(const RunOptions& options) {
   }
 
   const bool energy = model.conservative();
-  TrajectoryWriter writer(out_dir + "/trajectory.csv", model, energy);
   const std::uint64_t digest = scene_model::scene_digest(loaded.scene);
+  std::optional<wire::Checkpoint> checkpoint;
+  if (options.resume) {
+    std::ifstream in(out_dir + "/checkpoint.pb", std::ios::binary);
+    checkpoint.emplace();
+    if (!in || !checkpoint->ParseFromIstream(&in)) {
+      throw Error(ErrorCode::bad_scene, out_dir + "/checkpoint.pb: missing or unreadable: nothing to resume");
+    }
+    if (checkpoint->scene_digest() != digest) {
+      throw Error(ErrorCode::bad_scene, out_dir + "/checkpoint.pb: written for another scene (digest differs)");
+    }
+  }
+  TrajectoryWriter writer(out_dir + "/trajectory.csv", model, energy,
+                          checkpoint ? t0 + static_cast<double>(checkpoint->step()) * h : -1.0);
 
   std::unique_ptr<std::FILE, int (*)(std::FILE*)> trace(nullptr, &std::fclose);
   if (!options.trace.empty()) {
@@ -388,26 +400,99 @@ Summary run(const RunOptions& options) {
       wire::put(init.a, in->mutable_a());
       wire::put(init.lambda, in->mutable_lambda());
       link->call(init_request, wire::Reply::kAck, "Init", 0, t0);
+      if (checkpoint) {
+        wire::Request restore;
+        *restore.mutable_restore()->mutable_state() = link == &dyn ? checkpoint->dynamics() : checkpoint->constraint();
+        link->call(restore, wire::Reply::kAck, "Restore", checkpoint->step(), t0);
+      }
     }
 
-    // ---- step 0 ----
+    // ---- step 0, or the checkpoint's step ----
     Eigen::VectorXd lambda = init.lambda;
     Eigen::VectorXd phi = model.phi(q, v, t0);
-    const double energy0 = energy ? model.kinetic_energy(v) + model.potential_energy(q, t0) : 0.0;
-    summary.max_constraint_violation = m ? phi.cwiseAbs().maxCoeff() : 0.0;
-    if (energy) summary.max_energy_drift = 0.0;
-    writer.row(t0, q, v, lambda, phi, model.active_row_ids(), 0, 0.0, "", energy0);
-    if (reference) {
-      const double err = reference->error(t0, q);
-      if (err >= 0) summary.trajectory_error_max = summary.trajectory_error_end = err;
+    double energy0 = energy ? model.kinetic_energy(v) + model.potential_energy(q, t0) : 0.0;
+    std::int64_t k_first = 1;
+    auto optional_of = [](double x) { return std::isnan(x) ? std::optional<double>() : std::optional<double>(x); };
+    auto value_of = [](const std::optional<double>& x) { return x ? *x : std::nan(""); };
+    if (checkpoint) {
+      const wire::Checkpoint& c = *checkpoint;
+      q = wire::get(c.q(), n, "Checkpoint.q");
+      v = wire::get(c.v(), n, "Checkpoint.v");
+      events.restore(std::vector<bool>(c.events_fired().begin(), c.events_fired().end()), model);
+      m = model.m();
+      lambda = wire::get(c.lambda(), m, "Checkpoint.lambda");
+      const auto& a = c.accumulators();
+      if (a.size() != 11) throw Error(ErrorCode::bad_scene, out_dir + "/checkpoint.pb: accumulators has " + std::to_string(a.size()) + " entries, expected 11");
+      passes_total = static_cast<std::int64_t>(a[0]);
+      projections_total = static_cast<std::int64_t>(a[1]);
+      summary.passes_max = static_cast<int>(a[2]);
+      summary.nonconverged_steps = static_cast<std::int64_t>(a[3]);
+      summary.max_constraint_violation = a[4];
+      summary.max_energy_drift = optional_of(a[5]);
+      summary.trajectory_error_max = optional_of(a[6]);
+      summary.trajectory_error_end = optional_of(a[7]);
+      summary.max_cond_s = a[8];
+      summary.projection_iterations_max = static_cast<int>(a[9]);
+      energy0 = a[10];
+      summary.steps = c.step();
+      k_first = c.step() + 1;
+    } else {
+      summary.max_constraint_violation = m ? phi.cwiseAbs().maxCoeff() : 0.0;
+      if (energy) summary.max_energy_drift = 0.0;
+      writer.row(t0, q, v, lambda, phi, model.active_row_ids(), 0, 0.0, "", energy0);
+      if (reference) {
+        const double err = reference->error(t0, q);
+        if (err >= 0) summary.trajectory_error_max = summary.trajectory_error_end = err;
+      }
     }
+    // Checkpoint: the dynamics module commits explicitly (the same arithmetic as inside Predict),
+    // both modules report their state, and the file is replaced atomically.
+    auto write_checkpoint = [&](std::int64_t step, wire::ConCommitted& pending_commit, bool& pending_flag) {
+      if (pending_flag) {
+        wire::Request commit;
+        wire::Commit* c = commit.mutable_commit();
+        *c->mutable_dq() = pending_commit.dq();
+        *c->mutable_dv() = pending_commit.dv();
+        *c->mutable_f() = pending_commit.f();
+        const double t = t0 + static_cast<double>(step) * h;
+        dyn.call(commit, wire::Reply::kAck, "Commit", step, t);
+        pending_flag = false;
+      }
+      wire::Checkpoint c;
+      c.set_scene_digest(digest);
+      c.set_step(step);
+      wire::put(q, c.mutable_q());
+      wire::put(v, c.mutable_v());
+      wire::put(lambda, c.mutable_lambda());
+      for (bool fired : events.fired()) c.add_events_fired(fired);
+      for (double x : {static_cast<double>(passes_total), static_cast<double>(projections_total),
+                       static_cast<double>(summary.passes_max), static_cast<double>(summary.nonconverged_steps),
+                       summary.max_constraint_violation, value_of(summary.max_energy_drift),
+                       value_of(summary.trajectory_error_max), value_of(summary.trajectory_error_end), summary.max_cond_s,
+                       static_cast<double>(summary.projection_iterations_max), energy0}) {
+        c.add_accumulators(x);
+      }
+      for (auto* link : {&dyn, &con}) {
+        wire::Request snapshot;
+        snapshot.mutable_snapshot();
+        const wire::Reply state = link->call(snapshot, wire::Reply::kState, "Snapshot", step, t0 + static_cast<double>(step) * h);
+        *(link == &dyn ? c.mutable_dynamics() : c.mutable_constraint()) = state.state();
+      }
+      writer.flush();
+      const std::string tmp = out_dir + "/checkpoint.pb.tmp";
+      {
+        std::ofstream file(tmp, std::ios::binary | std::ios::trunc);
+        if (!file || !c.SerializeToOstream(&file)) throw Error(ErrorCode::io, tmp + ": cannot write the checkpoint");
+      }
+      fs::rename(tmp, out_dir + "/checkpoint.pb");
+    };
 
     summary.setup_time_s = std::chrono::duration<double>(Clock::now() - setup_start).count();
     loop_start = Clock::now();
     Eigen::VectorXd q_committed = q;
     wire::ConCommitted pending;  // the constraint module's corrections of the last step
     bool have_pending = false;
-    for (k = 1; k <= settings.steps; ++k) {
+    for (k = k_first; k <= settings.steps; ++k) {
       const double t = t0 + static_cast<double>(k) * h;
       fault::at_step("coordinator", k);
       // Predictor (carrying the commit of step k-1).
@@ -575,6 +660,9 @@ Summary run(const RunOptions& options) {
       }
       m = model.m();
       progress.update(k, settings.steps, t);
+      if (options.checkpoint_every > 0 && k % options.checkpoint_every == 0 && k < settings.steps) {
+        write_checkpoint(k, pending, have_pending);
+      }
     }
     // The last commit of the dynamics module.
     if (have_pending) {

@@ -67,6 +67,31 @@ class Session {
         reply.mutable_ack();
         return reply;
       }
+      case wire::Request::kSnapshot: {
+        auto& integrator = require_integrator("Snapshot");
+        if (integrator.pending()) throw Error(ErrorCode::bad_message, "Snapshot with a step in progress: Commit first");
+        wire::ModuleState* state = reply.mutable_state();
+        state->set_role("dynamics");
+        state->set_step(integrator.committed_step());
+        for (const Eigen::VectorXd* x : {&integrator.q(), &integrator.v(), &integrator.a()}) {
+          for (double value : *x) state->add_values(value);
+        }
+        for (bool fired : events_.fired()) state->add_events_fired(fired);
+        return reply;
+      }
+      case wire::Request::kRestore: {
+        auto& integrator = require_integrator("Restore");
+        const wire::ModuleState& state = request.restore().state();
+        if (state.role() != "dynamics" || state.values_size() != 3 * n) {
+          throw Error(ErrorCode::bad_message, "Restore.state is not a dynamics state of " + std::to_string(3 * n) + " values");
+        }
+        const double* x = state.values().data();
+        integrator.restore(state.step(), Eigen::Map<const Eigen::VectorXd>(x, n), Eigen::Map<const Eigen::VectorXd>(x + n, n),
+                           Eigen::Map<const Eigen::VectorXd>(x + 2 * n, n));
+        events_.restore(std::vector<bool>(state.events_fired().begin(), state.events_fired().end()), model_);
+        reply.mutable_ack();
+        return reply;
+      }
       case wire::Request::kShutdown:
         reply.mutable_ack();
         return reply;

@@ -27,6 +27,11 @@ void Integrator::init(const Eigen::VectorXd& q, const Eigen::VectorXd& v, const 
   has_iterate_ = false;
 }
 
+void Integrator::restore(std::int64_t step, const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eigen::VectorXd& a) {
+  init(q, v, a);
+  step_ = step;
+}
+
 PassPoint Integrator::point_at(const Eigen::VectorXd& qh, const Eigen::VectorXd& vh) {
   a_free_ = model_.inv_mass().cwiseProduct(model_.Q(qh, vh, t_next()));
   return PassPoint{qh, vh, hv_ + delta_ * a_free_, hq_, a_free_};

@@ -49,6 +49,24 @@ std::vector<std::string> EventMonitor::update(const Eigen::VectorXd& q_prev, con
   return fired;
 }
 
+std::vector<bool> EventMonitor::fired() const {
+  std::vector<bool> out;
+  for (const Entry& e : events_) out.push_back(e.fired);
+  return out;
+}
+
+void EventMonitor::restore(const std::vector<bool>& fired, Model& model) {
+  if (fired.size() != events_.size()) {
+    throw std::invalid_argument("EventMonitor::restore: " + std::to_string(fired.size()) + " flags, expected " +
+                                std::to_string(events_.size()));
+  }
+  for (std::size_t i = 0; i < events_.size(); ++i) {
+    Entry& e = events_[i];
+    e.fired = fired[i];
+    if (e.fired) model = model.changed(e.add_constraints, e.release_constraints, e.add_forces, e.remove_forces);
+  }
+}
+
 std::vector<int> row_map(const Model& before, const Model& after) {
   std::vector<int> map(after.active_row_ids().size(), -1);
   const auto& old_ids = before.active_row_ids();

@@ -143,3 +143,55 @@ TEST(Faults, CoordinatorKilledTakesItsModulesAlong) {
 
 }  // namespace
 }  // namespace stagger::test
+
+namespace stagger::test {
+namespace {
+
+std::string slurp_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+// Checkpoints: a module killed mid-run, the run resumed from its last checkpoint, and the
+// trajectory is bit-identical to the uninterrupted run's; so are the summary's figures. Through
+// lock events and projections (three-link A, staggered-projected) and through Baumgarte's integral.
+TEST(Faults, ResumeAfterAKillIsBitIdentical) {
+  struct Case {
+    std::string name, args, fault;
+  };
+  const std::vector<Case> cases = {
+      {"three-link", "--scene " + source_path("scenes/three_link_deploy_a.pbtxt") + " --constraint-solver staggered-projected",
+       "constraint:kill:110"},
+      {"pendulum-baumgarte", "--scene " + source_path("scenes/pendulum.pbtxt") + " --end-time 3 --constraint-solver baumgarte --tol 1e-8",
+       "dynamics:kill:170"},
+  };
+  for (const auto& c : cases) {
+    const std::string ref = fresh_dir("resume-ref-" + c.name), cut = fresh_dir("resume-cut-" + c.name);
+    ASSERT_EQ(run_coordinator(c.args, ref).exit_code, 0);
+    const CommandResult killed =
+        run_command("env STAGGER_FAULT_INJECT=" + c.fault + " " + bin_path("coordinator") + " --no-plot --checkpoint-every 25 --out " +
+                    cut + " " + c.args);
+    ASSERT_EQ(killed.exit_code, 1) << killed.output;
+    EXPECT_NE(killed.output.find("killed by signal 9"), std::string::npos) << killed.output;
+    const CommandResult resumed = run_command(bin_path("coordinator") + " --no-plot --resume " + cut);
+    ASSERT_EQ(resumed.exit_code, 0) << resumed.output;
+    EXPECT_EQ(slurp_file(cut + "/trajectory.csv"), slurp_file(ref + "/trajectory.csv")) << c.name;
+    const Summary a(ref + "/summary.json"), b(cut + "/summary.json");
+    for (const char* key : {"steps", "passes_mean", "passes_max", "max_constraint_violation", "max_cond_s",
+                            "projection_iterations_mean", "nonconverged_steps"}) {
+      EXPECT_EQ(a.number(key), b.number(key)) << c.name << " " << key;
+    }
+  }
+}
+
+// Resuming a directory without a checkpoint is refused with a clear error.
+TEST(Faults, ResumeWithoutCheckpointRefused) {
+  const std::string out = fresh_dir("resume-none");
+  ASSERT_EQ(run_coordinator("--scene " + source_path("scenes/pendulum.pbtxt") + " --end-time 0.1", out).exit_code, 0);
+  const CommandResult r = run_command(bin_path("coordinator") + " --no-plot --resume " + out);
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("checkpoint.pb: missing or unreadable"), std::string::npos) << r.output;
+}
+
+}  // namespace
+}  // namespace stagger::test

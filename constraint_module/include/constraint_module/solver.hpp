@@ -55,7 +55,14 @@ class Solver {
   /// section 1). q, v (n) are the committed state at t.
   virtual void remap(const std::vector<int>& old_of_new, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
                      double t) = 0;
+  /// The committed state between steps (for checkpoints), and its restoration: exact doubles.
+  virtual std::vector<double> save() const = 0;
+  virtual void restore(const std::vector<double>& state) = 0;
 };
+
+/// Concatenates vectors, and splits them back (each prefixed by its size).
+void pack(std::vector<double>& out, const Eigen::VectorXd& x);
+Eigen::VectorXd unpack(const std::vector<double>& in, std::size_t& at);
 
 /// Entry i of the result is old[old_of_new[i]], or 0 for a new row.
 Eigen::VectorXd remap_rows(const Eigen::VectorXd& old, const std::vector<int>& old_of_new);

@@ -63,6 +63,8 @@ struct RunOptions {
   std::string reference;             // reference trajectory CSV (columns t and q names)
   std::string trace;                 // write one CSV line per exchanged message (debugging)
   bool plot = true;
+  std::int64_t checkpoint_every = 0;  // write out_dir/checkpoint.pb every N steps (0: never)
+  bool resume = false;                // continue the run in out_dir from its checkpoint.pb
   bool progress = true;              // on stderr, when it is a terminal and the run is long
   InprocServer inproc_dynamics, inproc_constraint;
   DirectHandler direct_dynamics, direct_constraint;

@@ -44,6 +44,10 @@ class Integrator {
   /// acceleration is re-evaluated at the corrected state: a = M^-1 (Q(q, v) - f).
   void commit(const Eigen::VectorXd& dq, const Eigen::VectorXd& dv, const Eigen::VectorXd& f);
 
+  /// Restores a committed state at `step` (checkpoints): q, v, a (n each).
+  void restore(std::int64_t step, const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eigen::VectorXd& a);
+  bool pending() const { return pending_step_ >= 0; }
+
   const Eigen::VectorXd& q() const { return q_; }
   const Eigen::VectorXd& v() const { return v_; }
   const Eigen::VectorXd& a() const { return a_; }

@@ -23,6 +23,11 @@ class EventMonitor {
   /// returns the names of the events fired.
   std::vector<std::string> update(const Eigen::VectorXd& q_prev, const Eigen::VectorXd& q, Model& model);
 
+  /// Which events have fired (one per event), and the restoration of that state: marks them fired
+  /// and applies their changes to `model`, in the scene's order (checkpoints).
+  std::vector<bool> fired() const;
+  void restore(const std::vector<bool>& fired, Model& model);
+
  private:
   struct Entry {
     std::string name;
