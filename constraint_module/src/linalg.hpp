@@ -8,11 +8,13 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
 
+#include "scene_model/model.hpp"
+
 namespace stagger::constraint {
 
 /// cond_2(S) = largest / smallest eigenvalue; infinity where S is not positive definite.
 /// Computed only for m <= kConditionMaxRows (else 0: not computed).
-inline constexpr int kConditionMaxRows = 64;
+inline constexpr int kConditionMaxRows = scene_model::kDenseMaxRows;
 double condition_estimate(const Eigen::MatrixXd& S);
 
 /// Factors A (SPD) by plain Cholesky. On failure throws stagger::Error(solver_failed) naming

@@ -11,6 +11,8 @@
 // of q onto Phi = 0 and of v onto B v + dPhi/dt = 0 through (eps_p I + S).
 #include <cmath>
 
+#include <Eigen/SparseCholesky>
+
 #include "linalg.hpp"
 #include "solvers.hpp"
 #include "stagger/error.hpp"
@@ -36,38 +38,71 @@ class Staggered final : public Solver {
   PassOutput pass(const PassInput& in) override {
     const int m = model_.m();
     const auto& nh = model_.nonholonomic_rows();
-    const Eigen::MatrixXd B = model_.B(in.q, in.t);
-    const Eigen::MatrixXd S = scene_model::schur(model_, B);
+    const bool sparse = m > scene_model::kDenseMaxRows;
+    // B at the pass point, dense for small scenes, sparse (and S banded for a chain) for large ones.
+    Eigen::MatrixXd B, S;
+    Eigen::SparseMatrix<double> Bs, As;
+    if (sparse) {
+      Bs = model_.B_sparse(in.q, in.t);
+      As = (delta_ * delta_) * (Bs * model_.inv_mass().asDiagonal() * Bs.transpose());
+    } else {
+      B = model_.B(in.q, in.t);
+      S = scene_model::schur(model_, B);
+    }
+    auto times_B = [&](const Eigen::VectorXd& x) -> Eigen::VectorXd { return sparse ? Eigen::VectorXd(Bs * x) : Eigen::VectorXd(B * x); };
     const Eigen::VectorXd hl = lambda_ + delta_ * lambda_d_;
-    Eigen::MatrixXd A = (delta_ * delta_) * S;
-    Eigen::VectorXd rhs(m);
-    const Eigen::VectorXd Bw = B * in.w;
+    Eigen::VectorXd rhs(m), diag(m);
+    const Eigen::VectorXd Bw = times_B(in.w);
     const bool position = variant_ == Variant::position;
-    Eigen::VectorXd phi_h, free_shift, g, phi_t;
+    Eigen::VectorXd phi_h, free_shift, g, phi_t, Ba;
     if (position) {
       phi_h = model_.phi(in.q, in.v, in.t);
-      free_shift = B * (in.hq + delta_ * in.w - in.q);
+      free_shift = times_B(in.hq + delta_ * in.w - in.q);
     } else {
       phi_t = model_.phi_t(in.q, in.t);
     }
-    if (model_.has_nonholonomic()) g = model_.g(in.q, in.v, in.t);
+    if (model_.has_nonholonomic()) {
+      g = model_.g(in.q, in.v, in.t);
+      Ba = times_B(in.a_free);
+    }
     for (int i = 0; i < m; ++i) {
       if (nh[i]) {
-        A(i, i) += delta_ * eps_;
-        rhs[i] = delta_ * eps_ * hl[i] + delta_ * delta_ * (B.row(i).dot(in.a_free) + g[i]);
+        diag[i] = delta_ * eps_;
+        rhs[i] = delta_ * eps_ * hl[i] + delta_ * delta_ * (Ba[i] + g[i]);
       } else if (position) {
-        A(i, i) += eps_;
+        diag[i] = eps_;
         rhs[i] = eps_ * lambda_[i] - phi_[i] + phi_h[i] + free_shift[i];
       } else {
-        A(i, i) += eps_;
+        diag[i] = eps_;
         rhs[i] = eps_ * hl[i] + delta_ * (Bw[i] + phi_t[i]);
       }
     }
     PassOutput out;
-    out.lambda = factor_or_throw(A, "eps*I + delta^2*S", model_.row_names(), in.step, in.t).solve(rhs);
-    require_finite(out.lambda, model_.row_names(), in.step, in.t);
-    out.f = B.transpose() * out.lambda;
-    out.cond_s = condition_estimate(S);
+    if (sparse) {
+      for (int i = 0; i < m; ++i) As.coeffRef(i, i) += diag[i];
+      // The symbolic factorization is kept while the pattern is (it changes only with the rows).
+      if (!llt_ready_ || pattern_rows_ != m || pattern_nonzeros_ != As.nonZeros()) {
+        sparse_llt_.analyzePattern(As);
+        pattern_rows_ = m;
+        pattern_nonzeros_ = As.nonZeros();
+        llt_ready_ = true;
+      }
+      sparse_llt_.factorize(As);
+      if (sparse_llt_.info() != Eigen::Success) {
+        throw Error(ErrorCode::solver_failed, "constraint module: sparse Cholesky of eps*I + delta^2*S failed (not positive "
+                                              "definite): dependent constraint rows need eps > 0", in.step, in.t);
+      }
+      out.lambda = sparse_llt_.solve(rhs);
+      require_finite(out.lambda, model_.row_names(), in.step, in.t);
+      out.f = Bs.transpose() * out.lambda;
+    } else {
+      Eigen::MatrixXd A = (delta_ * delta_) * S;
+      A.diagonal() += diag;
+      out.lambda = factor_or_throw(A, "eps*I + delta^2*S", model_.row_names(), in.step, in.t).solve(rhs);
+      require_finite(out.lambda, model_.row_names(), in.step, in.t);
+      out.f = B.transpose() * out.lambda;
+      out.cond_s = condition_estimate(S);
+    }
     hl_ = hl;
     lambda_pass_ = out.lambda;
     return out;
@@ -158,6 +193,11 @@ class Staggered final : public Solver {
   Variant variant_;
   Eigen::VectorXd lambda_, lambda_d_, phi_;  // committed at step n
   Eigen::VectorXd hl_, lambda_pass_;         // of the step in progress
+  // Large scenes: the sparse factor, its symbolic part reused while the pattern is unchanged.
+  Eigen::SimplicialLLT<Eigen::SparseMatrix<double>> sparse_llt_;
+  bool llt_ready_ = false;
+  int pattern_rows_ = 0;
+  Eigen::Index pattern_nonzeros_ = 0;
 };
 
 }  // namespace

@@ -204,7 +204,7 @@ void require_initial_state(const scene_model::LoadedScene& scene, const scene_mo
                            const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t, double tol) {
   if (model.m() == 0) return;
   const Eigen::VectorXd phi = model.phi(q, v, t);
-  const Eigen::VectorXd phi_d = model.B(q, t) * v + model.phi_t(q, t);
+  const Eigen::VectorXd phi_d = model.B_sparse(q, t) * v + model.phi_t(q, t);
   const auto& nh = model.nonholonomic_rows();
   for (int i = 0; i < model.m(); ++i) {
     const double pos = nh[i] ? 0.0 : std::abs(phi[i]);

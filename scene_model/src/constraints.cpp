@@ -17,11 +17,11 @@ class Revolute final : public ConstraintElement {
            Eigen::Ref<Eigen::VectorXd> out) const override {
     out = layout_.position(a_, q) - layout_.position(b_, q);
   }
-  void jacobian(const Eigen::VectorXd& q, double, Eigen::Ref<Eigen::MatrixXd> out) const override {
+  void jacobian(const Eigen::VectorXd& q, double, JacobianSink& out) const override {
     for (int r = 0; r < 2; ++r) {
       const Eigen::Vector2d e = Eigen::Vector2d::Unit(r);
-      layout_.add_jacobian(a_, q, e, out.row(r));
-      layout_.add_jacobian(b_, q, -e, out.row(r));
+      layout_.add_jacobian(a_, q, e, out, r);
+      layout_.add_jacobian(b_, q, -e, out, r);
     }
   }
   void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double,
@@ -44,8 +44,8 @@ class PointOnLine final : public ConstraintElement {
            Eigen::Ref<Eigen::VectorXd> out) const override {
     out[0] = nrm_.dot(layout_.position(p_, q) - p0_);
   }
-  void jacobian(const Eigen::VectorXd& q, double, Eigen::Ref<Eigen::MatrixXd> out) const override {
-    layout_.add_jacobian(p_, q, nrm_, out.row(0));
+  void jacobian(const Eigen::VectorXd& q, double, JacobianSink& out) const override {
+    layout_.add_jacobian(p_, q, nrm_, out, 0);
   }
   void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double,
          Eigen::Ref<Eigen::VectorXd> out) const override {
@@ -70,10 +70,10 @@ class Distance final : public ConstraintElement {
     const Eigen::Vector2d d = layout_.position(a_, q) - layout_.position(b_, q);
     out[0] = scale_ * (d.squaredNorm() - length_ * length_);
   }
-  void jacobian(const Eigen::VectorXd& q, double, Eigen::Ref<Eigen::MatrixXd> out) const override {
+  void jacobian(const Eigen::VectorXd& q, double, JacobianSink& out) const override {
     const Eigen::Vector2d d = layout_.position(a_, q) - layout_.position(b_, q);
-    layout_.add_jacobian(a_, q, 2.0 * scale_ * d, out.row(0));
-    layout_.add_jacobian(b_, q, -2.0 * scale_ * d, out.row(0));
+    layout_.add_jacobian(a_, q, 2.0 * scale_ * d, out, 0);
+    layout_.add_jacobian(b_, q, -2.0 * scale_ * d, out, 0);
   }
   void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double,
          Eigen::Ref<Eigen::VectorXd> out) const override {
@@ -107,9 +107,9 @@ class RelativeAngle final : public ConstraintElement {
            Eigen::Ref<Eigen::VectorXd> out) const override {
     out[0] = angle(q, ib_) - angle(q, ia_) - f(t, 0);
   }
-  void jacobian(const Eigen::VectorXd&, double, Eigen::Ref<Eigen::MatrixXd> out) const override {
-    if (ib_ >= 0) out(0, ib_) += 1.0;
-    if (ia_ >= 0) out(0, ia_) -= 1.0;
+  void jacobian(const Eigen::VectorXd&, double, JacobianSink& out) const override {
+    if (ib_ >= 0) out.add(0, ib_, 1.0);
+    if (ia_ >= 0) out.add(0, ia_, -1.0);
   }
   void phi_t(const Eigen::VectorXd&, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
     out[0] = -f(t, 1);
@@ -157,10 +157,10 @@ class KnifeEdge final : public ConstraintElement {
     const double th = q[ith_];
     out[0] = -std::sin(th) * v[ix_] + std::cos(th) * v[iy_];
   }
-  void jacobian(const Eigen::VectorXd& q, double, Eigen::Ref<Eigen::MatrixXd> out) const override {
+  void jacobian(const Eigen::VectorXd& q, double, JacobianSink& out) const override {
     const double th = q[ith_];
-    out(0, ix_) = -std::sin(th);
-    out(0, iy_) = std::cos(th);
+    out.add(0, ix_, -std::sin(th));
+    out.add(0, iy_, std::cos(th));
   }
   void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double,
          Eigen::Ref<Eigen::VectorXd> out) const override {

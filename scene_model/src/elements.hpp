@@ -2,6 +2,7 @@
 #pragma once
 
 #include <map>
+#include <unordered_map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -12,8 +13,14 @@
 
 namespace stagger::scene_model {
 
-/// A row of a column-major matrix (B), or a plain row vector.
-using RowRef = Eigen::Ref<Eigen::RowVectorXd, 0, Eigen::InnerStride<>>;
+/// Where a constraint element writes its entries of B: a dense block or sparse triplets.
+/// Rows are the element's own (0 .. rows()-1); the sink adds the element's first row.
+class JacobianSink {
+ public:
+  virtual ~JacobianSink() = default;
+  virtual void add(int row, int col, double value) = 0;
+  int row0 = 0;
+};
 
 enum class BodyKind { particle, rotor, planar };
 
@@ -38,6 +45,7 @@ struct PointSpec {
 
 struct Layout {
   std::vector<BodyInfo> bodies;
+  std::unordered_map<std::string, int> body_index;  // name -> index in bodies
   int n = 0;
 
   int find_body(const std::string& name) const;  // -1 if absent
@@ -53,9 +61,9 @@ struct Layout {
   Eigen::Vector2d velocity(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v) const;
   /// Convective acceleration Jdot v (2).
   Eigen::Vector2d bias(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v) const;
-  /// row += weight^T J (row has n entries): adds the point Jacobian weighted by a 2-vector.
-  void add_jacobian(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::Vector2d& weight,
-                    RowRef row) const;
+  /// Row `row` of B += weight^T J: adds the point Jacobian weighted by a 2-vector.
+  void add_jacobian(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::Vector2d& weight, JacobianSink& out,
+                    int row) const;
   /// Q += J^T force.
   void add_force(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::Vector2d& force,
                  Eigen::Ref<Eigen::VectorXd> Q) const;
@@ -70,8 +78,8 @@ class ConstraintElement {
   virtual bool rheonomic() const { return false; }
   virtual void phi(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t,
                    Eigen::Ref<Eigen::VectorXd> out) const = 0;
-  /// out: rows() x n block of B, zeroed by the caller.
-  virtual void jacobian(const Eigen::VectorXd& q, double t, Eigen::Ref<Eigen::MatrixXd> out) const = 0;
+  /// Adds the element's entries of B (rows 0 .. rows()-1) to `out`.
+  virtual void jacobian(const Eigen::VectorXd& q, double t, JacobianSink& out) const = 0;
   virtual void phi_t(const Eigen::VectorXd&, double, Eigen::Ref<Eigen::VectorXd> out) const {
     out.setZero();
   }

@@ -19,10 +19,8 @@ Eigen::Vector2d rotate_d(double th, const Eigen::Vector2d& l) {
 }  // namespace
 
 int Layout::find_body(const std::string& name) const {
-  for (std::size_t i = 0; i < bodies.size(); ++i) {
-    if (bodies[i].name == name) return static_cast<int>(i);
-  }
-  return -1;
+  const auto it = body_index.find(name);
+  return it == body_index.end() ? -1 : it->second;
 }
 
 PointSpec Layout::point(const scene::PointRef& ref, const FieldPath& path) const {
@@ -106,19 +104,19 @@ Eigen::Vector2d Layout::bias(const PointSpec& p, const Eigen::VectorXd& q,
 }
 
 void Layout::add_jacobian(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::Vector2d& weight,
-                          RowRef row) const {
+                          JacobianSink& out, int row) const {
   if (p.body < 0) return;
   const BodyInfo& b = bodies[p.body];
   switch (b.kind) {
     case BodyKind::particle:
-      row[b.ix] += weight.x();
-      row[b.iy] += weight.y();
+      out.add(row, b.ix, weight.x());
+      out.add(row, b.iy, weight.y());
       return;
-    case BodyKind::rotor: row[b.ith] += weight.dot(rotate_d(q[b.ith], p.local)); return;
+    case BodyKind::rotor: out.add(row, b.ith, weight.dot(rotate_d(q[b.ith], p.local))); return;
     case BodyKind::planar:
-      row[b.ix] += weight.x();
-      row[b.iy] += weight.y();
-      row[b.ith] += weight.dot(rotate_d(q[b.ith], p.local));
+      out.add(row, b.ix, weight.x());
+      out.add(row, b.iy, weight.y());
+      out.add(row, b.ith, weight.dot(rotate_d(q[b.ith], p.local)));
       return;
   }
 }
@@ -126,9 +124,12 @@ void Layout::add_jacobian(const PointSpec& p, const Eigen::VectorXd& q, const Ei
 void Layout::add_force(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::Vector2d& force,
                        Eigen::Ref<Eigen::VectorXd> Q) const {
   if (p.body < 0) return;
-  Eigen::RowVectorXd row = Eigen::RowVectorXd::Zero(n);
-  add_jacobian(p, q, force, row);
-  Q += row.transpose();
+  const BodyInfo& b = bodies[p.body];
+  if (b.kind != BodyKind::rotor) {
+    Q[b.ix] += force.x();
+    Q[b.iy] += force.y();
+  }
+  if (b.kind != BodyKind::particle) Q[b.ith] += force.dot(rotate_d(q[b.ith], p.local));
 }
 
 }  // namespace stagger::scene_model

@@ -4,6 +4,7 @@
 #include <set>
 
 #include <Eigen/Dense>
+#include <Eigen/SparseCholesky>
 
 #include "elements.hpp"
 #include "stagger/error.hpp"
@@ -83,6 +84,7 @@ std::shared_ptr<Layout> build_layout(const scene::Scene& scene) {
       }
     }
     layout->n += info.ndof;
+    layout->body_index.emplace(info.name, static_cast<int>(layout->bodies.size()));
     layout->bodies.push_back(std::move(info));
   }
   if (layout->n == 0) throw SceneError(FieldPath{}.child("bodies"), "the scene has no bodies");
@@ -259,12 +261,47 @@ Eigen::VectorXd Model::phi(const Eigen::VectorXd& q, const Eigen::VectorXd& v, d
   return out;
 }
 
+namespace {
+class DenseSink final : public JacobianSink {
+ public:
+  explicit DenseSink(Eigen::MatrixXd& B) : B_(B) {}
+  void add(int row, int col, double value) override { B_(row0 + row, col) += value; }
+
+ private:
+  Eigen::MatrixXd& B_;
+};
+class TripletSink final : public JacobianSink {
+ public:
+  explicit TripletSink(std::vector<Eigen::Triplet<double>>& out) : out_(out) {}
+  void add(int row, int col, double value) override { out_.emplace_back(row0 + row, col, value); }
+
+ private:
+  std::vector<Eigen::Triplet<double>>& out_;
+};
+}  // namespace
+
 Eigen::MatrixXd Model::B(const Eigen::VectorXd& q, double t) const {
   require_state("Model::B", q);
   Eigen::MatrixXd out = Eigen::MatrixXd::Zero(m_, n_);
+  DenseSink sink(out);
   for (std::size_t i = 0; i < constraints_.size(); ++i) {
-    constraints_[i]->jacobian(q, t, out.middleRows(row_offset_[i], constraints_[i]->rows()));
+    sink.row0 = row_offset_[i];
+    constraints_[i]->jacobian(q, t, sink);
   }
+  return out;
+}
+
+Eigen::SparseMatrix<double> Model::B_sparse(const Eigen::VectorXd& q, double t) const {
+  require_state("Model::B_sparse", q);
+  std::vector<Eigen::Triplet<double>> triplets;
+  triplets.reserve(static_cast<std::size_t>(m_) * 6);
+  TripletSink sink(triplets);
+  for (std::size_t i = 0; i < constraints_.size(); ++i) {
+    sink.row0 = row_offset_[i];
+    constraints_[i]->jacobian(q, t, sink);
+  }
+  Eigen::SparseMatrix<double> out(m_, n_);
+  out.setFromTriplets(triplets.begin(), triplets.end());  // duplicates are summed
   return out;
 }
 
@@ -310,6 +347,19 @@ InitialState consistent_initial_state(const Model& model, const Eigen::VectorXd&
   if (model.m() == 0) {
     s.a = model.inv_mass().cwiseProduct(Q);
     s.lambda.resize(0);
+    return s;
+  }
+  if (model.m() > kDenseMaxRows) {
+    // Large scenes: sparse S, sparse Cholesky (S must then be positive definite).
+    const Eigen::SparseMatrix<double> B = model.B_sparse(q, t);
+    const Eigen::SparseMatrix<double> S = B * model.inv_mass().asDiagonal() * B.transpose();
+    const Eigen::VectorXd rhs = B * model.inv_mass().cwiseProduct(Q) + model.g(q, v, t);
+    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(S);
+    if (ldlt.info() != Eigen::Success) {
+      throw Error(ErrorCode::solver_failed, "consistent_initial_state: sparse factorization of S failed (dependent rows?)");
+    }
+    s.lambda = ldlt.solve(rhs);
+    s.a = model.inv_mass().cwiseProduct(Q - B.transpose() * s.lambda);
     return s;
   }
   const Eigen::MatrixXd B = model.B(q, t);

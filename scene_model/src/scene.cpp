@@ -1,5 +1,6 @@
 #include "scene_model/scene.hpp"
 
+#include <cstdlib>
 #include <fstream>
 #include <sstream>
 
@@ -100,7 +101,49 @@ LoadedScene parse_scene(const std::string& text, const std::string& source, cons
   return loaded;
 }
 
+LoadedScene chain_scene(int links) {
+  if (links < 1) throw Error(ErrorCode::bad_scene, "chain:" + std::to_string(links) + ": a chain needs at least 1 link");
+  LoadedScene loaded;
+  loaded.source = "chain:" + std::to_string(links);
+  scene::Scene& s = loaded.scene;
+  s.set_name("chain_" + std::to_string(links));
+  s.set_description("generated N-link pendulum chain");
+  const double L = 1.0 / links, mass = 1.0 / links;
+  for (int i = 1; i <= links; ++i) {
+    scene::Body* b = s.add_bodies();
+    b->set_name("p" + std::to_string(i));
+    b->mutable_particle()->set_mass(mass);
+    b->add_initial_position(i * L);
+    b->add_initial_position(0.0);
+    scene::Constraint* c = s.add_constraints();
+    c->set_name("link" + std::to_string(i));
+    scene::Distance* d = c->mutable_distance();
+    d->mutable_a()->set_body(b->name());
+    if (i == 1) {
+      d->mutable_b()->set_body("ground");
+      d->mutable_b()->mutable_at();
+    } else {
+      d->mutable_b()->set_body("p" + std::to_string(i - 1));
+    }
+    d->set_length(L);
+  }
+  scene::Force* g = s.add_forces();
+  g->set_name("gravity");
+  g->mutable_gravity()->mutable_g()->set_y(-9.81);
+  scene::Solver* solver = s.mutable_solver();
+  solver->set_step(1e-3);
+  solver->set_end_time(0.01);
+  solver->set_output_interval(0.01);
+  solver->set_constraint_solver("staggered");
+  solver->set_eps(1e-8);
+  solver->set_tol(1e-10);
+  solver->set_max_passes(30);
+  solver->set_initial_tolerance(1e-8);
+  return loaded;
+}
+
 LoadedScene load_scene_file(const std::string& path) {
+  if (path.rfind("chain:", 0) == 0) return chain_scene(std::atoi(path.c_str() + 6));
   std::ifstream in(path, std::ios::binary);
   if (!in) throw Error(ErrorCode::bad_scene, path + ": cannot open the scene file");
   std::ostringstream text;

@@ -1,6 +1,7 @@
 // Eigen <-> repeated double, the only conversions between numerics and the wire.
 #pragma once
 
+#include <cstring>
 #include <string_view>
 
 #include <Eigen/Core>
@@ -14,7 +15,7 @@ using Doubles = google::protobuf::RepeatedField<double>;
 
 inline void put(const Eigen::VectorXd& x, Doubles* out) {
   out->Resize(static_cast<int>(x.size()), 0.0);
-  for (Eigen::Index i = 0; i < x.size(); ++i) out->Set(static_cast<int>(i), x[i]);
+  if (x.size()) std::memcpy(out->mutable_data(), x.data(), sizeof(double) * static_cast<std::size_t>(x.size()));
 }
 
 /// Copies a wire vector into an Eigen vector of the expected size, else bad_message naming the
@@ -25,7 +26,7 @@ inline Eigen::VectorXd get(const Doubles& in, Eigen::Index expected, std::string
                                             " entries, expected " + std::to_string(expected));
   }
   Eigen::VectorXd x(expected);
-  for (Eigen::Index i = 0; i < expected; ++i) x[i] = in.Get(static_cast<int>(i));
+  if (expected) std::memcpy(x.data(), in.data(), sizeof(double) * static_cast<std::size_t>(expected));
   return x;
 }
 

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <Eigen/SparseCore>
 
 #include "scene_model/scene.hpp"
 
@@ -38,6 +39,8 @@ class Model {
   Eigen::VectorXd phi(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const;
   /// B (m x n): dPhi/dq for holonomic rows, dPhi/dv for nonholonomic rows.
   Eigen::MatrixXd B(const Eigen::VectorXd& q, double t) const;
+  /// B as a sparse matrix (m x n), for large scenes.
+  Eigen::SparseMatrix<double> B_sparse(const Eigen::VectorXd& q, double t) const;
   /// Explicit time derivative dPhi/dt (m); zero for scleronomic and nonholonomic rows.
   Eigen::VectorXd phi_t(const Eigen::VectorXd& q, double t) const;
   /// Convective term g (m): Phi_dd = B a + g (holonomic), Phi_d = B a + g (nonholonomic).
@@ -105,6 +108,10 @@ class Model {
   std::vector<std::string> coordinate_names_, velocity_names_, row_names_, all_row_names_;
   std::vector<int> row_ids_;
 };
+
+/// Above this many rows the solvers and the initial state use sparse matrices (S = B M^-1 B^T is
+/// banded for a chain); at or below it, dense ones.
+inline constexpr int kDenseMaxRows = 64;
 
 /// Consistent initial accelerations and multipliers (METHOD.md section 1): the index-1 system
 /// [M B^T; B 0][a; lambda] = [Q; -g], min-norm lambda where B is rank deficient.

@@ -51,7 +51,13 @@ struct LoadedScene {
 LoadedScene parse_scene(const std::string& text, const std::string& source,
                         const std::string& format = "pbtxt");
 
-/// Reads and parses a file (format from its extension). Throws stagger::Error(bad_scene).
+/// The generated N-link pendulum chain (scaling benchmarks): N particles of mass 1/N on links of
+/// length 1/N (squared distance rows), the first pinned to the origin by its link, horizontal at
+/// rest under gravity. n = 2N, m = N; S is tridiagonal. Name "chain_N".
+LoadedScene chain_scene(int links);
+
+/// Reads and parses a file (format from its extension), or generates "chain:N".
+/// Throws stagger::Error(bad_scene).
 LoadedScene load_scene_file(const std::string& path);
 
 /// The slider-crank scene compiled into the binary (scenes/slider_crank.pbtxt).
