@@ -1,5 +1,6 @@
 // The transport edge of the constraint module: Request -> Solver -> Reply.
 #include <memory>
+#include <optional>
 
 #include "constraint_module/server.hpp"
 #include "constraint_module/solver.hpp"
@@ -16,8 +17,8 @@ namespace {
 
 class Session {
  public:
-  Session(const scene::Scene& scene, std::uint64_t digest)
-      : model_(scene), events_(scene, model_), digest_(digest) {}
+  Session(const scene::Scene& scene, std::uint64_t digest, zmq::context_t* ctx)
+      : model_(scene), events_(scene, model_), digest_(digest), ctx_(ctx) {}
 
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;
@@ -43,6 +44,12 @@ class Session {
         } catch (const std::invalid_argument& e) {
           throw Error(ErrorCode::handshake, std::string("constraint module: Hello.method/eps: ") + e.what());
         }
+        if (!hello.peer_endpoint().empty()) {
+          if (!ctx_) throw Error(ErrorCode::handshake, "constraint module: Hello.peer_endpoint needs a socket transport");
+          dynamics_ = std::make_unique<wire::Client>(*ctx_, "dynamics module (pass link)", hello.peer_endpoint(), false,
+                                                     std::chrono::milliseconds(hello.peer_timeout_ms()));
+          reply.mutable_hello()->set_pass_link(true);
+        }
         return reply;
       }
       case wire::Request::kInit: {
@@ -54,47 +61,23 @@ class Session {
         return reply;
       }
       case wire::Request::kPass: {
-        auto& solver = require_solver("Pass");
         const wire::Pass& p = request.pass();
-        const wire::DynPoint& pt = p.point();
-        PassInput in;
-        in.step = p.step();
-        in.t = p.t();
-        in.q = wire::get(pt.q(), n, "Pass.point.q");
-        in.v = wire::get(pt.v(), n, "Pass.point.v");
-        in.w = wire::get(pt.w(), n, "Pass.point.w");
-        in.hq = wire::get(pt.hq(), n, "Pass.point.hq");
-        in.a_free = wire::get(pt.a_free(), n, "Pass.point.a_free");
-        const PassOutput out = solver.pass(in);
+        const PassOutput out = pass_at(p.point(), p.step(), p.t(), "Pass.point");
         wire::put(out.lambda, reply.mutable_force()->mutable_lambda());
         wire::put(out.f, reply.mutable_force()->mutable_f());
         reply.mutable_force()->set_cond_s(out.cond_s);
         return reply;
       }
       case wire::Request::kConCommit: {
-        auto& solver = require_solver("ConCommit");
         const wire::ConCommit& c = request.con_commit();
         const Eigen::VectorXd q_in = wire::get(c.q(), n, "ConCommit.q");
         const Eigen::VectorXd v_in = wire::get(c.v(), n, "ConCommit.v");
-        const CommitOutput out = solver.commit(c.step(), c.t(), q_in, v_in);
-        committed_step_ = c.step();
-        wire::ConCommitted* done = reply.mutable_committed();
-        // The committed state, computed as the coordinator and the dynamics module compute it.
-        Eigen::VectorXd q = q_in, v = v_in;
-        if (out.dq.size() != 0) q += out.dq;
-        if (out.dv.size() != 0) v += out.dv;
-        if (!events_.empty()) {
-          const scene_model::Model before = model_;
-          for (const auto& name : events_.update(q_prev_, q, model_)) done->add_events(name);
-          if (done->events_size() > 0) solver.remap(scene_model::row_map(before, model_), q, v, c.t());
-        }
-        q_prev_ = q;
-        if (out.dq.size() != 0) wire::put(out.dq, done->mutable_dq());
-        if (out.dv.size() != 0) wire::put(out.dv, done->mutable_dv());
-        if (out.f.size() != 0) wire::put(out.f, done->mutable_f());
-        done->set_projection_iterations(out.projection_iterations);
+        commit_at(c.step(), c.t(), q_in, v_in, reply.mutable_committed());
         return reply;
       }
+      case wire::Request::kStep:
+        run_step(request.step(), reply.mutable_step_done());
+        return reply;
       case wire::Request::kSnapshot: {
         auto& solver = require_solver("Snapshot");
         wire::ModuleState* state = reply.mutable_state();
@@ -131,6 +114,125 @@ class Session {
   }
 
  private:
+  PassOutput pass_at(const wire::DynPoint& pt, std::int64_t step, double t, const std::string& field) {
+    auto& solver = require_solver("Pass");
+    const int n = model_.n();
+    PassInput in;
+    in.step = step;
+    in.t = t;
+    in.q = wire::get(pt.q(), n, field + ".q");
+    in.v = wire::get(pt.v(), n, field + ".v");
+    in.w = wire::get(pt.w(), n, field + ".w");
+    in.hq = wire::get(pt.hq(), n, field + ".hq");
+    in.a_free = wire::get(pt.a_free(), n, field + ".a_free");
+    return solver.pass(in);
+  }
+
+  void commit_at(std::int64_t step, double t, const Eigen::VectorXd& q_in, const Eigen::VectorXd& v_in,
+                 wire::ConCommitted* done) {
+    auto& solver = require_solver("ConCommit");
+    const CommitOutput out = solver.commit(step, t, q_in, v_in);
+    committed_step_ = step;
+    // The committed state, computed as the coordinator and the dynamics module compute it.
+    Eigen::VectorXd q = q_in, v = v_in;
+    if (out.dq.size() != 0) q += out.dq;
+    if (out.dv.size() != 0) v += out.dv;
+    if (!events_.empty()) {
+      const scene_model::Model before = model_;
+      for (const auto& name : events_.update(q_prev_, q, model_)) done->add_events(name);
+      if (done->events_size() > 0) solver.remap(scene_model::row_map(before, model_), q, v, t);
+    }
+    q_prev_ = q;
+    if (out.dq.size() != 0) wire::put(out.dq, done->mutable_dq());
+    if (out.dv.size() != 0) wire::put(out.dv, done->mutable_dv());
+    if (out.f.size() != 0) wire::put(out.f, done->mutable_f());
+    done->set_projection_iterations(out.projection_iterations);
+    last_commit_ = *done;
+  }
+
+  wire::Reply call_dynamics(wire::Request& request, wire::Reply::BodyCase expected, const char* what, std::int64_t step,
+                            double t) {
+    std::optional<wire::Reply> reply;
+    try {
+      reply = dynamics_->call(request);
+    } catch (const Error& e) {
+      // A reply that does not parse: "dynamics module (pass link): reply of N bytes ...".
+      const std::string msg = e.what();
+      const std::string prefix = "dynamics module (pass link): ";
+      throw Error(e.code(), (msg.rfind(prefix, 0) == 0 ? msg.substr(prefix.size()) : msg) + " on the pass link during " + what,
+                  step, t);
+    }
+    if (!reply) {
+      throw Error(ErrorCode::timeout, "did not answer " + std::string(what) + " within " +
+                                          std::to_string(dynamics_->timeout().count()) + " ms on the pass link", step, t);
+    }
+    if (reply->has_error()) {
+      throw Error(ErrorCode::peer_failed, "refused " + std::string(what) + " on the pass link: " + reply->error().message());
+    }
+    if (reply->body_case() != expected) {
+      throw Error(ErrorCode::bad_message, "dynamics module answered " + std::string(what) + " with the wrong type", step, t);
+    }
+    return *reply;
+  }
+
+  // The pass loop of METHOD.md section 1 on the pass link: the same fixed point as the
+  // coordinator's loop (and the same arithmetic), one round trip per pass.
+  void run_step(const wire::Step& st, wire::StepDone* done) {
+    if (!dynamics_) throw Error(ErrorCode::bad_message, "Step without a pass link (Hello.peer_endpoint)");
+    const int n = model_.n();
+    const std::int64_t k = st.step();
+    const double t = st.t();
+    const auto stats0 = dynamics_->stats();
+    wire::Request predict;
+    wire::Predict* p = predict.mutable_predict();
+    p->set_step(k);
+    p->set_t(t);
+    p->set_predictor(st.predictor());
+    if (st.commit_previous()) {
+      p->set_commit_previous(true);
+      *p->mutable_dq() = last_commit_.dq();
+      *p->mutable_dv() = last_commit_.dv();
+      *p->mutable_f() = last_commit_.f();
+    }
+    wire::Reply point = call_dynamics(predict, wire::Reply::kPoint, "Predict", k, t);
+    Eigen::VectorXd qk = wire::get(point.point().q(), n, "DynPoint.q"), vk = wire::get(point.point().v(), n, "DynPoint.v");
+    Eigen::VectorXd phi_prev = model_.phi(qk, vk, t), phi_k;
+    int passes = 0;
+    bool converged = st.max_passes() <= 1;
+    double cond_s = 0.0;
+    PassOutput out;
+    for (;;) {
+      ++passes;
+      out = pass_at(point.point(), k, t, "DynPoint");
+      cond_s = std::max(cond_s, out.cond_s);
+      wire::Request apply;
+      wire::put(out.f, apply.mutable_apply()->mutable_f());
+      point = call_dynamics(apply, wire::Reply::kPoint, "Apply", k, t);
+      qk = wire::get(point.point().q(), n, "DynPoint.q");
+      vk = wire::get(point.point().v(), n, "DynPoint.v");
+      phi_k = model_.phi(qk, vk, t);
+      const bool small = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= st.tol();
+      if (passes >= st.max_passes()) {
+        if (passes > 1) converged = small;
+        break;
+      }
+      if (small) {
+        converged = true;
+        break;
+      }
+      phi_prev = phi_k;
+    }
+    wire::put(qk, done->mutable_q());
+    wire::put(vk, done->mutable_v());
+    wire::put(out.lambda, done->mutable_lambda());
+    done->set_passes(passes);
+    done->set_converged(converged);
+    done->set_cond_s(cond_s);
+    commit_at(k, t, qk, vk, done->mutable_committed());
+    done->set_messages(dynamics_->stats().messages - stats0.messages);
+    done->set_bytes(dynamics_->stats().bytes - stats0.bytes);
+  }
+
   Solver& require_solver(const char* what) {
     if (!solver_) throw Error(ErrorCode::bad_message, std::string(what) + " before Hello");
     return *solver_;
@@ -140,6 +242,9 @@ class Session {
   scene_model::EventMonitor events_;
   std::uint64_t digest_;
   std::unique_ptr<Solver> solver_;
+  zmq::context_t* ctx_;
+  std::unique_ptr<wire::Client> dynamics_;  // the pass link, when the handshake set one up
+  wire::ConCommitted last_commit_;          // what the next Predict commits in the dynamics module
   Eigen::VectorXd q_prev_;
   std::int64_t committed_step_ = 0;
 };
@@ -148,13 +253,15 @@ class Session {
 
 wire::Handler make_handler(const std::string& scene_path) {
   const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
-  auto session = std::make_shared<Session>(loaded.scene, scene_model::scene_digest(loaded.scene));
+  auto session = std::make_shared<Session>(loaded.scene, scene_model::scene_digest(loaded.scene), nullptr);
   return fault::wrap("constraint", [session](const wire::Request& r) { return session->handle(r); });
 }
 
 int run_server(zmq::context_t& ctx, const std::string& endpoint, bool bind, const std::string& scene_path,
                std::chrono::milliseconds idle_timeout) {
-  const wire::Handler handler = make_handler(scene_path);
+  const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
+  auto session = std::make_shared<Session>(loaded.scene, scene_model::scene_digest(loaded.scene), &ctx);
+  const wire::Handler handler = fault::wrap("constraint", [session](const wire::Request& r) { return session->handle(r); });
   zmq::socket_t socket = wire::open_server_socket(ctx, endpoint, bind);
   return wire::serve(socket, handler, idle_timeout) == wire::ServeResult::shutdown ? 0 : 3;
 }

@@ -59,12 +59,18 @@ int main(int argc, char** argv) {
   app.add_option("--constraint-endpoint", options.constraint_endpoint, "connect to a running constraint module");
   app.add_flag("--no-plot", no_plot, "do not draw constraint_violation.png");
   std::string resume_dir;
+  std::string pass_link = "on";
+  app.add_option("--pass-link", pass_link,
+                 "on: the constraint module exchanges each pass with the dynamics module directly (one round trip "
+                 "per pass; ipc, tcp, inproc, fixed point); off: every pass goes through the coordinator")
+      ->check(CLI::IsMember({"on", "off"}));
   app.add_option("--checkpoint-every", options.checkpoint_every,
                  "write the state of all three processes to OUT/checkpoint.pb every N steps")->check(CLI::NonNegativeNumber);
   app.add_option("--resume", resume_dir, "continue the run in DIR from its last checkpoint (bit-identical)");
   CLI11_PARSE(app, argc, argv);
 
   options.timeout = std::chrono::milliseconds(timeout_ms);
+  options.pass_link = pass_link == "on";
   options.plot = !no_plot;
   options.inproc_dynamics = dynamics::run_server;
   options.inproc_constraint = constraint::run_server;

@@ -148,6 +148,7 @@ void write_summary(const std::string& path, const Summary& s) {
       << "  \"max_passes\": " << s.max_passes << ",\n"
       << "  \"predictor\": " << s.predictor << ",\n"
       << "  \"iteration\": " << json_string(s.iteration) << ",\n"
+      << "  \"pass_link\": " << (s.pass_link ? "true" : "false") << ",\n"
       << "  \"n\": " << s.n << ",\n"
       << "  \"m\": " << s.m << ",\n"
       << "  \"steps\": " << s.steps << ",\n"

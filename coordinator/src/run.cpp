@@ -59,6 +59,16 @@ class ModuleLink {
     client_->set_liveness_check([this] { child_->require_alive(); });
   }
 
+  /// While waiting on this link, also watch `other`'s process (on the pass link this module waits
+  /// for the other one).
+  void watch_also(ModuleLink& other) {
+    if (!child_ || !other.child_) return;
+    client_->set_liveness_check([this, &other] {
+      child_->require_alive();
+      other.child_->require_alive();
+    });
+  }
+
   void launch_thread(const InprocServer& server, zmq::context_t& ctx, const std::string& endpoint,
                      const std::string& scene_path) {
     thread_ = std::thread([this, server, &ctx, endpoint, scene_path] {
@@ -78,6 +88,10 @@ class ModuleLink {
   }
 
   const std::string& endpoint() const { return client_->endpoint(); }
+  void set_timeout(std::chrono::milliseconds timeout) {
+    client_->set_timeout(timeout);
+    timeout_ = timeout;
+  }
   std::int64_t pid() const { return child_ ? child_->pid() : static_cast<std::int64_t>(::getpid()); }
   wire::ChannelStats stats() const { return client_ ? client_->stats() : wire::ChannelStats{}; }
 
@@ -92,8 +106,11 @@ class ModuleLink {
       reply = client_->call(request);
     } catch (const Error& e) {
       // A dead process (from the liveness check) or a reply that does not parse: say where.
-      const std::string msg = e.what();
-      throw Error(e.code(), (msg.rfind(describe(), 0) == 0 ? msg : describe() + ": " + msg) + " during " + what, step, t);
+      std::string msg = e.what();
+      const std::string own = role_ + " module: ";  // the socket's name, without the pid
+      if (msg.rfind(own, 0) == 0) msg = msg.substr(own.size());
+      const bool named = msg.rfind("dynamics module (pid", 0) == 0 || msg.rfind("constraint module (pid", 0) == 0;
+      throw Error(e.code(), (named ? msg : describe() + ": " + msg) + " during " + what, step, t);
     }
     if (trace_ && reply) {
       wire::Request req = request;
@@ -117,6 +134,7 @@ class ModuleLink {
       const ErrorCode c = std::string_view(what) == "Hello" ? ErrorCode::handshake
                           : code == "solver_failed"         ? ErrorCode::solver_failed
                           : code == "bad_message"           ? ErrorCode::bad_message
+                          : code == "timeout"               ? ErrorCode::timeout
                                                             : ErrorCode::peer_failed;
       throw Error(c, describe() + " refused " + what + ": " + reply->error().message());
     }
@@ -221,10 +239,17 @@ void require_initial_state(const scene_model::LoadedScene& scene, const scene_mo
 
 }  // namespace
 
+bool use_pass_link(const RunOptions& options, const Settings& settings) {
+  const bool launched = options.dynamics_endpoint.empty() && options.constraint_endpoint.empty();
+  const bool sockets = options.transport == "ipc" || options.transport == "tcp" || options.transport == "inproc";
+  return options.pass_link && launched && sockets && !settings.newton;
+}
+
 Summary run(const RunOptions& options) {
   const auto setup_start = Clock::now();
   const scene_model::LoadedScene& loaded = options.scene;
-  const Settings settings = resolve_settings(loaded, options.overrides);
+  Settings settings = resolve_settings(loaded, options.overrides);
+  settings.pass_link = use_pass_link(options, settings);
   std::unique_ptr<scene_model::Model> model_ptr;
   std::unique_ptr<scene_model::EventMonitor> events_ptr;
   try {
@@ -317,6 +342,7 @@ Summary run(const RunOptions& options) {
   Progress progress(options.progress);
   std::int64_t passes_total = 0;
   std::int64_t projections_total = 0;
+  std::uint64_t pass_link_messages = 0, pass_link_bytes = 0;  // counted by the constraint module
   std::int64_t k = 0;
   Clock::time_point loop_start;
 
@@ -363,6 +389,14 @@ Summary run(const RunOptions& options) {
     }
     summary.dynamics_pid = dyn.pid();
     summary.constraint_pid = con.pid();
+    // The pass link: the dynamics module binds it, the constraint module connects to it.
+    std::string peer_endpoint;
+    if (settings.pass_link) {
+      if (options.transport == "ipc") peer_endpoint = "ipc://" + ipc_dir.path + "/pass";
+      else if (options.transport == "tcp") peer_endpoint = "tcp://127.0.0.1:*";
+      else peer_endpoint = "inproc://" + dyn.endpoint().substr(std::string("inproc://").size()) + "-pass";
+      con.watch_also(dyn);
+    }
     {
       std::ofstream pids(out_dir + "/pids");
       pids << "coordinator " << ::getpid() << "\ndynamics " << dyn.pid() << "\nconstraint " << con.pid() << "\n";
@@ -380,6 +414,10 @@ Summary run(const RunOptions& options) {
       hello->set_t0(t0);
       hello->set_method(settings.method);
       hello->set_eps(settings.eps);
+      if (!peer_endpoint.empty()) {
+        hello->set_peer_endpoint(peer_endpoint);
+        hello->set_peer_timeout_ms(static_cast<std::uint32_t>(options.timeout.count()));
+      }
       if (link == &con) {
         (*hello->mutable_parameters())["gamma"] = settings.gamma;
         (*hello->mutable_parameters())["alpha"] = settings.alpha;
@@ -387,6 +425,13 @@ Summary run(const RunOptions& options) {
       }
       const wire::Reply reply = link->call(request, wire::Reply::kHello, "Hello", -1, t0);
       const wire::HelloReply& r = reply.hello();
+      if (link == &dyn && !peer_endpoint.empty()) {
+        // A dynamics module that does not offer the pass link: every pass goes through here.
+        peer_endpoint = r.peer_endpoint();  // with the OS-chosen port
+        if (peer_endpoint.empty()) settings.pass_link = false;
+      }
+      // A constraint module of the user's own that does not speak Step: the same.
+      if (link == &con && !r.pass_link()) settings.pass_link = false;
       if (r.protocol_version() != wire::kProtocolVersion || r.role() != hello->expected_role() ||
           r.scene_digest() != digest || r.n() != n || r.m() != m) {
         throw Error(ErrorCode::handshake, link->describe() + ": HelloReply does not match (role '" + r.role() +
@@ -407,6 +452,11 @@ Summary run(const RunOptions& options) {
       }
     }
 
+    summary.pass_link = settings.pass_link;  // as agreed in the handshake
+    // On the pass link the constraint module waits for the dynamics module up to the timeout and
+    // reports; the coordinator waits for the whole step twice as long, so that a stuck dynamics
+    // module is named by the constraint module, not mistaken for a stuck constraint module.
+    if (settings.pass_link) con.set_timeout(2 * options.timeout);
     // ---- step 0, or the checkpoint's step ----
     Eigen::VectorXd lambda = init.lambda;
     Eigen::VectorXd phi = model.phi(q, v, t0);
@@ -495,113 +545,150 @@ Summary run(const RunOptions& options) {
     for (k = k_first; k <= settings.steps; ++k) {
       const double t = t0 + static_cast<double>(k) * h;
       fault::at_step("coordinator", k);
-      // Predictor (carrying the commit of step k-1).
-      wire::Request predict;
-      wire::Predict* p = predict.mutable_predict();
-      p->set_step(k);
-      p->set_t(t);
-      p->set_predictor(settings.predictor);
-      if (have_pending) {
-        p->set_commit_previous(true);
-        *p->mutable_dq() = pending.dq();
-        *p->mutable_dv() = pending.dv();
-        *p->mutable_f() = pending.f();
-      }
-      wire::Reply point = dyn.call(predict, wire::Reply::kPoint, "Predict", k, t);
-      Eigen::VectorXd phi_prev = model.phi(wire::get(point.point().q(), n, "DynPoint.q"),
-                                           wire::get(point.point().v(), n, "DynPoint.v"), t);
       int passes = 0;
       double step_cond_s = 0.0;
       bool converged = settings.max_passes == 1;
       Eigen::VectorXd qk, vk, phi_k;
-      // One pass of each module: constraint at the point, then dynamics with the given force.
-      auto constraint_pass = [&](const wire::DynPoint& at) {
-        wire::Request pass;
-        pass.mutable_pass()->set_step(k);
-        pass.mutable_pass()->set_t(t);
-        *pass.mutable_pass()->mutable_point() = at;
-        wire::Reply force = con.call(pass, wire::Reply::kForce, "Pass", k, t);
-        step_cond_s = std::max(step_cond_s, force.force().cond_s());
-        summary.max_cond_s = std::max(summary.max_cond_s, step_cond_s);
-        return force;
-      };
-      auto dynamics_apply = [&](const Doubles& f) {
-        wire::Request apply;
-        *apply.mutable_apply()->mutable_f() = f;
-        point = dyn.call(apply, wire::Reply::kPoint, "Apply", k, t);
-        qk = wire::get(point.point().q(), n, "DynPoint.q");
-        vk = wire::get(point.point().v(), n, "DynPoint.v");
+      if (settings.pass_link) {
+        // The constraint module runs the passes with the dynamics module directly.
+        wire::Request request;
+        wire::Step* st = request.mutable_step();
+        st->set_step(k);
+        st->set_t(t);
+        st->set_predictor(settings.predictor);
+        st->set_tol(settings.tol);
+        st->set_max_passes(settings.max_passes);
+        st->set_commit_previous(have_pending);
+        wire::Reply reply;
+        try {
+          reply = con.call(request, wire::Reply::kStepDone, "Step", k, t);
+        } catch (const Error& e) {
+          // A failure on the pass link is the dynamics module's: name it, with its pid.
+          const std::string what = e.what();
+          const std::string refused = con.describe() + " refused Step: ";
+          if (what.find("pass link") != std::string::npos && what.rfind(refused, 0) == 0) {
+            throw Error(e.code(), dyn.describe() + " " + what.substr(refused.size()) + " (reported by the " + con.describe() + ")");
+          }
+          throw;
+        }
+        const wire::StepDone& done = reply.step_done();
+        qk = wire::get(done.q(), n, "StepDone.q");
+        vk = wire::get(done.v(), n, "StepDone.v");
+        lambda = wire::get(done.lambda(), m, "StepDone.lambda");
         phi_k = model.phi(qk, vk, t);
-      };
-      if (!settings.newton) {
-        // Block Gauss-Seidel between the modules (METHOD.md section 1, step 5).
-        for (;;) {
-          ++passes;
-          const wire::Reply force = constraint_pass(point.point());
-          dynamics_apply(force.force().f());
-          lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
-          if (passes >= settings.max_passes) {
-            if (passes > 1) converged = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
-            break;
-          }
-          if ((phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol) {
-            converged = true;
-            break;
-          }
-          phi_prev = phi_k;
-        }
+        passes = done.passes();
+        converged = done.converged();
+        step_cond_s = done.cond_s();
+        summary.max_cond_s = std::max(summary.max_cond_s, step_cond_s);
+        pass_link_messages += done.messages();
+        pass_link_bytes += done.bytes();
+        pending = done.committed();
+        have_pending = true;
       } else {
-        // Newton on the coupled system, in the unknowns x = (qh, vh) of the pass point: one pass maps
-        // x to G(x) (constraint module at x, then dynamics with Q at x), and the fixed-point loop
-        // above iterates x <- G(x). Newton solves G(x) - x = 0 with a forward-difference Jacobian
-        // (2n evaluations of G, each Evaluate + Pass + Apply). A "pass" is one Newton iteration.
-        auto evaluate = [&](const Eigen::VectorXd& xq, const Eigen::VectorXd& xv) {
-          wire::Request request;
-          wire::put(xq, request.mutable_evaluate()->mutable_q());
-          wire::put(xv, request.mutable_evaluate()->mutable_v());
-          return dyn.call(request, wire::Reply::kPoint, "Evaluate", k, t);
-        };
-        auto stack = [&](const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
-          Eigen::VectorXd x(2 * n);
-          x << a, b;
-          return x;
-        };
-        Eigen::VectorXd x = stack(wire::get(point.point().q(), n, "DynPoint.q"), wire::get(point.point().v(), n, "DynPoint.v"));
-        wire::Reply at = point;  // the DynPoint at x
-        for (;;) {
-          ++passes;
-          const wire::Reply force = constraint_pass(at.point());
-          dynamics_apply(force.force().f());
-          lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
-          const Eigen::VectorXd r = stack(qk, vk) - x;
-          const bool small = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
-          if (small || passes >= settings.max_passes) {
-            converged = small || settings.max_passes == 1;
-            break;  // the modules hold the pass just made: commit it
-          }
-          Eigen::MatrixXd J(2 * n, 2 * n);
-          for (int j = 0; j < 2 * n; ++j) {
-            const double d = 1e-7 * (1.0 + std::abs(x[j]));
-            Eigen::VectorXd xj = x;
-            xj[j] += d;
-            const wire::Reply pj = evaluate(xj.head(n), xj.tail(n));
-            dynamics_apply(constraint_pass(pj.point()).force().f());
-            J.col(j) = (stack(qk, vk) - xj - r) / d;
-          }
-          x -= J.fullPivLu().solve(r);
-          phi_prev = model.phi(x.head(n), x.tail(n), t);
-          at = evaluate(x.head(n), x.tail(n));
+        // Predictor (carrying the commit of step k-1).
+        wire::Request predict;
+        wire::Predict* p = predict.mutable_predict();
+        p->set_step(k);
+        p->set_t(t);
+        p->set_predictor(settings.predictor);
+        if (have_pending) {
+          p->set_commit_previous(true);
+          *p->mutable_dq() = pending.dq();
+          *p->mutable_dv() = pending.dv();
+          *p->mutable_f() = pending.f();
         }
+        wire::Reply point = dyn.call(predict, wire::Reply::kPoint, "Predict", k, t);
+        Eigen::VectorXd phi_prev = model.phi(wire::get(point.point().q(), n, "DynPoint.q"),
+                                             wire::get(point.point().v(), n, "DynPoint.v"), t);
+        // One pass of each module: constraint at the point, then dynamics with the given force.
+        auto constraint_pass = [&](const wire::DynPoint& at) {
+          wire::Request pass;
+          pass.mutable_pass()->set_step(k);
+          pass.mutable_pass()->set_t(t);
+          *pass.mutable_pass()->mutable_point() = at;
+          wire::Reply force = con.call(pass, wire::Reply::kForce, "Pass", k, t);
+          step_cond_s = std::max(step_cond_s, force.force().cond_s());
+          summary.max_cond_s = std::max(summary.max_cond_s, step_cond_s);
+          return force;
+        };
+        auto dynamics_apply = [&](const Doubles& f) {
+          wire::Request apply;
+          *apply.mutable_apply()->mutable_f() = f;
+          point = dyn.call(apply, wire::Reply::kPoint, "Apply", k, t);
+          qk = wire::get(point.point().q(), n, "DynPoint.q");
+          vk = wire::get(point.point().v(), n, "DynPoint.v");
+          phi_k = model.phi(qk, vk, t);
+        };
+        if (!settings.newton) {
+          // Block Gauss-Seidel between the modules (METHOD.md section 1, step 5).
+          for (;;) {
+            ++passes;
+            const wire::Reply force = constraint_pass(point.point());
+            dynamics_apply(force.force().f());
+            lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
+            if (passes >= settings.max_passes) {
+              if (passes > 1) converged = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
+              break;
+            }
+            if ((phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol) {
+              converged = true;
+              break;
+            }
+            phi_prev = phi_k;
+          }
+        } else {
+          // Newton on the coupled system, in the unknowns x = (qh, vh) of the pass point: one pass maps
+          // x to G(x) (constraint module at x, then dynamics with Q at x), and the fixed-point loop
+          // above iterates x <- G(x). Newton solves G(x) - x = 0 with a forward-difference Jacobian
+          // (2n evaluations of G, each Evaluate + Pass + Apply). A "pass" is one Newton iteration.
+          auto evaluate = [&](const Eigen::VectorXd& xq, const Eigen::VectorXd& xv) {
+            wire::Request request;
+            wire::put(xq, request.mutable_evaluate()->mutable_q());
+            wire::put(xv, request.mutable_evaluate()->mutable_v());
+            return dyn.call(request, wire::Reply::kPoint, "Evaluate", k, t);
+          };
+          auto stack = [&](const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
+            Eigen::VectorXd x(2 * n);
+            x << a, b;
+            return x;
+          };
+          Eigen::VectorXd x = stack(wire::get(point.point().q(), n, "DynPoint.q"), wire::get(point.point().v(), n, "DynPoint.v"));
+          wire::Reply at = point;  // the DynPoint at x
+          for (;;) {
+            ++passes;
+            const wire::Reply force = constraint_pass(at.point());
+            dynamics_apply(force.force().f());
+            lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
+            const Eigen::VectorXd r = stack(qk, vk) - x;
+            const bool small = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
+            if (small || passes >= settings.max_passes) {
+              converged = small || settings.max_passes == 1;
+              break;  // the modules hold the pass just made: commit it
+            }
+            Eigen::MatrixXd J(2 * n, 2 * n);
+            for (int j = 0; j < 2 * n; ++j) {
+              const double d = 1e-7 * (1.0 + std::abs(x[j]));
+              Eigen::VectorXd xj = x;
+              xj[j] += d;
+              const wire::Reply pj = evaluate(xj.head(n), xj.tail(n));
+              dynamics_apply(constraint_pass(pj.point()).force().f());
+              J.col(j) = (stack(qk, vk) - xj - r) / d;
+            }
+            x -= J.fullPivLu().solve(r);
+            phi_prev = model.phi(x.head(n), x.tail(n), t);
+            at = evaluate(x.head(n), x.tail(n));
+          }
+        }
+        // Commit in the constraint module; it may return corrections of q and v.
+        wire::Request commit;
+        wire::ConCommit* c = commit.mutable_con_commit();
+        c->set_step(k);
+        c->set_t(t);
+        wire::put(qk, c->mutable_q());
+        wire::put(vk, c->mutable_v());
+        pending = con.call(commit, wire::Reply::kCommitted, "ConCommit", k, t).committed();
+        have_pending = true;
       }
-      // Commit in the constraint module; it may return corrections of q and v.
-      wire::Request commit;
-      wire::ConCommit* c = commit.mutable_con_commit();
-      c->set_step(k);
-      c->set_t(t);
-      wire::put(qk, c->mutable_q());
-      wire::put(vk, c->mutable_v());
-      pending = con.call(commit, wire::Reply::kCommitted, "ConCommit", k, t).committed();
-      have_pending = true;
       projections_total += pending.projection_iterations();
       summary.projection_iterations_max = std::max(summary.projection_iterations_max, pending.projection_iterations());
       q = qk + wire::get_or_zero(pending.dq(), n, "ConCommitted.dq");
@@ -700,6 +787,8 @@ Summary run(const RunOptions& options) {
     summary.messages += link->stats().messages;
     summary.bytes += link->stats().bytes;
   }
+  summary.messages += pass_link_messages;
+  summary.bytes += pass_link_bytes;
   dyn.close_socket();
   con.close_socket();
   ctx.shutdown();

@@ -17,7 +17,11 @@ namespace {
 
 class Session {
  public:
-  Session(const scene::Scene& scene, std::uint64_t digest) : model_(scene), events_(scene, model_), digest_(digest) {}
+  Session(const scene::Scene& scene, std::uint64_t digest, zmq::context_t* ctx)
+      : model_(scene), events_(scene, model_), digest_(digest), ctx_(ctx) {}
+
+  /// The pass-link socket once the handshake bound it (served by the same loop), else null.
+  zmq::socket_t* peer() { return peer_ ? &*peer_ : nullptr; }
 
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;
@@ -26,6 +30,11 @@ class Session {
       case wire::Request::kHello:
         *reply.mutable_hello() = wire::answer_hello(request.hello(), "dynamics", digest_, n, model_.m());
         integrator_ = std::make_unique<Integrator>(model_, request.hello().h(), request.hello().t0());
+        if (!request.hello().peer_endpoint().empty()) {
+          if (!ctx_) throw Error(ErrorCode::handshake, "dynamics module: Hello.peer_endpoint needs a socket transport");
+          peer_ = wire::open_server_socket(*ctx_, request.hello().peer_endpoint(), true);
+          reply.mutable_hello()->set_peer_endpoint(peer_->get(zmq::sockopt::last_endpoint));
+        }
         return reply;
       case wire::Request::kInit: {
         auto& integrator = require_integrator("Init");
@@ -125,6 +134,8 @@ class Session {
   scene_model::Model model_;  // the integrator holds a reference: replaced in place on an event
   scene_model::EventMonitor events_;
   std::uint64_t digest_;
+  zmq::context_t* ctx_;
+  std::optional<zmq::socket_t> peer_;
   std::unique_ptr<Integrator> integrator_;
 };
 
@@ -132,15 +143,18 @@ class Session {
 
 wire::Handler make_handler(const std::string& scene_path) {
   const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
-  auto session = std::make_shared<Session>(loaded.scene, scene_model::scene_digest(loaded.scene));
+  auto session = std::make_shared<Session>(loaded.scene, scene_model::scene_digest(loaded.scene), nullptr);
   return fault::wrap("dynamics", [session](const wire::Request& r) { return session->handle(r); });
 }
 
 int run_server(zmq::context_t& ctx, const std::string& endpoint, bool bind, const std::string& scene_path,
                std::chrono::milliseconds idle_timeout) {
-  const wire::Handler handler = make_handler(scene_path);
+  const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
+  auto session = std::make_shared<Session>(loaded.scene, scene_model::scene_digest(loaded.scene), &ctx);
+  const wire::Handler handler = fault::wrap("dynamics", [session](const wire::Request& r) { return session->handle(r); });
   zmq::socket_t socket = wire::open_server_socket(ctx, endpoint, bind);
-  return wire::serve(socket, handler, idle_timeout) == wire::ServeResult::shutdown ? 0 : 3;
+  const auto result = wire::serve(socket, handler, idle_timeout, [session] { return session->peer(); });
+  return result == wire::ServeResult::shutdown ? 0 : 3;
 }
 
 }  // namespace stagger::dynamics

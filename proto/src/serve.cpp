@@ -47,16 +47,22 @@ std::string handle_bytes(const Handler& handler, const void* data, std::size_t s
   return reply.SerializeAsString();
 }
 
-ServeResult serve(zmq::socket_t& socket, const Handler& handler, std::chrono::milliseconds idle_timeout) {
-  zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
+ServeResult serve(zmq::socket_t& socket, const Handler& handler, std::chrono::milliseconds idle_timeout,
+                  const std::function<zmq::socket_t*()>& extra) {
   for (;;) {
-    if (zmq::poll(&item, 1, idle_timeout) == 0) return ServeResult::idle_timeout;
-    zmq::message_t in;
-    if (!socket.recv(in, zmq::recv_flags::dontwait)) continue;
-    bool stop = false;
-    const std::string out = handle_bytes(handler, in.data(), in.size(), &stop);
-    if (!socket.send(zmq::buffer(out), zmq::send_flags::none)) return ServeResult::idle_timeout;
-    if (stop) return ServeResult::shutdown;
+    zmq::socket_t* second = extra ? extra() : nullptr;
+    zmq::pollitem_t items[2] = {{socket.handle(), 0, ZMQ_POLLIN, 0}, {second ? second->handle() : nullptr, 0, ZMQ_POLLIN, 0}};
+    if (zmq::poll(items, second ? 2 : 1, idle_timeout) == 0) return ServeResult::idle_timeout;
+    for (int i = 0; i < (second ? 2 : 1); ++i) {
+      if (!(items[i].revents & ZMQ_POLLIN)) continue;
+      zmq::socket_t& s = i == 0 ? socket : *second;
+      zmq::message_t in;
+      if (!s.recv(in, zmq::recv_flags::dontwait)) continue;
+      bool stop = false;
+      const std::string out = handle_bytes(handler, in.data(), in.size(), &stop);
+      if (!s.send(zmq::buffer(out), zmq::send_flags::none)) return ServeResult::idle_timeout;
+      if (stop) return ServeResult::shutdown;
+    }
   }
 }
 

@@ -76,39 +76,49 @@ void expect_whole_rows(const std::string& path, std::size_t expected_rows) {
 struct FaultCase {
   const char* fault;
   const char* code;
-  std::vector<std::string> expected;
-  std::size_t rows;  // committed steps 0 .. step-1
+  std::vector<std::string> expected;  // in both modes
+  std::string on_link, off_link;      // only with the pass link on / off
+  std::size_t rows;                   // committed steps 0 .. step-1
 };
 
+// Each fault, with the passes on the pass link (the default) and through the coordinator.
 TEST(Faults, ModuleFailuresStopTheRunCleanly) {
   const std::vector<FaultCase> cases = {
-      {"dynamics:kill:50", "peer_failed", {"dynamics module (pid ", "killed by signal 9 (SIGKILL)", "step 50, t = 0.5 s"}, 50},
-      {"constraint:kill:50", "peer_failed", {"constraint module (pid ", "killed by signal 9 (SIGKILL)", "step 50, t = 0.5 s"}, 50},
-      {"constraint:exit:20", "peer_failed", {"constraint module (pid ", "exited with status 42", "step 20, t = 0.2 s"}, 20},
-      {"dynamics:stop:50", "timeout", {"dynamics module (pid ", "did not answer Predict within 1000 ms", "step 50, t = 0.5 s"}, 50},
-      {"constraint:stop:70", "timeout", {"constraint module (pid ", "did not answer Pass within 1000 ms", "step 70, t = 0.7 s"}, 70},
-      {"dynamics:garbage:30", "bad_message", {"dynamics module (pid ", "does not parse as stagger.wire.Reply", "step 30"}, 30},
-      {"constraint:garbage:40", "bad_message", {"constraint module (pid ", "does not parse", "step 40"}, 40},
+      {"dynamics:kill:50", "peer_failed", {"dynamics module (pid ", "killed by signal 9 (SIGKILL)", "step 50, t = 0.5 s"}, "", "", 50},
+      {"constraint:kill:50", "peer_failed", {"constraint module (pid ", "killed by signal 9 (SIGKILL)", "step 50, t = 0.5 s"}, "", "", 50},
+      {"constraint:exit:20", "peer_failed", {"constraint module (pid ", "exited with status 42", "step 20, t = 0.2 s"}, "", "", 20},
+      {"dynamics:stop:50", "timeout", {"dynamics module (pid ", "did not answer Predict within 1000 ms", "step 50, t = 0.5 s"}, "", "", 50},
+      {"constraint:stop:70", "timeout", {"constraint module (pid ", "step 70, t = 0.7 s"},
+       "did not answer Step within 2000 ms", "did not answer Pass within 1000 ms", 70},
+      {"dynamics:garbage:30", "bad_message", {"dynamics module (pid ", "does not parse as stagger.wire.Reply", "step 30"}, "", "", 30},
+      {"constraint:garbage:40", "bad_message", {"constraint module (pid ", "does not parse", "step 40"}, "", "", 40},
   };
-  for (const auto& c : cases) {
-    const std::string out = fresh_dir(std::string("fault-") + c.fault);
-    const auto start = Clock::now();
-    const CommandResult r = run_command(std::string("env STAGGER_FAULT_INJECT=") + c.fault + " " + bin_path("coordinator") +
-                                        " --no-plot --timeout-ms 1000 --out " + out + " " + kPendulum);
-    const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
-    EXPECT_EQ(r.exit_code, 1) << c.fault << ": " << r.output;
-    // Stops within 2 s of the fault (plus the 1 s receive timeout for a stopped module).
-    EXPECT_LT(seconds, std::string(c.fault).find("stop") != std::string::npos ? 3.0 : 2.0) << c.fault;
-    const Summary s(out + "/summary.json");
-    EXPECT_EQ(s.text("status").rfind(c.code, 0), 0u) << c.fault << ": " << s.text("status");
-    for (const auto& want : c.expected) {
-      EXPECT_NE(r.output.find(want), std::string::npos) << c.fault << ": expected '" << want << "' in " << r.output;
+  for (const char* link : {"on", "off"}) {
+    for (const auto& c : cases) {
+      const std::string label = std::string(c.fault) + " (pass link " + link + ")";
+      const std::string out = fresh_dir(std::string("fault-") + c.fault + "-" + link);
+      const auto start = Clock::now();
+      const CommandResult r = run_command(std::string("env STAGGER_FAULT_INJECT=") + c.fault + " " + bin_path("coordinator") +
+                                          " --no-plot --timeout-ms 1000 --pass-link " + link + " --out " + out + " " + kPendulum);
+      const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
+      EXPECT_EQ(r.exit_code, 1) << label << ": " << r.output;
+      // Stops within 2 s of the fault, plus the receive timeout for a stopped module (2 x 1 s for a
+      // whole step on the pass link).
+      EXPECT_LT(seconds, std::string(c.fault).find("stop") != std::string::npos ? 3.5 : 2.0) << label;
+      const Summary s(out + "/summary.json");
+      EXPECT_EQ(s.text("status").rfind(c.code, 0), 0u) << label << ": " << s.text("status");
+      std::vector<std::string> expected = c.expected;
+      const std::string& extra = std::string(link) == "on" ? c.on_link : c.off_link;
+      if (!extra.empty()) expected.push_back(extra);
+      for (const auto& want : expected) {
+        EXPECT_NE(r.output.find(want), std::string::npos) << label << ": expected '" << want << "' in " << r.output;
+      }
+      EXPECT_EQ(s.number("steps"), static_cast<double>(c.rows - 1)) << label;
+      expect_whole_rows(out + "/trajectory.csv", c.rows);
+      // Both modules are gone: the failed one and the survivor, which the coordinator stops.
+      for (const auto& [role, pid] : pids(out)) EXPECT_FALSE(alive(pid)) << label << ": " << role << " " << pid;
+      EXPECT_EQ(processes_mentioning(out), 0) << label;
     }
-    EXPECT_EQ(s.number("steps"), static_cast<double>(c.rows - 1)) << c.fault;
-    expect_whole_rows(out + "/trajectory.csv", c.rows);
-    // Both modules are gone: the failed one and the survivor, which the coordinator stops.
-    for (const auto& [role, pid] : pids(out)) EXPECT_FALSE(alive(pid)) << c.fault << ": " << role << " " << pid;
-    EXPECT_EQ(processes_mentioning(out), 0) << c.fault;
   }
 }
 

@@ -155,7 +155,9 @@ TEST(Solvers, T16_ThreeLinkAngleLocks) {
 // grows by one row (8 bytes) per lock.
 TEST(Solvers, EventsLeaveTheDynamicsModuleUntouched) {
   const std::string out = fresh_dir("events");
-  const CommandResult r = run_coordinator(kThreeLinkA + kThreeLinkSettings + " --trace " + out + "/trace.csv", out);
+  // Through the coordinator (--pass-link off), so that the trace sees every dynamics message.
+  const CommandResult r =
+      run_coordinator(kThreeLinkA + kThreeLinkSettings + " --pass-link off --trace " + out + "/trace.csv", out);
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const Csv trace(out + "/trace.csv");  // module,step,request,request_bytes,reply,reply_bytes (strings read as 0)
   std::ifstream in(out + "/trace.csv");

@@ -38,17 +38,35 @@ TEST(Transport, DirectInprocIpcTcpBitIdentical) {
   }
 }
 
-// The protocol's message count (docs/protocol.md): per pass Pass + Apply (4 messages), per step
-// Predict + ConCommit (4), plus Hello and Init to each module (8), the last Commit (2) and
-// Shutdown to each (4).
+// The protocol's message count (docs/protocol.md). Through the coordinator (--pass-link off): per
+// pass Pass + Apply (4 messages), per step Predict + ConCommit (4). On the pass link (the default):
+// per pass one Apply (2), per step Step and Predict (4). Both: Hello and Init to each module (8),
+// the last Commit (2) and Shutdown to each (4).
 TEST(Transport, MessagesPerPassMatchProtocol) {
-  const std::string out = fresh_dir("messages");
-  const CommandResult r = run_coordinator(kCrankOneSecond + " --transport ipc", out);
-  ASSERT_EQ(r.exit_code, 0) << r.output;
-  const Summary s(out + "/summary.json");
-  const double steps = s.number("steps");
-  const double passes = s.number("passes_mean") * steps;
-  EXPECT_EQ(s.number("messages"), 4 * passes + 4 * steps + 14) << "passes " << passes << ", steps " << steps;
+  for (const char* link : {"off", "on"}) {
+    const std::string out = fresh_dir(std::string("messages-") + link);
+    const CommandResult r = run_coordinator(kCrankOneSecond + " --transport ipc --pass-link " + link, out);
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    const Summary s(out + "/summary.json");
+    const double steps = s.number("steps");
+    const double passes = s.number("passes_mean") * steps;
+    const double per_pass = std::string(link) == "on" ? 2 : 4;
+    EXPECT_EQ(s.text("pass_link"), std::string(link) == "on" ? "true" : "false");
+    EXPECT_EQ(s.number("messages"), per_pass * passes + 4 * steps + 14) << link << ": passes " << passes << ", steps " << steps;
+  }
+}
+
+// The pass link and the coordinator's loop compute the same steps: identical trajectories.
+TEST(Transport, PassLinkBitIdenticalToCoordinatorLoop) {
+  std::string first;
+  for (const char* link : {"off", "on"}) {
+    const std::string out = fresh_dir(std::string("passlink-") + link);
+    const CommandResult r = run_coordinator(kCrankOneSecond + " --transport tcp --pass-link " + link, out);
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    const std::string csv = slurp(out + "/trajectory.csv");
+    if (first.empty()) first = csv;
+    EXPECT_EQ(csv, first) << "pass link " << link;
+  }
 }
 
 // Modules started by the user (bound on private ipc endpoints), the coordinator connects to

@@ -33,6 +33,7 @@ struct Settings {
   int max_passes = 30;
   int predictor = 1;
   bool newton = false;              // iteration: fixed-point (default) or newton
+  bool pass_link = false;           // the constraint module drives the passes (one round trip each)
   std::int64_t steps = 0;           // end_time / h
   std::int64_t output_stride = 1;   // output_interval / h
   double initial_tolerance = 1e-8;
@@ -42,6 +43,10 @@ struct Settings {
 
 /// Resolves and validates; throws stagger::Error(bad_scene) naming the field (or the flag).
 Settings resolve_settings(const scene_model::LoadedScene& scene, const Overrides& overrides);
+struct RunOptions;
+/// The pass link is used for fixed-point runs over ipc, tcp and inproc with modules the coordinator
+/// starts, unless RunOptions::pass_link is off.
+bool use_pass_link(const RunOptions& options, const Settings& settings);
 
 /// A module run as a thread of the coordinator (transport inproc): the module's run_server.
 using InprocServer = std::function<int(zmq::context_t&, const std::string& endpoint, bool bind,
@@ -63,6 +68,7 @@ struct RunOptions {
   std::string reference;             // reference trajectory CSV (columns t and q names)
   std::string trace;                 // write one CSV line per exchanged message (debugging)
   bool plot = true;
+  bool pass_link = true;  // ipc, tcp, inproc with fixed point: the modules exchange each pass directly
   std::int64_t checkpoint_every = 0;  // write out_dir/checkpoint.pb every N steps (0: never)
   bool resume = false;                // continue the run in out_dir from its checkpoint.pb
   bool progress = true;              // on stderr, when it is a terminal and the run is long
@@ -75,6 +81,7 @@ struct Summary {
   double h = 0, end_time = 0, eps = 0, tol = 0;
   int max_passes = 0, predictor = 1;
   std::string iteration = "fixed-point";
+  bool pass_link = false;  // the modules exchanged each pass directly
   std::int64_t steps = 0;           // committed steps
   int n = 0, m = 0;
   double passes_mean = 0;

@@ -46,6 +46,8 @@ class Client {
   [[nodiscard]] std::optional<Reply> call(Request& request);
 
   const ChannelStats& stats() const { return stats_; }
+  void set_timeout(std::chrono::milliseconds timeout) { timeout_ = timeout; }
+  std::chrono::milliseconds timeout() const { return timeout_; }
 
  private:
   bool wait_for(short events, std::chrono::steady_clock::time_point deadline);
@@ -69,8 +71,11 @@ enum class ServeResult { shutdown, idle_timeout };
 /// A module's loop: receive a Request, reply with handler(request), until Shutdown or no
 /// request for `idle_timeout`. A request that does not parse, or a handler that throws, gets
 /// an ErrorReply naming the problem; the loop goes on.
+/// `extra` (may be empty or return null) names a second socket served by the same handler: the
+/// dynamics module's pass link, bound during the handshake.
 [[nodiscard]] ServeResult serve(zmq::socket_t& socket, const Handler& handler,
-                                std::chrono::milliseconds idle_timeout);
+                                std::chrono::milliseconds idle_timeout,
+                                const std::function<zmq::socket_t*()>& extra = {});
 
 /// Opens a module's REP socket: connect to (or bind) `endpoint`.
 zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoint, bool bind);
