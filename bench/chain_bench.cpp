@@ -1,4 +1,5 @@
 // Scaling: the N-link pendulum chain (scene_model::chain_scene), one run of 20 steps at h = 1e-3,
+// and the closed N-bar loop (scene_model::loop_scene, 20 steps at h = 1e-4),
 // in-process (transport direct) and, for N >= 1000, over ipc. Counters: us per step, us per link
 // per step, passes per step, and the process's peak resident memory after the run (ru_maxrss; the
 // sizes run in increasing order, so each peak belongs to the largest N so far).
@@ -16,14 +17,16 @@
 
 namespace {
 
-void run_chain(benchmark::State& state, const char* transport) {
+void run_chain(benchmark::State& state, const char* transport, bool loop = false) {
   using namespace stagger;
   const int links = static_cast<int>(state.range(0));
   coordinator::RunOptions options;
-  options.scene = scene_model::chain_scene(links);
+  options.scene = loop ? scene_model::loop_scene(links) : scene_model::chain_scene(links);
   options.transport = transport;
-  options.overrides.end_time = 0.02;
-  options.overrides.output_interval = 0.02;
+  if (!loop) {
+    options.overrides.end_time = 0.02;
+    options.overrides.output_interval = 0.02;
+  }
   options.plot = false;
   options.progress = false;
   options.out_dir = (std::filesystem::temp_directory_path() / ("stagger-bench-chain-" + std::string(transport))).string();
@@ -53,7 +56,10 @@ void run_chain(benchmark::State& state, const char* transport) {
 
 void BM_ChainDirect(benchmark::State& state) { run_chain(state, "direct"); }
 void BM_ChainIpc(benchmark::State& state) { run_chain(state, "ipc"); }
+void BM_LoopDirect(benchmark::State& state) { run_chain(state, "direct", true); }
 BENCHMARK(BM_ChainDirect)->RangeMultiplier(10)->Range(1, 10000)->Unit(benchmark::kMillisecond)->Iterations(2);
+// The closed loop (20 steps at h = 1e-4; at N = 10,000 the fixed point no longer converges: docs/limits.md).
+BENCHMARK(BM_LoopDirect)->RangeMultiplier(10)->Range(10, 1000)->Unit(benchmark::kMillisecond)->Iterations(2);
 BENCHMARK(BM_ChainIpc)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->Iterations(2);
 
 }  // namespace

@@ -1,5 +1,6 @@
 #include "scene_model/scene.hpp"
 
+#include <cmath>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
@@ -142,8 +143,62 @@ LoadedScene chain_scene(int links) {
   return loaded;
 }
 
+LoadedScene loop_scene(int particles) {
+  if (particles < 2) throw Error(ErrorCode::bad_scene, "loop:" + std::to_string(particles) + ": a loop needs at least 2 particles");
+  LoadedScene loaded;
+  loaded.source = "loop:" + std::to_string(particles);
+  scene::Scene& s = loaded.scene;
+  s.set_name("loop_" + std::to_string(particles));
+  s.set_description("generated closed N-bar loop");
+  const double pi = std::acos(-1.0), R = 1.0 / pi;
+  const int links = particles + 1;
+  auto point = [&](int j) {  // on the lower half circle, from (-R, 0) to (R, 0)
+    const double phi = pi + pi * j / links;
+    return std::pair<double, double>{R * std::cos(phi), R * std::sin(phi)};
+  };
+  const double L = 2.0 * R * std::sin(pi / (2.0 * links));
+  for (int i = 1; i <= particles; ++i) {
+    scene::Body* b = s.add_bodies();
+    b->set_name("p" + std::to_string(i));
+    b->mutable_particle()->set_mass(1.0 / particles);
+    b->add_initial_position(point(i).first);
+    b->add_initial_position(point(i).second);
+  }
+  for (int i = 1; i <= links; ++i) {
+    scene::Constraint* c = s.add_constraints();
+    c->set_name("link" + std::to_string(i));
+    scene::Distance* d = c->mutable_distance();
+    if (i <= particles) {
+      d->mutable_a()->set_body("p" + std::to_string(i));
+    } else {
+      d->mutable_a()->set_body("ground");
+      d->mutable_a()->mutable_at()->set_x(point(links).first);
+      d->mutable_a()->mutable_at()->set_y(point(links).second);
+    }
+    if (i == 1) {
+      d->mutable_b()->set_body("ground");
+      d->mutable_b()->mutable_at()->set_x(point(0).first);
+      d->mutable_b()->mutable_at()->set_y(point(0).second);
+    } else {
+      d->mutable_b()->set_body("p" + std::to_string(i - 1));
+    }
+    d->set_length(L);
+  }
+  scene::Force* g = s.add_forces();
+  g->set_name("gravity");
+  g->mutable_gravity()->mutable_g()->set_y(-9.81);
+  *s.mutable_solver() = chain_scene(1).scene.solver();
+  s.mutable_solver()->set_step(1e-4);  // hanging under tension: the fixed point needs a smaller step
+  s.mutable_solver()->set_end_time(0.002);
+  s.mutable_solver()->set_output_interval(0.002);
+  // The generated positions hold the rows to rounding of sin and cos.
+  s.mutable_solver()->set_initial_tolerance(1e-12 + 1e-14 * particles);
+  return loaded;
+}
+
 LoadedScene load_scene_file(const std::string& path) {
   if (path.rfind("chain:", 0) == 0) return chain_scene(std::atoi(path.c_str() + 6));
+  if (path.rfind("loop:", 0) == 0) return loop_scene(std::atoi(path.c_str() + 5));
   std::ifstream in(path, std::ios::binary);
   if (!in) throw Error(ErrorCode::bad_scene, path + ": cannot open the scene file");
   std::ostringstream text;

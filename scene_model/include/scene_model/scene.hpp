@@ -56,6 +56,11 @@ LoadedScene parse_scene(const std::string& text, const std::string& source,
 /// rest under gravity. n = 2N, m = N; S is tridiagonal. Name "chain_N".
 LoadedScene chain_scene(int links);
 
+/// The generated closed N-bar loop: N particles (mass 1/N) hanging between two ground points on a
+/// half circle of radius 1/pi, N + 1 equal links (squared distance rows). n = 2N, m = N + 1, N - 1
+/// degrees of freedom; S is tridiagonal. Name "loop_N". "loop:N" in load_scene_file.
+LoadedScene loop_scene(int particles);
+
 /// Reads and parses a file (format from its extension), or generates "chain:N".
 /// Throws stagger::Error(bad_scene).
 LoadedScene load_scene_file(const std::string& path);

@@ -72,3 +72,24 @@ TEST(Sparse, InitialStateMatchesDense) {
 
 }  // namespace
 }  // namespace stagger::constraint
+
+namespace stagger::constraint {
+namespace {
+
+// The generated closed loop: N + 1 rows on 2N coordinates, the initial state on the constraints
+// to rounding (positions on a half circle, equal chords), and the sparse initial state consistent.
+TEST(Sparse, LoopSceneIsConsistent) {
+  const auto loaded = scene_model::loop_scene(200);
+  const scene_model::Model model(loaded.scene);
+  EXPECT_EQ(model.n(), 400);
+  EXPECT_EQ(model.m(), 201);
+  const Eigen::VectorXd q = model.initial_q(), v = model.initial_v();
+  EXPECT_LE(model.phi(q, v, 0.0).lpNorm<Eigen::Infinity>(), 1e-15);  // rows in m^2 of links 1.6e-2 m long
+  const auto s = scene_model::consistent_initial_state(model, q, v, 0.0);
+  EXPECT_LE((model.B_sparse(q, 0.0) * s.a + model.g(q, v, 0.0)).lpNorm<Eigen::Infinity>(), 1e-9);
+  // Hanging under gravity, every link is in tension: lambda > 0 (M a = Q - B^T lambda, Phi = d^2 - L^2).
+  EXPECT_GT(s.lambda.minCoeff(), 0.0);
+}
+
+}  // namespace
+}  // namespace stagger::constraint
