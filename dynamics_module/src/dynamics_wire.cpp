@@ -6,6 +6,7 @@
 #include "dynamics_module/server.hpp"
 #include "scene_model/events.hpp"
 #include "scene_model/model.hpp"
+#include "scene_model/module_session.hpp"
 #include "stagger/channel.hpp"
 #include "stagger/error.hpp"
 #include "stagger/fault.hpp"
@@ -142,19 +143,12 @@ class Session {
 }  // namespace
 
 wire::Handler make_handler(const std::string& scene_path) {
-  const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
-  auto session = std::make_shared<Session>(loaded.scene, scene_model::scene_digest(loaded.scene), nullptr);
-  return fault::wrap("dynamics", [session](const wire::Request& r) { return session->handle(r); });
+  return scene_model::make_session<Session>("dynamics", scene_path, nullptr).second;
 }
 
 int run_server(zmq::context_t& ctx, const std::string& endpoint, bool bind, const std::string& scene_path,
                std::chrono::milliseconds idle_timeout) {
-  const scene_model::LoadedScene loaded = scene_model::load_scene_file(scene_path);
-  auto session = std::make_shared<Session>(loaded.scene, scene_model::scene_digest(loaded.scene), &ctx);
-  const wire::Handler handler = fault::wrap("dynamics", [session](const wire::Request& r) { return session->handle(r); });
-  zmq::socket_t socket = wire::open_server_socket(ctx, endpoint, bind);
-  const auto result = wire::serve(socket, handler, idle_timeout, [session] { return session->peer(); });
-  return result == wire::ServeResult::shutdown ? 0 : 3;
+  return scene_model::serve_session<Session>("dynamics", ctx, endpoint, bind, scene_path, idle_timeout, [](Session& s) { return s.peer(); });
 }
 
 }  // namespace stagger::dynamics

@@ -1,0 +1,42 @@
+// What both module executables do with their Session: load the scene, build the Session, wrap its
+// handler (fault injection for the tests), and serve it.
+#pragma once
+
+#include <chrono>
+#include <functional>
+#include <memory>
+#include <string>
+#include <utility>
+
+#include <zmq.hpp>
+
+#include "scene_model/scene.hpp"
+#include "stagger/channel.hpp"
+#include "stagger/fault.hpp"
+
+namespace stagger::scene_model {
+
+/// Session(scene, digest, ctx) and its handler; ctx null for transport direct.
+template <class Session>
+std::pair<std::shared_ptr<Session>, wire::Handler> make_session(const std::string& role, const std::string& scene_path,
+                                                                 zmq::context_t* ctx) {
+  const LoadedScene loaded = load_scene_file(scene_path);
+  auto session = std::make_shared<Session>(loaded.scene, scene_digest(loaded.scene), ctx);
+  wire::Handler handler = fault::wrap(role, [session](const wire::Request& r) { return session->handle(r); });
+  return {std::move(session), std::move(handler)};
+}
+
+/// Serves a Session on `endpoint` until Shutdown (0) or the idle timeout (3). `extra` returns a
+/// second socket of the session to serve too (the dynamics module's pass link), or null.
+template <class Session>
+int serve_session(const std::string& role, zmq::context_t& ctx, const std::string& endpoint, bool bind,
+                  const std::string& scene_path, std::chrono::milliseconds idle_timeout,
+                  const std::function<zmq::socket_t*(Session&)>& extra = {}) {
+  auto [session, handler] = make_session<Session>(role, scene_path, &ctx);
+  zmq::socket_t socket = wire::open_server_socket(ctx, endpoint, bind);
+  std::function<zmq::socket_t*()> second;
+  if (extra) second = [session = session, extra] { return extra(*session); };
+  return wire::serve(socket, handler, idle_timeout, second) == wire::ServeResult::shutdown ? 0 : 3;
+}
+
+}  // namespace stagger::scene_model
