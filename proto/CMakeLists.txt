@@ -5,7 +5,8 @@ add_library(stagger_proto
   ${CMAKE_CURRENT_SOURCE_DIR}/messages.proto
   src/channel.cpp
   src/serve.cpp
-  src/fault.cpp)
+  src/fault.cpp
+  src/record.cpp)
 protobuf_generate(TARGET stagger_proto LANGUAGE cpp
   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR}/gen/stagger_proto)

@@ -51,6 +51,8 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"ipc", "tcp", "inproc", "direct"}));
   app.add_option("--out", options.out_dir, "output directory (default results/<scene>-<method>)");
   app.add_option("--reference", options.reference, "reference trajectory CSV for the error (columns t and q names)");
+  app.add_flag("--record", options.record,
+               "write every exchanged message to OUT/messages.rec (replay a module with its --replay)");
   app.add_option("--trace", options.trace, "write every exchanged message (module, step, type, body bytes) to this CSV");
   app.add_option("--timeout-ms", timeout_ms, "receive timeout for every message")->check(CLI::PositiveNumber);
   app.add_option("--dynamics-module", options.dynamics_exe, "dynamics module executable");

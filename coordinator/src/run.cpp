@@ -24,6 +24,7 @@
 #include "stagger/channel.hpp"
 #include "stagger/error.hpp"
 #include "stagger/fault.hpp"
+#include "stagger/record.hpp"
 #include "stagger/vectors.hpp"
 
 namespace stagger::coordinator {
@@ -98,6 +99,7 @@ class ModuleLink {
   /// Writes a line per call to `trace` (may be null): module, step, request and reply types and
   /// the sizes of their bodies (the envelope's seq excluded).
   void set_trace(std::FILE* trace) { trace_ = trace; }
+  void set_recorder(wire::Recorder* recorder) { recorder_ = recorder; }
 
   /// Sends a request and returns its reply, which must have body `expected`.
   wire::Reply call(wire::Request& request, wire::Reply::BodyCase expected, const char* what, std::int64_t step, double t) {
@@ -112,6 +114,7 @@ class ModuleLink {
       const bool named = msg.rfind("dynamics module (pid", 0) == 0 || msg.rfind("constraint module (pid", 0) == 0;
       throw Error(e.code(), (named ? msg : describe() + ": " + msg) + " during " + what, step, t);
     }
+    if (recorder_ && reply) recorder_->write(role_, request, *reply);
     if (trace_ && reply) {
       wire::Request req = request;
       wire::Reply rep = *reply;
@@ -181,6 +184,7 @@ class ModuleLink {
   std::string thread_error_;
   std::chrono::milliseconds timeout_{0};
   std::FILE* trace_ = nullptr;
+  wire::Recorder* recorder_ = nullptr;
 };
 
 // Removes the private ipc directory at the end of the run.
@@ -242,7 +246,8 @@ void require_initial_state(const scene_model::LoadedScene& scene, const scene_mo
 bool use_pass_link(const RunOptions& options, const Settings& settings) {
   const bool launched = options.dynamics_endpoint.empty() && options.constraint_endpoint.empty();
   const bool sockets = options.transport == "ipc" || options.transport == "tcp" || options.transport == "inproc";
-  return options.pass_link && launched && sockets && !settings.newton;
+  // A recording needs every message to pass the coordinator.
+  return options.pass_link && launched && sockets && !settings.newton && !options.record;
 }
 
 Summary run(const RunOptions& options) {
@@ -337,6 +342,12 @@ Summary run(const RunOptions& options) {
   ModuleLink dyn("dynamics"), con("constraint");
   dyn.set_trace(trace.get());
   con.set_trace(trace.get());
+  std::unique_ptr<wire::Recorder> recorder;
+  if (options.record) {
+    recorder = std::make_unique<wire::Recorder>(out_dir + "/messages.rec");
+    dyn.set_recorder(recorder.get());
+    con.set_recorder(recorder.get());
+  }
   TempDir ipc_dir;
   bool failed = false;
   Progress progress(options.progress);

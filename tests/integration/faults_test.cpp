@@ -205,3 +205,35 @@ TEST(Faults, ResumeWithoutCheckpointRefused) {
 
 }  // namespace
 }  // namespace stagger::test
+
+namespace stagger::test {
+namespace {
+
+// Record and replay: every exchange of a run (three-link A with locks and projections) is recorded;
+// each module, replayed alone against the recording, reproduces its replies bit for bit. A module
+// that behaves differently (here: built from another scene) is caught at the first difference.
+TEST(Faults, RecordAndReplayBitForBit) {
+  const std::string out = fresh_dir("record");
+  const CommandResult run = run_coordinator("--scene " + source_path("scenes/three_link_deploy_a.pbtxt") +
+                                                " --constraint-solver staggered-projected --record",
+                                            out);
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  for (const char* module : {"dynamics", "constraint"}) {
+    const CommandResult r = run_command(bin_path(std::string(module) + "_module") + " --scene " + out + "/scene.pbtxt --replay " +
+                                        out + "/messages.rec");
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+    EXPECT_NE(r.output.find(std::string("messages of the ") + module + " module reproduced bit for bit"), std::string::npos)
+        << r.output;
+  }
+  std::string other = slurp_file(out + "/scene.pbtxt");
+  other.replace(other.find("mass: 1"), 7, "mass: 2");
+  std::ofstream(out + "/other.pbtxt") << other;
+  const CommandResult bad = run_command(bin_path("constraint_module") + " --scene " + out + "/other.pbtxt --replay " + out +
+                                        "/messages.rec");
+  EXPECT_EQ(bad.exit_code, 1) << bad.output;
+  EXPECT_NE(bad.output.find("message 1 of the constraint module"), std::string::npos) << bad.output;
+  EXPECT_NE(bad.output.find("differs"), std::string::npos) << bad.output;
+}
+
+}  // namespace
+}  // namespace stagger::test

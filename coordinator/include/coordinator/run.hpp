@@ -67,6 +67,7 @@ struct RunOptions {
   std::chrono::milliseconds timeout{10000};  // every receive
   std::string reference;             // reference trajectory CSV (columns t and q names)
   std::string trace;                 // write one CSV line per exchanged message (debugging)
+  bool record = false;               // write every exchange to out_dir/messages.rec (pass link off)
   bool plot = true;
   bool pass_link = true;  // ipc, tcp, inproc with fixed point: the modules exchange each pass directly
   std::int64_t checkpoint_every = 0;  // write out_dir/checkpoint.pb every N steps (0: never)
