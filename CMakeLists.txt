@@ -59,6 +59,11 @@ if(STAGGER_BUILD_EXAMPLES)
     BUILD_ALWAYS ON)
 endif()
 
+option(STAGGER_FUZZ "Build the libFuzzer targets (clang, with -fsanitize=address,undefined in CMAKE_CXX_FLAGS)" OFF)
+if(STAGGER_FUZZ)
+  add_subdirectory(fuzz)
+endif()
+
 if(STAGGER_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
