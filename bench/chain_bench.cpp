@@ -7,12 +7,7 @@
 #include <benchmark/benchmark.h>
 #include <sys/resource.h>
 
-#include <filesystem>
-#include <string>
-
-#include "constraint_module/server.hpp"
-#include "coordinator/run.hpp"
-#include "dynamics_module/server.hpp"
+#include "bench_run.hpp"
 #include "scene_model/scene.hpp"
 
 namespace {
@@ -20,36 +15,19 @@ namespace {
 void run_chain(benchmark::State& state, const char* transport, bool loop = false) {
   using namespace stagger;
   const int links = static_cast<int>(state.range(0));
-  coordinator::RunOptions options;
-  options.scene = loop ? scene_model::loop_scene(links) : scene_model::chain_scene(links);
-  options.transport = transport;
+  coordinator::RunOptions options =
+      bench::options_for(loop ? scene_model::loop_scene(links) : scene_model::chain_scene(links), transport, "chain");
   if (!loop) {
     options.overrides.end_time = 0.02;
     options.overrides.output_interval = 0.02;
   }
-  options.plot = false;
-  options.progress = false;
-  options.out_dir = (std::filesystem::temp_directory_path() / ("stagger-bench-chain-" + std::string(transport))).string();
-  options.dynamics_exe = std::string(STAGGER_BIN_DIR) + "/dynamics_module";
-  options.constraint_exe = std::string(STAGGER_BIN_DIR) + "/constraint_module";
-  options.direct_dynamics = dynamics::make_handler;
-  options.direct_constraint = constraint::make_handler;
-  double loop_s = 0, steps = 0, passes = 0;
-  for (auto _ : state) {
-    const coordinator::Summary s = coordinator::run(options);
-    if (s.status != "ok") {
-      state.SkipWithError(s.status.c_str());
-      return;
-    }
-    loop_s += s.wall_time_s;
-    steps += static_cast<double>(s.steps);
-    passes += s.passes_mean * static_cast<double>(s.steps);
-  }
+  bench::Totals totals;
+  if (!bench::run_all(state, options, totals)) return;
   rusage usage{};
   ::getrusage(RUSAGE_SELF, &usage);
-  state.counters["us_per_step"] = 1e6 * loop_s / steps;
-  state.counters["us_per_link_step"] = 1e6 * loop_s / steps / links;
-  state.counters["passes_per_step"] = passes / steps;
+  state.counters["us_per_step"] = 1e6 * totals.loop_s / totals.steps;
+  state.counters["us_per_link_step"] = 1e6 * totals.loop_s / totals.steps / links;
+  state.counters["passes_per_step"] = totals.passes / totals.steps;
   state.counters["peak_rss_mb"] = static_cast<double>(usage.ru_maxrss) / 1024.0;
   state.SetLabel(transport);
 }

@@ -13,9 +13,7 @@
 
 #include <zmq.hpp>
 
-#include "constraint_module/server.hpp"
-#include "coordinator/run.hpp"
-#include "dynamics_module/server.hpp"
+#include "bench_run.hpp"
 #include "scene_model/scene.hpp"
 
 namespace {
@@ -69,36 +67,18 @@ BENCHMARK(BM_RawRoundTrip)->ArgsProduct({{0, 1, 2}, {64, 256, 1024}})->Unit(benc
 
 void BM_StaggerPass(benchmark::State& state) {
   using namespace stagger;
-  coordinator::RunOptions options;
-  options.scene = scene_model::load_scene_file(std::string(STAGGER_SOURCE_DIR) + "/scenes/slider_crank.pbtxt");
-  options.transport = kTransports[state.range(0)];
+  coordinator::RunOptions options = bench::options_for(
+      scene_model::load_scene_file(std::string(STAGGER_SOURCE_DIR) + "/scenes/slider_crank.pbtxt"),
+      kTransports[state.range(0)], "pass");
   options.overrides.end_time = 1.0;
   options.overrides.h = 0.01;
   options.overrides.tol = 1e-10;
   options.overrides.max_passes = 10;
-  options.plot = false;
-  options.progress = false;
-  options.out_dir = (std::filesystem::temp_directory_path() / "stagger-bench-pass").string();
-  options.dynamics_exe = std::string(STAGGER_BIN_DIR) + "/dynamics_module";
-  options.constraint_exe = std::string(STAGGER_BIN_DIR) + "/constraint_module";
-  options.inproc_dynamics = dynamics::run_server;
-  options.inproc_constraint = constraint::run_server;
-  options.direct_dynamics = dynamics::make_handler;
-  options.direct_constraint = constraint::make_handler;
-  double loop_s = 0, passes = 0, steps = 0;
-  for (auto _ : state) {
-    const coordinator::Summary s = coordinator::run(options);
-    if (s.status != "ok") {
-      state.SkipWithError(s.status.c_str());
-      return;
-    }
-    loop_s += s.wall_time_s;
-    passes += s.passes_mean * static_cast<double>(s.steps);
-    steps += static_cast<double>(s.steps);
-  }
-  state.counters["us_per_pass"] = 1e6 * loop_s / passes;
-  state.counters["us_per_step"] = 1e6 * loop_s / steps;
-  state.counters["passes_per_step"] = passes / steps;
+  bench::Totals totals;
+  if (!bench::run_all(state, options, totals)) return;
+  state.counters["us_per_pass"] = 1e6 * totals.loop_s / totals.passes;
+  state.counters["us_per_step"] = 1e6 * totals.loop_s / totals.steps;
+  state.counters["passes_per_step"] = totals.passes / totals.steps;
   state.SetLabel(options.transport);
 }
 BENCHMARK(BM_StaggerPass)->DenseRange(0, 3)->Unit(benchmark::kMillisecond)->Iterations(3);

@@ -1,0 +1,52 @@
+// Shared by the benchmarks: run options for a scene and transport, and the repeated run with its
+// totals (the stepping loop's wall time, steps, passes).
+#pragma once
+
+#include <benchmark/benchmark.h>
+
+#include <filesystem>
+#include <string>
+
+#include "constraint_module/server.hpp"
+#include "coordinator/run.hpp"
+#include "dynamics_module/server.hpp"
+
+namespace stagger::bench {
+
+inline coordinator::RunOptions options_for(scene_model::LoadedScene scene, const std::string& transport,
+                                           const std::string& name) {
+  coordinator::RunOptions options;
+  options.scene = std::move(scene);
+  options.transport = transport;
+  options.plot = false;
+  options.progress = false;
+  options.out_dir = (std::filesystem::temp_directory_path() / ("stagger-bench-" + name + "-" + transport)).string();
+  options.dynamics_exe = std::string(STAGGER_BIN_DIR) + "/dynamics_module";
+  options.constraint_exe = std::string(STAGGER_BIN_DIR) + "/constraint_module";
+  options.inproc_dynamics = dynamics::run_server;
+  options.inproc_constraint = constraint::run_server;
+  options.direct_dynamics = dynamics::make_handler;
+  options.direct_constraint = constraint::make_handler;
+  return options;
+}
+
+struct Totals {
+  double loop_s = 0, steps = 0, passes = 0;
+};
+
+/// Runs once per benchmark iteration; false (and the benchmark skipped) if a run fails.
+inline bool run_all(benchmark::State& state, const coordinator::RunOptions& options, Totals& totals) {
+  for (auto _ : state) {
+    const coordinator::Summary s = coordinator::run(options);
+    if (s.status != "ok") {
+      state.SkipWithError(s.status.c_str());
+      return false;
+    }
+    totals.loop_s += s.wall_time_s;
+    totals.steps += static_cast<double>(s.steps);
+    totals.passes += s.passes_mean * static_cast<double>(s.steps);
+  }
+  return true;
+}
+
+}  // namespace stagger::bench
