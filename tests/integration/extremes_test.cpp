@@ -127,12 +127,24 @@ TEST(Extremes, KnownLimitsAreReported) {
       {"baumgarte-dependent-rows", "--scene " + source_path("scenes/pendulum_redundant.pbtxt") + " --constraint-solver baumgarte",
        "plain Cholesky"},
       {"penalty-eps-zero", pendulum + " --constraint-solver penalty --eps 0", "needs eps > 0"},
+      // A stiff spring (k = 1e6 N/m, m = 1 kg): the passes evaluate its force at the pass point and
+      // converge only for h^2 k / (4 m) < 1; at h = 0.01 (25) the run stops at the first step.
+      {"stiff-spring-large-step", "--scene " + source_path("scenes/stiff_spring.pbtxt") + " --step 0.01",
+       "diverged (unstable)"},
   };
   for (const auto& l : limits) {
     const Outcome o = run_case(std::string("limit-") + l.name, l.args);
     EXPECT_FALSE(o.ok) << l.name;
     EXPECT_NE(o.status.find(l.diagnosis), std::string::npos) << l.name << ": " << o.status;
   }
+}
+
+// The stiff spring below that limit: h = 1e-3 (h^2 k / 4m = 0.25) runs 2 s accurately.
+TEST(Extremes, StiffSpringBelowTheLimit) {
+  const Outcome o = run_case("stiff-ok", "--scene " + source_path("scenes/stiff_spring.pbtxt") + " --step 0.001");
+  EXPECT_TRUE(o.ok) << o.status;
+  EXPECT_EQ(o.steps, 2000.0);
+  EXPECT_LE(o.max_phi, 1e-5);  // measured 4.5e-6
 }
 
 // A long horizon: 1,000 s of the pendulum (100,000 steps). The literal scheme keeps T18's bounds
