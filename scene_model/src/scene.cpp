@@ -102,6 +102,53 @@ LoadedScene parse_scene(const std::string& text, const std::string& source, cons
   return loaded;
 }
 
+namespace {
+
+// A squared-distance row of length L between body `a` and body `b`, or the ground point (bx, by)
+// when b is empty: the links of the generated chain and loop.
+void add_link(scene::Scene& s, int index, const std::string& a, const std::string& b, double bx, double by, double L) {
+  scene::Constraint* c = s.add_constraints();
+  c->set_name("link" + std::to_string(index));
+  scene::Distance* d = c->mutable_distance();
+  auto end = [&](scene::PointRef* ref, const std::string& body) {
+    ref->set_body(body.empty() ? "ground" : body);
+    if (body.empty()) {
+      ref->mutable_at()->set_x(bx);
+      ref->mutable_at()->set_y(by);
+    }
+  };
+  end(d->mutable_a(), a);
+  end(d->mutable_b(), b);
+  d->set_length(L);
+}
+
+scene::Body* add_particle(scene::Scene& s, int index, double mass, double x, double y) {
+  scene::Body* b = s.add_bodies();
+  b->set_name("p" + std::to_string(index));
+  b->mutable_particle()->set_mass(mass);
+  b->add_initial_position(x);
+  b->add_initial_position(y);
+  return b;
+}
+
+// Gravity and the solver settings of the generated scenes.
+void finish_generated(scene::Scene& s, double h, double end_time, double initial_tolerance) {
+  scene::Force* g = s.add_forces();
+  g->set_name("gravity");
+  g->mutable_gravity()->mutable_g()->set_y(-9.81);
+  scene::Solver* solver = s.mutable_solver();
+  solver->set_step(h);
+  solver->set_end_time(end_time);
+  solver->set_output_interval(end_time);
+  solver->set_constraint_solver("staggered");
+  solver->set_eps(1e-8);
+  solver->set_tol(1e-10);
+  solver->set_max_passes(30);
+  solver->set_initial_tolerance(initial_tolerance);
+}
+
+}  // namespace
+
 LoadedScene chain_scene(int links) {
   if (links < 1) throw Error(ErrorCode::bad_scene, "chain:" + std::to_string(links) + ": a chain needs at least 1 link");
   LoadedScene loaded;
@@ -109,37 +156,12 @@ LoadedScene chain_scene(int links) {
   scene::Scene& s = loaded.scene;
   s.set_name("chain_" + std::to_string(links));
   s.set_description("generated N-link pendulum chain");
-  const double L = 1.0 / links, mass = 1.0 / links;
+  const double L = 1.0 / links;
   for (int i = 1; i <= links; ++i) {
-    scene::Body* b = s.add_bodies();
-    b->set_name("p" + std::to_string(i));
-    b->mutable_particle()->set_mass(mass);
-    b->add_initial_position(i * L);
-    b->add_initial_position(0.0);
-    scene::Constraint* c = s.add_constraints();
-    c->set_name("link" + std::to_string(i));
-    scene::Distance* d = c->mutable_distance();
-    d->mutable_a()->set_body(b->name());
-    if (i == 1) {
-      d->mutable_b()->set_body("ground");
-      d->mutable_b()->mutable_at();
-    } else {
-      d->mutable_b()->set_body("p" + std::to_string(i - 1));
-    }
-    d->set_length(L);
+    add_particle(s, i, 1.0 / links, i * L, 0.0);
+    add_link(s, i, "p" + std::to_string(i), i == 1 ? "" : "p" + std::to_string(i - 1), 0.0, 0.0, L);
   }
-  scene::Force* g = s.add_forces();
-  g->set_name("gravity");
-  g->mutable_gravity()->mutable_g()->set_y(-9.81);
-  scene::Solver* solver = s.mutable_solver();
-  solver->set_step(1e-3);
-  solver->set_end_time(0.01);
-  solver->set_output_interval(0.01);
-  solver->set_constraint_solver("staggered");
-  solver->set_eps(1e-8);
-  solver->set_tol(1e-10);
-  solver->set_max_passes(30);
-  solver->set_initial_tolerance(1e-8);
+  finish_generated(s, 1e-3, 0.01, 1e-8);
   return loaded;
 }
 
@@ -157,42 +179,13 @@ LoadedScene loop_scene(int particles) {
     return std::pair<double, double>{R * std::cos(phi), R * std::sin(phi)};
   };
   const double L = 2.0 * R * std::sin(pi / (2.0 * links));
-  for (int i = 1; i <= particles; ++i) {
-    scene::Body* b = s.add_bodies();
-    b->set_name("p" + std::to_string(i));
-    b->mutable_particle()->set_mass(1.0 / particles);
-    b->add_initial_position(point(i).first);
-    b->add_initial_position(point(i).second);
-  }
-  for (int i = 1; i <= links; ++i) {
-    scene::Constraint* c = s.add_constraints();
-    c->set_name("link" + std::to_string(i));
-    scene::Distance* d = c->mutable_distance();
-    if (i <= particles) {
-      d->mutable_a()->set_body("p" + std::to_string(i));
-    } else {
-      d->mutable_a()->set_body("ground");
-      d->mutable_a()->mutable_at()->set_x(point(links).first);
-      d->mutable_a()->mutable_at()->set_y(point(links).second);
-    }
-    if (i == 1) {
-      d->mutable_b()->set_body("ground");
-      d->mutable_b()->mutable_at()->set_x(point(0).first);
-      d->mutable_b()->mutable_at()->set_y(point(0).second);
-    } else {
-      d->mutable_b()->set_body("p" + std::to_string(i - 1));
-    }
-    d->set_length(L);
-  }
-  scene::Force* g = s.add_forces();
-  g->set_name("gravity");
-  g->mutable_gravity()->mutable_g()->set_y(-9.81);
-  *s.mutable_solver() = chain_scene(1).scene.solver();
-  s.mutable_solver()->set_step(1e-4);  // hanging under tension: the fixed point needs a smaller step
-  s.mutable_solver()->set_end_time(0.002);
-  s.mutable_solver()->set_output_interval(0.002);
-  // The generated positions hold the rows to rounding of sin and cos.
-  s.mutable_solver()->set_initial_tolerance(1e-12 + 1e-14 * particles);
+  for (int i = 1; i <= particles; ++i) add_particle(s, i, 1.0 / particles, point(i).first, point(i).second);
+  add_link(s, 1, "p1", "", point(0).first, point(0).second, L);
+  for (int i = 2; i <= particles; ++i) add_link(s, i, "p" + std::to_string(i), "p" + std::to_string(i - 1), 0, 0, L);
+  add_link(s, links, "", "p" + std::to_string(particles), point(links).first, point(links).second, L);
+  // Hanging under tension the fixed point needs a smaller step; the generated positions hold the
+  // rows to rounding of sin and cos.
+  finish_generated(s, 1e-4, 0.002, 1e-12 + 1e-14 * particles);
   return loaded;
 }
 
