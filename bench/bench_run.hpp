@@ -7,9 +7,8 @@
 #include <filesystem>
 #include <string>
 
-#include "constraint_module/server.hpp"
+#include "coordinator/builtin_modules.hpp"
 #include "coordinator/run.hpp"
-#include "dynamics_module/server.hpp"
 
 namespace stagger::bench {
 
@@ -23,10 +22,7 @@ inline coordinator::RunOptions options_for(scene_model::LoadedScene scene, const
   options.out_dir = (std::filesystem::temp_directory_path() / ("stagger-bench-" + name + "-" + transport)).string();
   options.dynamics_exe = std::string(STAGGER_BIN_DIR) + "/dynamics_module";
   options.constraint_exe = std::string(STAGGER_BIN_DIR) + "/constraint_module";
-  options.inproc_dynamics = dynamics::run_server;
-  options.inproc_constraint = constraint::run_server;
-  options.direct_dynamics = dynamics::make_handler;
-  options.direct_constraint = constraint::make_handler;
+  coordinator::use_builtin_modules(options);
   return options;
 }
 

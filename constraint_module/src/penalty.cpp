@@ -38,7 +38,7 @@ class Penalty final : public Solver {
     in_step_ = true;
     require_finite(out.lambda, model_.row_names(), in.step, in.t);
     out.f = B.transpose() * out.lambda;
-    out.cond_s = condition_estimate(scene_model::schur(model_, B));
+    if (model_.m() <= kConditionMaxRows) out.cond_s = condition_estimate(scene_model::schur(model_, B));
     lambda_pass_ = out.lambda;
     return out;
   }

@@ -5,9 +5,8 @@
 
 #include <CLI/CLI.hpp>
 
-#include "constraint_module/server.hpp"
+#include "coordinator/builtin_modules.hpp"
 #include "coordinator/run.hpp"
-#include "dynamics_module/server.hpp"
 #include "stagger/error.hpp"
 
 namespace {
@@ -74,10 +73,7 @@ int main(int argc, char** argv) {
   options.timeout = std::chrono::milliseconds(timeout_ms);
   options.pass_link = pass_link == "on";
   options.plot = !no_plot;
-  options.inproc_dynamics = dynamics::run_server;
-  options.inproc_constraint = constraint::run_server;
-  options.direct_dynamics = dynamics::make_handler;
-  options.direct_constraint = constraint::make_handler;
+  coordinator::use_builtin_modules(options);
   try {
     if (!resume_dir.empty()) {
       // The run's own resolved scene; its settings, not the command line's, define the run.

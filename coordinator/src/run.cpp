@@ -736,7 +736,9 @@ Summary run(const RunOptions& options) {
         }
       }
       // Output of this step with the rows it was computed with; then the events at the committed q.
-      const std::vector<int> row_ids = model.active_row_ids();
+      // The rows this step was computed with (an event below may change the model's).
+      const std::vector<int> row_ids_before = events.empty() ? std::vector<int>() : model.active_row_ids();
+      const std::vector<int>& row_ids = events.empty() ? model.active_row_ids() : row_ids_before;
       std::string fired_names;
       if (!events.empty()) {
         const std::vector<std::string> fired = events.update(q_committed, q, model);

@@ -17,10 +17,9 @@
 
 #include <CLI/CLI.hpp>
 
-#include "constraint_module/server.hpp"
+#include "coordinator/builtin_modules.hpp"
 #include "coordinator/process.hpp"
 #include "coordinator/run.hpp"
-#include "dynamics_module/server.hpp"
 #include "stagger/error.hpp"
 #ifdef STAGGER_HAVE_IDA
 #include "ida_peer/ida_ggl.hpp"
@@ -157,10 +156,7 @@ int main(int argc, char** argv) {
         o.out_dir = out + "/runs/" + std::to_string(rows.size());
         o.plot = false;
         o.progress = false;
-        o.inproc_dynamics = dynamics::run_server;
-        o.inproc_constraint = constraint::run_server;
-        o.direct_dynamics = dynamics::make_handler;
-        o.direct_constraint = constraint::make_handler;
+        coordinator::use_builtin_modules(o);
         Row row{o.scene.scene.name(), c.method, c.transport, c.iteration, c.method, "", c.h, c.eps, c.tol, 0.0,
                 c.max_passes, c.predictor, r, {}};
         if (v_eps) row.label += " eps=" + g(c.eps);

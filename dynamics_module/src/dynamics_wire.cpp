@@ -115,9 +115,13 @@ class Session {
   // Commits, then applies the scene's events at the committed q: the forces they add or remove
   // are this module's part (the constraint rows are the constraint module's).
   void commit(Integrator& integrator, const Eigen::VectorXd& dq, const Eigen::VectorXd& dv, const Eigen::VectorXd& f) {
+    if (events_.empty()) {
+      integrator.commit(dq, dv, f);
+      return;
+    }
     const Eigen::VectorXd q_prev = integrator.q();
     integrator.commit(dq, dv, f);
-    if (!events_.empty()) (void)events_.update(q_prev, integrator.q(), model_);
+    (void)events_.update(q_prev, integrator.q(), model_);
   }
 
   Integrator& require_integrator(const char* what) {
