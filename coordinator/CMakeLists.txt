@@ -13,3 +13,6 @@ if(TARGET ida_peer)
   target_link_libraries(sweep PRIVATE ida_peer)
   target_compile_definitions(sweep PRIVATE STAGGER_HAVE_IDA=1)
 endif()
+
+add_executable(stagger_keygen src/keygen_main.cpp)
+target_link_libraries(stagger_keygen PRIVATE stagger_proto CLI11::CLI11 stagger_warnings)

@@ -6,7 +6,8 @@ add_library(stagger_proto
   src/channel.cpp
   src/serve.cpp
   src/fault.cpp
-  src/record.cpp)
+  src/record.cpp
+  src/security.cpp)
 protobuf_generate(TARGET stagger_proto LANGUAGE cpp
   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR}/gen/stagger_proto)

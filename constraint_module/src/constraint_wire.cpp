@@ -18,8 +18,9 @@ namespace {
 
 class Session {
  public:
-  Session(const scene::Scene& scene, std::uint64_t digest, zmq::context_t* ctx)
-      : model_(scene), events_(scene, model_), digest_(digest), ctx_(ctx) {}
+  Session(const scene::Scene& scene, std::uint64_t digest, zmq::context_t* ctx,
+          std::shared_ptr<wire::ModuleSecurity> security)
+      : model_(scene), events_(scene, model_), digest_(digest), ctx_(ctx), security_(std::move(security)) {}
 
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;
@@ -47,8 +48,18 @@ class Session {
         }
         if (!hello.peer_endpoint().empty()) {
           if (!ctx_) throw Error(ErrorCode::handshake, "constraint module: Hello.peer_endpoint needs a socket transport");
+          std::optional<wire::CurveClient> curve;
+          if (!hello.peer_server_key().empty()) {
+            if (!security_) {
+              throw Error(ErrorCode::handshake, "constraint module: Hello.peer_server_key: this module has no CURVE key (--curve-key)");
+            }
+            curve = wire::CurveClient{security_->key, hello.peer_server_key()};
+          } else if (!wire::is_private_endpoint(hello.peer_endpoint())) {
+            throw Error(ErrorCode::handshake, "constraint module: Hello.peer_endpoint " + hello.peer_endpoint() +
+                                                  " is off loopback: the pass link needs CURVE (Hello.peer_server_key)");
+          }
           dynamics_ = std::make_unique<wire::Client>(*ctx_, "dynamics module (pass link)", hello.peer_endpoint(), false,
-                                                     std::chrono::milliseconds(hello.peer_timeout_ms()));
+                                                     std::chrono::milliseconds(hello.peer_timeout_ms()), curve);
           reply.mutable_hello()->set_pass_link(true);
         }
         return reply;
@@ -244,6 +255,7 @@ class Session {
   std::uint64_t digest_;
   std::unique_ptr<Solver> solver_;
   zmq::context_t* ctx_;
+  std::shared_ptr<wire::ModuleSecurity> security_;
   std::unique_ptr<wire::Client> dynamics_;  // the pass link, when the handshake set one up
   wire::ConCommitted last_commit_;          // what the next Predict commits in the dynamics module
   Eigen::VectorXd q_prev_;
@@ -256,9 +268,8 @@ wire::Handler make_handler(const std::string& scene_path) {
   return scene_model::make_session<Session>("constraint", scene_path, nullptr).second;
 }
 
-int run_server(zmq::context_t& ctx, const std::string& endpoint, bool bind, const std::string& scene_path,
-               std::chrono::milliseconds idle_timeout) {
-  return scene_model::serve_session<Session>("constraint", ctx, endpoint, bind, scene_path, idle_timeout);
+int run_server(zmq::context_t& ctx, const wire::ServeOptions& options) {
+  return scene_model::serve_session<Session>("constraint", ctx, options);
 }
 
 }  // namespace stagger::constraint

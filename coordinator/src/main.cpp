@@ -58,6 +58,11 @@ int main(int argc, char** argv) {
   app.add_option("--constraint-module", options.constraint_exe, "constraint module executable");
   app.add_option("--dynamics-endpoint", options.dynamics_endpoint, "connect to a running dynamics module (bound there)");
   app.add_option("--constraint-endpoint", options.constraint_endpoint, "connect to a running constraint module");
+  app.add_option("--curve-key", options.curve_key,
+                 "CURVE with the modules connected to: this coordinator's key pair (stagger_keygen NAME -> NAME.key); "
+                 "required for endpoints off loopback");
+  app.add_option("--dynamics-public-key", options.dynamics_public_key, "CURVE: the dynamics module's public key file");
+  app.add_option("--constraint-public-key", options.constraint_public_key, "CURVE: the constraint module's public key file");
   app.add_flag("--no-plot", no_plot, "do not draw constraint_violation.png");
   std::string resume_dir;
   std::string pass_link = "on";

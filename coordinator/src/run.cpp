@@ -48,6 +48,52 @@ std::string fmt(double x, int digits = 3) {
   return s.str();
 }
 
+// CURVE for the modules the coordinator connects to; none for the ones it starts (private
+// endpoints only). Off loopback there is no connection in the clear.
+struct CurveSetup {
+  std::optional<wire::CurveClient> dynamics, constraint;
+};
+
+CurveSetup resolve_curve(const RunOptions& options) {
+  const bool connect = !options.dynamics_endpoint.empty() || !options.constraint_endpoint.empty();
+  const bool keys = !options.curve_key.empty() || !options.dynamics_public_key.empty() ||
+                    !options.constraint_public_key.empty();
+  if (keys && !connect) {
+    throw Error(ErrorCode::bad_scene,
+                "--curve-key, --dynamics-public-key and --constraint-public-key are for modules the coordinator "
+                "connects to (--dynamics-endpoint, --constraint-endpoint); the modules it starts use private endpoints");
+  }
+  CurveSetup setup;
+  if (keys) {
+    if (options.curve_key.empty() || options.dynamics_public_key.empty() || options.constraint_public_key.empty()) {
+      throw Error(ErrorCode::bad_scene, "CURVE needs all three of --curve-key, --dynamics-public-key and --constraint-public-key");
+    }
+    const wire::CurveKeyPair own = wire::read_key_pair(options.curve_key);
+    setup.dynamics = wire::CurveClient{own, wire::read_public_key(options.dynamics_public_key)};
+    setup.constraint = wire::CurveClient{own, wire::read_public_key(options.constraint_public_key)};
+    return setup;
+  }
+  for (const std::string* endpoint : {&options.dynamics_endpoint, &options.constraint_endpoint}) {
+    if (!endpoint->empty() && !wire::is_private_endpoint(*endpoint)) {
+      throw Error(ErrorCode::handshake, "refusing to connect in the clear to " + *endpoint +
+                                            ": off loopback the coordinator talks to modules only with CURVE "
+                                            "(--curve-key, --dynamics-public-key, --constraint-public-key)");
+    }
+  }
+  return setup;
+}
+
+// The pass link of a dynamics module the coordinator connects to: beside its endpoint (the same
+// host on an OS-chosen port, or the same ipc directory); "" if there is no such place.
+std::string pass_endpoint_beside(const std::string& endpoint) {
+  if (endpoint.rfind("ipc://", 0) == 0) return endpoint + "-pass";
+  if (endpoint.rfind("tcp://", 0) == 0) {
+    const auto colon = endpoint.rfind(':');
+    if (colon > 5) return endpoint.substr(0, colon) + ":*";
+  }
+  return {};
+}
+
 // One module: its process or thread, and the coordinator's socket to it.
 class ModuleLink {
  public:
@@ -74,7 +120,10 @@ class ModuleLink {
                      const std::string& scene_path) {
     thread_ = std::thread([this, server, &ctx, endpoint, scene_path] {
       try {
-        server(ctx, endpoint, false, scene_path, std::chrono::milliseconds(30000));
+        wire::ServeOptions serve;
+        serve.endpoint = endpoint;
+        serve.scene_path = scene_path;
+        (void)server(ctx, serve);
       } catch (const std::exception& e) {
         thread_error_ = e.what();
       }
@@ -83,8 +132,9 @@ class ModuleLink {
 
   void open_direct(wire::Handler handler) { client_ = std::make_unique<wire::Client>(role_ + " module", std::move(handler)); }
 
-  void open(zmq::context_t& ctx, const std::string& endpoint, bool bind, std::chrono::milliseconds timeout) {
-    client_ = std::make_unique<wire::Client>(ctx, role_ + " module", endpoint, bind, timeout);
+  void open(zmq::context_t& ctx, const std::string& endpoint, bool bind, std::chrono::milliseconds timeout,
+            const std::optional<wire::CurveClient>& curve = std::nullopt) {
+    client_ = std::make_unique<wire::Client>(ctx, role_ + " module", endpoint, bind, timeout, curve);
     timeout_ = timeout;
   }
 
@@ -244,10 +294,10 @@ void require_initial_state(const scene_model::LoadedScene& scene, const scene_mo
 }  // namespace
 
 bool use_pass_link(const RunOptions& options, const Settings& settings) {
-  const bool launched = options.dynamics_endpoint.empty() && options.constraint_endpoint.empty();
+  const bool connected = !options.dynamics_endpoint.empty() && !options.constraint_endpoint.empty();
   const bool sockets = options.transport == "ipc" || options.transport == "tcp" || options.transport == "inproc";
   // A recording needs every message to pass the coordinator.
-  return options.pass_link && launched && sockets && !settings.newton && !options.record;
+  return options.pass_link && (connected || sockets) && !settings.newton && !options.record;
 }
 
 Summary run(const RunOptions& options) {
@@ -292,6 +342,7 @@ Summary run(const RunOptions& options) {
 
   std::optional<Reference> reference;
   if (!options.reference.empty()) reference.emplace(options.reference, model.coordinate_names());
+  const CurveSetup curve = resolve_curve(options);
 
   const std::string out_dir = options.out_dir.empty() ? "results/" + summary.scene + "-" + settings.method : options.out_dir;
   summary.out_dir = out_dir;
@@ -363,8 +414,8 @@ Summary run(const RunOptions& options) {
       if (options.dynamics_endpoint.empty() || options.constraint_endpoint.empty()) {
         throw Error(ErrorCode::bad_scene, "--dynamics-endpoint and --constraint-endpoint go together");
       }
-      dyn.open(ctx, options.dynamics_endpoint, false, options.timeout);
-      con.open(ctx, options.constraint_endpoint, false, options.timeout);
+      dyn.open(ctx, options.dynamics_endpoint, false, options.timeout, curve.dynamics);
+      con.open(ctx, options.constraint_endpoint, false, options.timeout, curve.constraint);
     } else if (options.transport == "direct") {
       if (!options.direct_dynamics || !options.direct_constraint) {
         throw Error(ErrorCode::bad_scene, "transport direct is not available in this program");
@@ -403,9 +454,11 @@ Summary run(const RunOptions& options) {
     // The pass link: the dynamics module binds it, the constraint module connects to it.
     std::string peer_endpoint;
     if (settings.pass_link) {
-      if (options.transport == "ipc") peer_endpoint = "ipc://" + ipc_dir.path + "/pass";
+      if (!options.dynamics_endpoint.empty()) peer_endpoint = pass_endpoint_beside(options.dynamics_endpoint);
+      else if (options.transport == "ipc") peer_endpoint = "ipc://" + ipc_dir.path + "/pass";
       else if (options.transport == "tcp") peer_endpoint = "tcp://127.0.0.1:*";
       else peer_endpoint = "inproc://" + dyn.endpoint().substr(std::string("inproc://").size()) + "-pass";
+      if (peer_endpoint.empty()) settings.pass_link = false;
       con.watch_also(dyn);
     }
     {
@@ -428,6 +481,10 @@ Summary run(const RunOptions& options) {
       if (!peer_endpoint.empty()) {
         hello->set_peer_endpoint(peer_endpoint);
         hello->set_peer_timeout_ms(static_cast<std::uint32_t>(options.timeout.count()));
+        // With CURVE the pass link is CURVE too: the dynamics module admits the constraint
+        // module's key, which connects with its own key pair to the dynamics module's.
+        if (curve.dynamics && link == &dyn) hello->set_peer_client_key(curve.constraint->server_public_key);
+        if (curve.dynamics && link == &con) hello->set_peer_server_key(curve.dynamics->server_public_key);
       }
       if (link == &con) {
         (*hello->mutable_parameters())["gamma"] = settings.gamma;

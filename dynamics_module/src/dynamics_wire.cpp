@@ -18,8 +18,9 @@ namespace {
 
 class Session {
  public:
-  Session(const scene::Scene& scene, std::uint64_t digest, zmq::context_t* ctx)
-      : model_(scene), events_(scene, model_), digest_(digest), ctx_(ctx) {}
+  Session(const scene::Scene& scene, std::uint64_t digest, zmq::context_t* ctx,
+          std::shared_ptr<wire::ModuleSecurity> security)
+      : model_(scene), events_(scene, model_), digest_(digest), ctx_(ctx), security_(std::move(security)) {}
 
   /// The pass-link socket once the handshake bound it (served by the same loop), else null.
   zmq::socket_t* peer() { return peer_ ? &*peer_ : nullptr; }
@@ -33,7 +34,15 @@ class Session {
         integrator_ = std::make_unique<Integrator>(model_, request.hello().h(), request.hello().t0());
         if (!request.hello().peer_endpoint().empty()) {
           if (!ctx_) throw Error(ErrorCode::handshake, "dynamics module: Hello.peer_endpoint needs a socket transport");
-          peer_ = wire::open_server_socket(*ctx_, request.hello().peer_endpoint(), true);
+          const std::string& client_key = request.hello().peer_client_key();
+          if (!client_key.empty()) {
+            if (!security_) {
+              throw Error(ErrorCode::handshake, "dynamics module: Hello.peer_client_key: this module has no CURVE key (--curve-key)");
+            }
+            security_->authenticator->admit(client_key);
+          }
+          peer_ = wire::open_server_socket(*ctx_, request.hello().peer_endpoint(), true,
+                                           client_key.empty() ? nullptr : security_.get());
           reply.mutable_hello()->set_peer_endpoint(peer_->get(zmq::sockopt::last_endpoint));
         }
         return reply;
@@ -140,6 +149,7 @@ class Session {
   scene_model::EventMonitor events_;
   std::uint64_t digest_;
   zmq::context_t* ctx_;
+  std::shared_ptr<wire::ModuleSecurity> security_;
   std::optional<zmq::socket_t> peer_;
   std::unique_ptr<Integrator> integrator_;
 };
@@ -150,9 +160,8 @@ wire::Handler make_handler(const std::string& scene_path) {
   return scene_model::make_session<Session>("dynamics", scene_path, nullptr).second;
 }
 
-int run_server(zmq::context_t& ctx, const std::string& endpoint, bool bind, const std::string& scene_path,
-               std::chrono::milliseconds idle_timeout) {
-  return scene_model::serve_session<Session>("dynamics", ctx, endpoint, bind, scene_path, idle_timeout, [](Session& s) { return s.peer(); });
+int run_server(zmq::context_t& ctx, const wire::ServeOptions& options) {
+  return scene_model::serve_session<Session>("dynamics", ctx, options, [](Session& s) { return s.peer(); });
 }
 
 }  // namespace stagger::dynamics

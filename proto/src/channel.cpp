@@ -35,7 +35,7 @@ Error::Error(ErrorCode code, const std::string& what, std::int64_t step, double 
 namespace wire {
 
 Client::Client(zmq::context_t& ctx, std::string name, const std::string& endpoint, bool bind,
-               std::chrono::milliseconds timeout)
+               std::chrono::milliseconds timeout, const std::optional<CurveClient>& curve)
     : socket_(ctx, zmq::socket_type::req), name_(std::move(name)), timeout_(timeout) {
   socket_.set(zmq::sockopt::linger, 0);
   socket_.set(zmq::sockopt::sndtimeo, static_cast<int>(timeout.count()));
@@ -43,6 +43,8 @@ Client::Client(zmq::context_t& ctx, std::string name, const std::string& endpoin
     socket_.bind(endpoint);
     endpoint_ = socket_.get(zmq::sockopt::last_endpoint);
   } else {
+    if (curve) make_curve_client(socket_, curve->key, curve->server_public_key);
+    if (endpoint.rfind("inproc://", 0) != 0) monitor_ = std::make_unique<HandshakeMonitor>(ctx, socket_);
     socket_.connect(endpoint);
     endpoint_ = endpoint;
   }
@@ -59,6 +61,11 @@ bool Client::wait_for(short events, std::chrono::steady_clock::time_point deadli
     // Poll in slices so that a dead peer process is noticed long before the timeout.
     if (zmq::poll(&item, 1, std::min(left, std::chrono::milliseconds(50))) > 0) return true;
     if (liveness_) liveness_();
+    if (monitor_) {
+      if (const std::string failure = monitor_->failure(); !failure.empty()) {
+        throw Error(ErrorCode::handshake, name_ + ": " + failure);
+      }
+    }
   }
 }
 

@@ -7,10 +7,18 @@
 
 namespace stagger::wire {
 
-zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoint, bool bind) {
+zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoint, bool bind,
+                                 const ModuleSecurity* security) {
   zmq::socket_t socket(ctx, zmq::socket_type::rep);
   socket.set(zmq::sockopt::linger, 0);
   socket.set(zmq::sockopt::sndtimeo, 5000);
+  if (!is_private_endpoint(endpoint) && !(bind && security)) {
+    throw Error(ErrorCode::handshake,
+                std::string(bind ? "refusing to listen on " : "refusing to connect in the clear to ") + endpoint +
+                    ": off loopback a module listens only with CURVE (--bind --curve-key FILE --curve-clients "
+                    "FILE|DIR; stagger_keygen makes keys), or use tcp://127.0.0.1 or ipc://");
+  }
+  if (security) make_curve_server(socket, security->key);
   if (bind) {
     socket.bind(endpoint);
   } else {

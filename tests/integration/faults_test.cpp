@@ -157,11 +157,6 @@ TEST(Faults, CoordinatorKilledTakesItsModulesAlong) {
 namespace stagger::test {
 namespace {
 
-std::string slurp_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
-
 // Checkpoints: a module killed mid-run, the run resumed from its last checkpoint, and the
 // trajectory is bit-identical to the uninterrupted run's; so are the summary's figures. Through
 // lock events and projections (three-link A, staggered-projected) and through Baumgarte's integral.
@@ -185,7 +180,7 @@ TEST(Faults, ResumeAfterAKillIsBitIdentical) {
     EXPECT_NE(killed.output.find("killed by signal 9"), std::string::npos) << killed.output;
     const CommandResult resumed = run_command(bin_path("coordinator") + " --no-plot --resume " + cut);
     ASSERT_EQ(resumed.exit_code, 0) << resumed.output;
-    EXPECT_EQ(slurp_file(cut + "/trajectory.csv"), slurp_file(ref + "/trajectory.csv")) << c.name;
+    EXPECT_EQ(slurp(cut + "/trajectory.csv"), slurp(ref + "/trajectory.csv")) << c.name;
     const Summary a(ref + "/summary.json"), b(cut + "/summary.json");
     for (const char* key : {"steps", "passes_mean", "passes_max", "max_constraint_violation", "max_cond_s",
                             "projection_iterations_mean", "nonconverged_steps"}) {
@@ -225,7 +220,7 @@ TEST(Faults, RecordAndReplayBitForBit) {
     EXPECT_NE(r.output.find(std::string("messages of the ") + module + " module reproduced bit for bit"), std::string::npos)
         << r.output;
   }
-  std::string other = slurp_file(out + "/scene.pbtxt");
+  std::string other = slurp(out + "/scene.pbtxt");
   other.replace(other.find("mass: 1"), 7, "mass: 2");
   std::ofstream(out + "/other.pbtxt") << other;
   const CommandResult bad = run_command(bin_path("constraint_module") + " --scene " + out + "/other.pbtxt --replay " + out +

@@ -12,13 +12,6 @@
 namespace stagger::test {
 namespace {
 
-std::string slurp(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 const std::string kCrankOneSecond = "--scene " + source_path("scenes/slider_crank.pbtxt") +
                                     " --end-time 1 --step 0.01 --eps 1e-6 --tol 1e-10 --max-passes 10";
 

@@ -11,6 +11,7 @@
 #include <zmq.hpp>
 
 #include "scene_model/scene.hpp"
+#include "stagger/channel.hpp"
 #include "stagger_proto/messages.pb.h"
 
 namespace stagger::coordinator {
@@ -44,13 +45,12 @@ struct Settings {
 /// Resolves and validates; throws stagger::Error(bad_scene) naming the field (or the flag).
 Settings resolve_settings(const scene_model::LoadedScene& scene, const Overrides& overrides);
 struct RunOptions;
-/// The pass link is used for fixed-point runs over ipc, tcp and inproc with modules the coordinator
-/// starts, unless RunOptions::pass_link is off.
+/// The pass link is used for fixed-point runs over ipc, tcp and inproc, and with modules the
+/// coordinator connects to, unless RunOptions::pass_link is off or the run is recorded.
 bool use_pass_link(const RunOptions& options, const Settings& settings);
 
 /// A module run as a thread of the coordinator (transport inproc): the module's run_server.
-using InprocServer = std::function<int(zmq::context_t&, const std::string& endpoint, bool bind,
-                                       const std::string& scene_path, std::chrono::milliseconds idle)>;
+using InprocServer = wire::ServerFn;
 
 /// A module's request handler made from a scene file (transport direct): the module's make_handler.
 using DirectHandler = std::function<std::function<wire::Reply(const wire::Request&)>(const std::string& scene_path)>;
@@ -64,6 +64,10 @@ struct RunOptions {
   std::string constraint_exe;        // default: constraint_module beside the coordinator
   std::string dynamics_endpoint;     // connect to a running dynamics module instead
   std::string constraint_endpoint;   // connect to a running constraint module instead
+  // CURVE with modules the coordinator connects to (required off loopback): key files.
+  std::string curve_key;              // this coordinator's key pair (stagger_keygen NAME -> NAME.key)
+  std::string dynamics_public_key;    // the dynamics module's public key (its NAME.pub)
+  std::string constraint_public_key;  // the constraint module's public key
   std::chrono::milliseconds timeout{10000};  // every receive
   std::string reference;             // reference trajectory CSV (columns t and q names)
   std::string trace;                 // write one CSV line per exchanged message (debugging)

@@ -4,11 +4,13 @@
 #include <chrono>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 
 #include <zmq.hpp>
 
+#include "stagger/security.hpp"
 #include "stagger_proto/messages.pb.h"
 
 namespace stagger::wire {
@@ -30,9 +32,11 @@ class Client {
   /// thread and its reply serialized back (the same bytes as on a socket, counted alike).
   Client(std::string name, Handler handler);
 
-  /// bind = true: bind `endpoint` (may end in ":*" for an OS-chosen tcp port); false: connect.
+  /// bind = true: bind `endpoint` (may end in ":*" for an OS-chosen tcp port); false: connect,
+  /// with CURVE if `curve` is given, and a failed handshake (a refused key, CURVE on one side
+  /// only) is reported as Error(handshake) by call() instead of waiting out the timeout.
   Client(zmq::context_t& ctx, std::string name, const std::string& endpoint, bool bind,
-         std::chrono::milliseconds timeout);
+         std::chrono::milliseconds timeout, const std::optional<CurveClient>& curve = std::nullopt);
 
   /// The endpoint actually bound or connected (with the OS-chosen port resolved).
   const std::string& endpoint() const { return endpoint_; }
@@ -53,6 +57,7 @@ class Client {
   bool wait_for(short events, std::chrono::steady_clock::time_point deadline);
 
   zmq::socket_t socket_;
+  std::unique_ptr<HandshakeMonitor> monitor_;
   Handler direct_;
   std::string name_;
   std::string endpoint_;
@@ -68,6 +73,19 @@ std::string handle_bytes(const Handler& handler, const void* data, std::size_t s
 
 enum class ServeResult { shutdown, idle_timeout };
 
+/// How a module serves: its endpoint, whether it binds it, its scene, when it gives up waiting,
+/// and its CURVE identity (null: none, which is allowed on private endpoints only).
+struct ServeOptions {
+  std::string endpoint;
+  bool bind = false;
+  std::string scene_path;
+  std::chrono::milliseconds idle_timeout{30000};
+  std::shared_ptr<ModuleSecurity> security;
+};
+
+/// A module's whole serving life (run_server): 0 after Shutdown, 3 after the idle timeout.
+using ServerFn = std::function<int(zmq::context_t&, const ServeOptions&)>;
+
 /// A module's loop: receive a Request, reply with handler(request), until Shutdown or no
 /// request for `idle_timeout`. A request that does not parse, or a handler that throws, gets
 /// an ErrorReply naming the problem; the loop goes on.
@@ -77,8 +95,11 @@ enum class ServeResult { shutdown, idle_timeout };
                                 std::chrono::milliseconds idle_timeout,
                                 const std::function<zmq::socket_t*()>& extra = {});
 
-/// Opens a module's REP socket: connect to (or bind) `endpoint`.
-zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoint, bool bind);
+/// Opens a module's REP socket: connect to (or bind) `endpoint`. A bound socket off loopback
+/// needs `security` (a CURVE server whose clients its Authenticator checks); without it the bind
+/// is refused with Error(handshake) naming the endpoint.
+zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoint, bool bind,
+                                 const ModuleSecurity* security = nullptr);
 
 }  // namespace stagger::wire
 

@@ -11,11 +11,9 @@
 #include <zmq.hpp>
 
 #include "stagger/record.hpp"
+#include "stagger/security.hpp"
 
 namespace stagger::wire {
-
-using ServerFn = std::function<int(zmq::context_t&, const std::string& endpoint, bool bind,
-                                   const std::string& scene_path, std::chrono::milliseconds idle_timeout)>;
 
 /// Makes the module's handler for a scene file (for --replay).
 using HandlerFn = std::function<Handler(const std::string& scene_path)>;
@@ -35,6 +33,11 @@ inline int module_main(int argc, char** argv, const std::string& name, const std
                  "replies bit for bit, instead of serving");
   app.add_flag("--bind", bind, "bind the endpoint and wait for a coordinator (default: connect to it)");
   app.add_option("--idle-timeout-ms", idle_ms, "exit when no request arrives for this long")->check(CLI::PositiveNumber);
+  std::string curve_key, curve_clients;
+  app.add_option("--curve-key", curve_key,
+                 "listen with CURVE, with this key pair (stagger_keygen NAME writes NAME.key); required off loopback");
+  app.add_option("--curve-clients", curve_clients,
+                 "the public keys admitted with --curve-key: a file of public-key lines or a directory of them");
   CLI11_PARSE(app, argc, argv);
   try {
     if (!replay_file.empty()) return replay(replay_file, role, make_handler(scene));
@@ -42,8 +45,32 @@ inline int module_main(int argc, char** argv, const std::string& name, const std
       std::fprintf(stderr, "%s: --endpoint is required (or --replay)\n", name.c_str());
       return 2;
     }
+    if (curve_key.empty() != curve_clients.empty()) {
+      std::fprintf(stderr, "%s: --curve-key and --curve-clients go together\n", name.c_str());
+      return 2;
+    }
+    if (!curve_key.empty() && !bind) {
+      std::fprintf(stderr, "%s: --curve-key is for a module that listens (--bind)\n", name.c_str());
+      return 2;
+    }
     zmq::context_t ctx(1);
-    return server(ctx, endpoint, bind, scene, std::chrono::milliseconds(idle_ms));
+    ServeOptions options;
+    options.endpoint = endpoint;
+    options.bind = bind;
+    options.scene_path = scene;
+    options.idle_timeout = std::chrono::milliseconds(idle_ms);
+    if (!curve_key.empty()) {
+      auto security = std::make_shared<ModuleSecurity>();
+      security->key = read_key_pair(curve_key);
+      security->authenticator = std::make_shared<Authenticator>(ctx, read_public_keys(curve_clients), name);
+      options.security = std::move(security);
+    }
+    const int status = server(ctx, options);
+    if (options.security && options.security->authenticator->refused() > 0) {
+      std::fprintf(stderr, "%s: refused %d client(s) without an admitted key\n", name.c_str(),
+                   options.security->authenticator->refused());
+    }
+    return status;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "%s: %s\n", name.c_str(), e.what());
     return 2;

@@ -16,12 +16,14 @@
 
 namespace stagger::scene_model {
 
-/// Session(scene, digest, ctx) and its handler; ctx null for transport direct.
+/// Session(scene, digest, ctx, security) and its handler; ctx null for transport direct,
+/// security null without CURVE.
 template <class Session>
 std::pair<std::shared_ptr<Session>, wire::Handler> make_session(const std::string& role, const std::string& scene_path,
-                                                                 zmq::context_t* ctx) {
+                                                                 zmq::context_t* ctx,
+                                                                 std::shared_ptr<wire::ModuleSecurity> security = {}) {
   const LoadedScene loaded = load_scene_file(scene_path);
-  auto session = std::make_shared<Session>(loaded.scene, scene_digest(loaded.scene), ctx);
+  auto session = std::make_shared<Session>(loaded.scene, scene_digest(loaded.scene), ctx, std::move(security));
   wire::Handler handler = fault::wrap(role, [session](const wire::Request& r) { return session->handle(r); });
   return {std::move(session), std::move(handler)};
 }
@@ -29,14 +31,13 @@ std::pair<std::shared_ptr<Session>, wire::Handler> make_session(const std::strin
 /// Serves a Session on `endpoint` until Shutdown (0) or the idle timeout (3). `extra` returns a
 /// second socket of the session to serve too (the dynamics module's pass link), or null.
 template <class Session>
-int serve_session(const std::string& role, zmq::context_t& ctx, const std::string& endpoint, bool bind,
-                  const std::string& scene_path, std::chrono::milliseconds idle_timeout,
+int serve_session(const std::string& role, zmq::context_t& ctx, const wire::ServeOptions& options,
                   const std::function<zmq::socket_t*(Session&)>& extra = {}) {
-  auto [session, handler] = make_session<Session>(role, scene_path, &ctx);
-  zmq::socket_t socket = wire::open_server_socket(ctx, endpoint, bind);
+  auto [session, handler] = make_session<Session>(role, options.scene_path, &ctx, options.security);
+  zmq::socket_t socket = wire::open_server_socket(ctx, options.endpoint, options.bind, options.security.get());
   std::function<zmq::socket_t*()> second;
   if (extra) second = [session = session, extra] { return extra(*session); };
-  return wire::serve(socket, handler, idle_timeout, second) == wire::ServeResult::shutdown ? 0 : 3;
+  return wire::serve(socket, handler, options.idle_timeout, second) == wire::ServeResult::shutdown ? 0 : 3;
 }
 
 }  // namespace stagger::scene_model

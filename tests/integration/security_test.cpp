@@ -1,0 +1,265 @@
+// Security: nothing listens off loopback in the clear; with CURVE keys the modules listen on every
+// interface, the coordinator reaches them (and they each other, on the pass link) with the keys,
+// and a peer without the right key is refused at the handshake, at once and by name.
+#include <arpa/inet.h>
+#include <ifaddrs.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "test_support.hpp"
+
+namespace stagger::test {
+namespace {
+
+const std::string kCrank = source_path("scenes/slider_crank.pbtxt");
+const std::string kCrankOneSecond = "--scene " + kCrank + " --end-time 1";
+
+// A module process started by the test, its stdout and stderr in a log file.
+class Background {
+ public:
+  Background(const std::vector<std::string>& args, std::string log) : log_(std::move(log)) {
+    pid_ = ::fork();
+    if (pid_ == 0) {
+      FILE* out = std::freopen(log_.c_str(), "w", stderr);
+      if (!out) ::_exit(126);
+      ::dup2(::fileno(stderr), STDOUT_FILENO);
+      std::vector<char*> argv;
+      for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+      argv.push_back(nullptr);
+      ::execv(argv[0], argv.data());
+      ::_exit(127);
+    }
+  }
+  ~Background() {
+    if (pid_ > 0) {
+      ::kill(pid_, SIGKILL);
+      ::waitpid(pid_, nullptr, 0);
+    }
+  }
+  // The exit status, or -1 if it is still running after `seconds`.
+  int wait_exit(double seconds) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+    while (std::chrono::steady_clock::now() < deadline) {
+      int status = 0;
+      if (::waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    return -1;
+  }
+  std::string log() const { return slurp(log_); }
+
+ private:
+  pid_t pid_ = -1;
+  std::string log_;
+};
+
+// A TCP port free at this moment (the OS's choice, released again).
+int free_port() {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_addr.s_addr = htonl(INADDR_ANY);
+  addr.sin_port = 0;
+  socklen_t len = sizeof addr;
+  if (::bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0 ||
+      ::getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len) != 0) {
+    ::close(fd);
+    throw std::runtime_error("no free tcp port");
+  }
+  ::close(fd);
+  return ntohs(addr.sin_port);
+}
+
+// This machine's first IPv4 address that is not loopback, or "" if it has none.
+std::string outside_address() {
+  ifaddrs* list = nullptr;
+  if (::getifaddrs(&list) != 0) return {};
+  std::string found;
+  for (ifaddrs* a = list; a && found.empty(); a = a->ifa_next) {
+    if (!a->ifa_addr || a->ifa_addr->sa_family != AF_INET) continue;
+    char text[INET_ADDRSTRLEN];
+    const auto* in = reinterpret_cast<sockaddr_in*>(a->ifa_addr);
+    if (!::inet_ntop(AF_INET, &in->sin_addr, text, sizeof text)) continue;
+    if (std::string(text).rfind("127.", 0) != 0) found = text;
+  }
+  ::freeifaddrs(list);
+  return found;
+}
+
+class Keys {
+ public:
+  explicit Keys(const std::string& dir) : dir_(dir) {
+    for (const char* name : {"dynamics", "constraint", "coordinator", "intruder"}) {
+      const CommandResult r = run_command(bin_path("stagger_keygen") + " " + dir + "/" + name);
+      if (r.exit_code != 0) throw std::runtime_error("stagger_keygen failed: " + r.output);
+    }
+  }
+  std::string operator()(const std::string& file) const { return dir_ + "/" + file; }
+
+ private:
+  std::string dir_;
+};
+
+std::vector<std::string> module_args(const std::string& program, const std::string& endpoint) {
+  return {bin_path(program), "--bind", "--idle-timeout-ms", "20000", "--scene", kCrank, "--endpoint", endpoint};
+}
+
+std::vector<std::string> curve_module_args(const std::string& program, const std::string& endpoint, const Keys& keys,
+                                           const std::string& role) {
+  auto args = module_args(program, endpoint);
+  for (const std::string& a : {std::string("--curve-key"), keys(role + ".key"), std::string("--curve-clients"),
+                               keys("coordinator.pub")}) {
+    args.push_back(a);
+  }
+  return args;
+}
+
+// Without CURVE keys neither module listens on every interface, nor on the machine's own address;
+// each says why and exits at once (status 2), binding nothing.
+TEST(Security, ModuleRefusesToListenOffLoopbackInTheClear) {
+  const std::string dir = fresh_dir("sec-refuse");
+  std::vector<std::string> endpoints = {"tcp://0.0.0.0:" + std::to_string(free_port()), "tcp://*:" + std::to_string(free_port())};
+  if (const std::string outside = outside_address(); !outside.empty()) {
+    endpoints.push_back("tcp://" + outside + ":" + std::to_string(free_port()));
+  }
+  int runs = 0;
+  for (const char* program : {"dynamics_module", "constraint_module"}) {
+    for (const auto& ep : endpoints) {
+      Background module(module_args(program, ep), dir + "/" + program + "-" + std::to_string(runs++) + ".log");
+      EXPECT_EQ(module.wait_exit(5.0), 2) << program << " " << ep;
+      const std::string log = module.log();
+      EXPECT_NE(log.find("refusing to listen on " + ep + ": off loopback a module listens only with CURVE"),
+                std::string::npos)
+          << log;
+    }
+  }
+  // Half a key setup is refused too.
+  const Keys keys(dir);
+  auto args = module_args("dynamics_module", "tcp://0.0.0.0:" + std::to_string(free_port()));
+  args.push_back("--curve-key");
+  args.push_back(keys("dynamics.key"));
+  Background half(args, dir + "/half.log");
+  EXPECT_EQ(half.wait_exit(5.0), 2);
+  EXPECT_NE(half.log().find("--curve-key and --curve-clients go together"), std::string::npos) << half.log();
+  EXPECT_EQ(runs, static_cast<int>(2 * endpoints.size()));
+}
+
+// The coordinator does not talk in the clear to a module off loopback: it stops before sending
+// anything (no connection attempt, no timeout to wait out).
+TEST(Security, CoordinatorRefusesToConnectOffLoopbackInTheClear) {
+  const std::string out = fresh_dir("sec-clear");
+  const auto start = std::chrono::steady_clock::now();
+  const CommandResult r = run_coordinator(kCrankOneSecond + " --timeout-ms 20000 --dynamics-endpoint tcp://192.0.2.77:5555 "
+                                          "--constraint-endpoint tcp://192.0.2.77:5556", out);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  EXPECT_NE(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("refusing to connect in the clear to tcp://192.0.2.77:5555"), std::string::npos) << r.output;
+  EXPECT_LT(seconds, 2.0);
+  // Keys only make sense for modules it connects to.
+  const Keys keys(out);
+  const CommandResult k = run_coordinator(kCrankOneSecond + " --curve-key " + keys("coordinator.key"), out + "/k");
+  EXPECT_NE(k.exit_code, 0);
+  EXPECT_NE(k.output.find("are for modules the coordinator connects to"), std::string::npos) << k.output;
+}
+
+// Both modules listen with CURVE on every interface; the coordinator connects with its keys,
+// through the machine's own address when it has one (off loopback: the pass link is then CURVE
+// too, between the modules). The results are those of the run with launched modules, bit for bit.
+TEST(Security, CurveRunOffLoopbackMatchesLaunchedRun) {
+  const std::string dir = fresh_dir("sec-curve");
+  const Keys keys(dir);
+  const int dyn_port = free_port(), con_port = free_port();
+  Background dyn(curve_module_args("dynamics_module", "tcp://0.0.0.0:" + std::to_string(dyn_port), keys, "dynamics"),
+                 dir + "/dyn.log");
+  Background con(curve_module_args("constraint_module", "tcp://0.0.0.0:" + std::to_string(con_port), keys, "constraint"),
+                 dir + "/con.log");
+  std::string host = outside_address();
+  if (host.empty()) host = "127.0.0.1";  // a machine without a network: loopback still exercises CURVE
+  const CommandResult r = run_coordinator(
+      kCrankOneSecond + " --timeout-ms 5000 --dynamics-endpoint tcp://" + host + ":" + std::to_string(dyn_port) +
+          " --constraint-endpoint tcp://" + host + ":" + std::to_string(con_port) + " --curve-key " +
+          keys("coordinator.key") + " --dynamics-public-key " + keys("dynamics.pub") + " --constraint-public-key " +
+          keys("constraint.pub"),
+      dir + "/run");
+  ASSERT_EQ(r.exit_code, 0) << r.output << dyn.log() << con.log();
+  EXPECT_EQ(dyn.wait_exit(5.0), 0) << dyn.log();  // Shutdown at the end of the run
+  EXPECT_EQ(con.wait_exit(5.0), 0) << con.log();
+  const Summary s(dir + "/run/summary.json");
+  EXPECT_EQ(s.text("transport"), "connect");
+  EXPECT_EQ(s.text("pass_link"), "true");
+  EXPECT_EQ(s.number("steps"), 100);
+  const std::string launched = fresh_dir("sec-launched");
+  ASSERT_EQ(run_coordinator(kCrankOneSecond, launched).exit_code, 0);
+  EXPECT_EQ(slurp(dir + "/run/trajectory.csv"), slurp(launched + "/trajectory.csv"));
+}
+
+// Three coordinators without the right key are refused by the same pair of CURVE modules, each
+// within 2 s (no timeout waited out), with the reason; the modules log the refused key and then
+// serve a coordinator that has the right keys.
+TEST(Security, PeerWithoutTheRightKeyIsRefused) {
+  const std::string dir = fresh_dir("sec-wrong");
+  const Keys keys(dir);
+  const int dyn_port = free_port(), con_port = free_port();
+  Background dyn(curve_module_args("dynamics_module", "tcp://0.0.0.0:" + std::to_string(dyn_port), keys, "dynamics"),
+                 dir + "/dyn.log");
+  Background con(curve_module_args("constraint_module", "tcp://0.0.0.0:" + std::to_string(con_port), keys, "constraint"),
+                 dir + "/con.log");
+  const std::string endpoints = " --timeout-ms 10000 --dynamics-endpoint tcp://127.0.0.1:" + std::to_string(dyn_port) +
+                                " --constraint-endpoint tcp://127.0.0.1:" + std::to_string(con_port);
+  struct Case {
+    const char* name;
+    std::string keys;
+    std::vector<const char*> reasons;  // one of them (which side notices first is a race)
+  };
+  const std::vector<Case> cases = {
+      {"a key the modules do not admit",
+       " --curve-key " + keys("intruder.key") + " --dynamics-public-key " + keys("dynamics.pub") +
+           " --constraint-public-key " + keys("constraint.pub"),
+       {"refused by the peer's authenticator (ZAP status 400): this side's CURVE key is not admitted"}},
+      {"no CURVE at all", "",
+       {"security mechanism mismatch: one side uses CURVE and the other does not", "the peer closed the connection"}},
+      {"the wrong server public key",
+       " --curve-key " + keys("coordinator.key") + " --dynamics-public-key " + keys("constraint.pub") +
+           " --constraint-public-key " + keys("constraint.pub"),
+       {"the peer closed the connection"}},
+  };
+  for (const Case& c : cases) {
+    const auto start = std::chrono::steady_clock::now();
+    const CommandResult r = run_coordinator(kCrankOneSecond + endpoints + c.keys, dir + "/bad");
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    EXPECT_EQ(r.exit_code, 1) << c.name << "\n" << r.output;
+    const std::string prefix =
+        "handshake: dynamics module: the handshake with tcp://127.0.0.1:" + std::to_string(dyn_port) + " failed: ";
+    bool named = false;
+    for (const char* reason : c.reasons) named = named || r.output.find(prefix + reason) != std::string::npos;
+    EXPECT_TRUE(named) << c.name << "\n" << r.output;
+    EXPECT_LT(seconds, 2.0) << c.name;
+    EXPECT_EQ(Summary(dir + "/bad/summary.json").number("steps"), 0) << c.name;
+  }
+  EXPECT_NE(dyn.log().find("dynamics_module: refused a CURVE client from 127.0.0.1"), std::string::npos) << dyn.log();
+  // The right keys: the same modules serve the whole run.
+  const CommandResult good = run_coordinator(kCrankOneSecond + endpoints + " --curve-key " + keys("coordinator.key") +
+                                                 " --dynamics-public-key " + keys("dynamics.pub") +
+                                                 " --constraint-public-key " + keys("constraint.pub"),
+                                             dir + "/good");
+  ASSERT_EQ(good.exit_code, 0) << good.output << dyn.log();
+  EXPECT_EQ(Summary(dir + "/good/summary.json").number("steps"), 100);
+  EXPECT_EQ(dyn.wait_exit(5.0), 0);
+  EXPECT_NE(dyn.log().find(" client(s) without an admitted key"), std::string::npos) << dyn.log();
+}
+
+}  // namespace
+}  // namespace stagger::test
