@@ -71,16 +71,13 @@ bool Client::wait_for(short events, std::chrono::steady_clock::time_point deadli
 
 std::optional<Reply> Client::call(Request& request) {
   request.set_seq(++seq_);
-  const std::string out = request.SerializeAsString();
   if (direct_) {
-    bool shutdown = false;
-    const std::string in = handle_bytes(direct_, out.data(), out.size(), &shutdown);
+    Reply reply = handle_request(direct_, request);
     stats_.messages += 2;
-    stats_.bytes += out.size() + in.size();
-    Reply reply;
-    if (!reply.ParseFromString(in)) throw Error(ErrorCode::bad_message, name_ + ": reply does not parse");
+    stats_.bytes += request.ByteSizeLong() + reply.ByteSizeLong();
     return reply;
   }
+  const std::string out = request.SerializeAsString();
   const auto deadline = std::chrono::steady_clock::now() + timeout_;
   // A REQ socket without a connected peer cannot send: wait for one, watching the peer process.
   if (!wait_for(ZMQ_POLLOUT, deadline)) return std::nullopt;

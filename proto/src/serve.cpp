@@ -27,6 +27,22 @@ zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoin
   return socket;
 }
 
+Reply handle_request(const Handler& handler, const Request& request) {
+  Reply reply;
+  try {
+    reply = handler(request);
+  } catch (const Error& e) {
+    reply.Clear();
+    reply.mutable_error()->set_message(e.what());
+    reply.mutable_error()->set_code(std::string(to_string(e.code())));
+  } catch (const std::exception& e) {
+    reply.Clear();
+    reply.mutable_error()->set_message(e.what());
+  }
+  reply.set_seq(request.seq());
+  return reply;
+}
+
 std::string handle_bytes(const Handler& handler, const void* data, std::size_t size, bool* shutdown) {
   Request request;
   Reply reply;
@@ -35,16 +51,7 @@ std::string handle_bytes(const Handler& handler, const void* data, std::size_t s
     reply.mutable_error()->set_message("request of " + std::to_string(size) +
                                        " bytes does not parse as stagger.wire.Request");
   } else {
-    try {
-      reply = handler(request);
-    } catch (const Error& e) {
-      reply.Clear();
-      reply.mutable_error()->set_message(e.what());
-      reply.mutable_error()->set_code(std::string(to_string(e.code())));
-    } catch (const std::exception& e) {
-      reply.Clear();
-      reply.mutable_error()->set_message(e.what());
-    }
+    reply = handle_request(handler, request);
     *shutdown = request.has_shutdown();
   }
   reply.set_seq(request.seq());

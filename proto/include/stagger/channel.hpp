@@ -28,8 +28,9 @@ using Handler = std::function<Reply(const Request&)>;
 /// The coordinator's end of a link to one module: sends a Request, waits for its Reply.
 class Client {
  public:
-  /// Transport "direct": no socket; each request is serialized, handed to `handler` in this
-  /// thread and its reply serialized back (the same bytes as on a socket, counted alike).
+  /// Transport "direct": no socket; each request is handed to `handler` in this thread as it is
+  /// (no serialization: the same message objects, the same doubles), and counted as the bytes it
+  /// would take on a socket (ByteSizeLong).
   Client(std::string name, Handler handler);
 
   /// bind = true: bind `endpoint` (may end in ":*" for an OS-chosen tcp port); false: connect,
@@ -70,6 +71,10 @@ class Client {
 /// Handles one serialized request: parses it, calls the handler (an exception becomes an
 /// ErrorReply), returns the serialized reply. `shutdown` is set for a Shutdown request.
 std::string handle_bytes(const Handler& handler, const void* data, std::size_t size, bool* shutdown);
+
+/// The same for a request already parsed (transport direct): an exception becomes an ErrorReply,
+/// the reply echoes the request's seq.
+Reply handle_request(const Handler& handler, const Request& request);
 
 enum class ServeResult { shutdown, idle_timeout };
 
