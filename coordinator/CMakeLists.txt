@@ -1,4 +1,4 @@
-add_library(coordinator src/run.cpp src/settings.cpp src/output.cpp src/process.cpp)
+add_library(coordinator src/run.cpp src/extrapolate.cpp src/settings.cpp src/output.cpp src/process.cpp)
 target_include_directories(coordinator PUBLIC include)
 target_link_libraries(coordinator PUBLIC scene_model stagger_proto PRIVATE stagger_warnings)
 

@@ -1,8 +1,11 @@
 # libFuzzer targets (clang only): bash scripts/fuzz builds and runs them.
-foreach(target fuzz_scene fuzz_dynamics fuzz_constraint)
+foreach(target fuzz_scene fuzz_dynamics fuzz_constraint fuzz_keys)
   if(target STREQUAL "fuzz_scene")
     add_executable(${target} fuzz_scene.cpp)
     target_link_libraries(${target} PRIVATE scene_model)
+  elseif(target STREQUAL "fuzz_keys")
+    add_executable(${target} fuzz_keys.cpp)
+    target_link_libraries(${target} PRIVATE stagger_proto)
   else()
     add_executable(${target} fuzz_module.cpp)
     target_link_libraries(${target} PRIVATE dynamics constraint)

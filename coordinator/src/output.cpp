@@ -141,6 +141,7 @@ void write_summary(const std::string& path, const Summary& s) {
       << "  \"scene\": " << json_string(s.scene) << ",\n"
       << "  \"method\": " << json_string(s.method) << ",\n"
       << "  \"transport\": " << json_string(s.transport) << ",\n"
+      << "  \"extrapolation\": " << json_string(s.extrapolation.empty() ? "none" : s.extrapolation) << ",\n"
       << "  \"h\": " << json_number(s.h) << ",\n"
       << "  \"end_time\": " << json_number(s.end_time) << ",\n"
       << "  \"eps\": " << json_number(s.eps) << ",\n"

@@ -50,14 +50,19 @@ std::optional<std::string> key_line(const std::string& line, const std::string& 
   return rest;
 }
 
-struct KeyLines {
-  std::vector<std::string> public_keys;
-  std::string secret_key;
-};
-
 KeyLines read_key_lines(const std::string& path) {
   std::ifstream in(path);
   if (!in) throw Error(ErrorCode::io, path + ": cannot read the key file");
+  std::stringstream text;
+  text << in.rdbuf();
+  return parse_key_text(text.str(), path);
+}
+
+}  // namespace
+
+KeyLines parse_key_text(const std::string& text, const std::string& origin) {
+  const std::string& path = origin;
+  std::istringstream in(text);
   KeyLines keys;
   std::string line;
   for (int number = 1; std::getline(in, line); ++number) {
@@ -74,8 +79,6 @@ KeyLines read_key_lines(const std::string& path) {
   }
   return keys;
 }
-
-}  // namespace
 
 bool is_private_endpoint(const std::string& endpoint) {
   if (endpoint.rfind("ipc://", 0) == 0 || endpoint.rfind("inproc://", 0) == 0) return true;

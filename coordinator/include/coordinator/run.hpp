@@ -77,12 +77,14 @@ struct RunOptions {
   std::int64_t checkpoint_every = 0;  // write out_dir/checkpoint.pb every N steps (0: never)
   bool resume = false;                // continue the run in out_dir from its checkpoint.pb
   bool progress = true;              // on stderr, when it is a terminal and the run is long
+  bool extrapolate = false;          // Richardson: runs at h and h/2, combined (run_extrapolated)
   InprocServer inproc_dynamics, inproc_constraint;
   DirectHandler direct_dynamics, direct_constraint;
 };
 
 struct Summary {
   std::string scene, method, transport, status = "ok", out_dir;
+  std::string extrapolation;  // "" or "richardson" (two runs, at h and h/2; steps, messages, times summed)
   double h = 0, end_time = 0, eps = 0, tol = 0;
   int max_passes = 0, predictor = 1;
   std::string iteration = "fixed-point";
@@ -109,5 +111,11 @@ struct Summary {
 /// is in Summary::status (and the return value of main is non-zero). Throws stagger::Error only
 /// for bad settings found before anything starts.
 Summary run(const RunOptions& options);
+
+/// Global Richardson extrapolation: runs at h and h/2 (out_dir/h, out_dir/h2), one after the other,
+/// and writes (4 y_{h/2} - y_h) / 3 of q, v and lambda at their common output times, with Phi and
+/// the energy evaluated there. Refused for scenes with events, connected modules, checkpoints and
+/// recordings. run() calls it when RunOptions::extrapolate is set.
+Summary run_extrapolated(const RunOptions& options);
 
 }  // namespace stagger::coordinator

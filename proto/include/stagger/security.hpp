@@ -28,6 +28,16 @@ struct CurveClient {
   std::string server_public_key;
 };
 
+/// The keys in the text of a key file: its `public-key` lines and its `secret-key` line, if any.
+struct KeyLines {
+  std::vector<std::string> public_keys;
+  std::string secret_key;
+};
+
+/// Parses a key file's text; throws Error(io) "ORIGIN:LINE: ..." for a key that is not 40 Z85
+/// characters. Other lines (comments, metadata) are ignored.
+KeyLines parse_key_text(const std::string& text, const std::string& origin);
+
 /// True for ipc://, inproc:// and tcp:// on 127.0.0.0/8, ::1 or "localhost".
 bool is_private_endpoint(const std::string& endpoint);
 
