@@ -1,6 +1,7 @@
-// Richardson extrapolation of whole runs (--extrapolate): the trapezoidal rule is symmetric, so its
-// global error expands in even powers of h; the runs at h and h/2 combine at their common output
-// times to (4 y_{h/2} - y_h) / 3, of order 4 where the solution is smooth (docs/decisions.md 20).
+// Richardson extrapolation of whole runs (--extrapolate L): the trapezoidal rule is symmetric, so
+// its global error expands in even powers of h; the runs at h, h/2, ..., h/2^(L-1) combine at their
+// common output times by the Romberg tableau to order 2L where the solution is smooth (L = 2:
+// (4 y_{h/2} - y_h) / 3, order 4; docs/decisions.md 20).
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
@@ -46,23 +47,19 @@ std::map<long long, Row> read_rows(const std::string& path, int events_column) {
   return rows;
 }
 
-std::string first_failure(const Summary& coarse, const Summary& fine) {
-  if (coarse.status != "ok") return "the run at h: " + coarse.status;
-  if (fine.status != "ok") return "the run at h/2: " + fine.status;
-  return "ok";
-}
-
 }  // namespace
 
 Summary run_extrapolated(const RunOptions& options) {
   const scene_model::LoadedScene& loaded = options.scene;
   const Settings settings = resolve_settings(loaded, options.overrides);
+  const int levels = options.extrapolate;
   auto refuse = [](const std::string& why) { throw Error(ErrorCode::bad_scene, "--extrapolate: " + why); };
+  if (levels < 2 || levels > 4) refuse("levels must be 2, 3 or 4 (runs at h, h/2, h/4, h/8), got " + std::to_string(levels));
   if (loaded.scene.events_size() > 0) {
-    refuse("the scene has events; the two runs would switch at different times and the error has no smooth expansion");
+    refuse("the scene has events; the runs would switch at different times and the error has no smooth expansion");
   }
   if (!options.dynamics_endpoint.empty() || !options.constraint_endpoint.empty()) {
-    refuse("needs two pairs of modules it starts itself, not --dynamics-endpoint / --constraint-endpoint");
+    refuse("needs pairs of modules it starts itself, not --dynamics-endpoint / --constraint-endpoint");
   }
   if (options.record || options.checkpoint_every > 0 || options.resume) {
     refuse("not with --record, --checkpoint-every or --resume");
@@ -73,46 +70,55 @@ Summary run_extrapolated(const RunOptions& options) {
       options.out_dir.empty() ? "results/" + name + "-" + settings.method + "-extrapolated" : options.out_dir;
   std::filesystem::create_directories(out_dir);
 
-  // The two runs: the same settings, h and h/2, rows at the same times.
+  // The runs: the same settings at h, h/2, ..., rows at the same times; one after the other.
   RunOptions sub = options;
-  sub.extrapolate = false;
+  sub.extrapolate = 0;
   sub.plot = false;
-  sub.progress = options.progress;
   sub.overrides.output_interval = interval;
-  sub.overrides.h = h;
-  sub.out_dir = out_dir + "/h";
-  const Summary coarse = run(sub);
-  sub.overrides.h = h / 2;
-  sub.out_dir = out_dir + "/h2";
-  const Summary fine = run(sub);
+  std::vector<Summary> runs;
+  for (int j = 0; j < levels; ++j) {
+    sub.overrides.h = h / static_cast<double>(1 << j);
+    sub.out_dir = out_dir + "/h" + (j ? std::to_string(1 << j) : std::string());
+    runs.push_back(run(sub));
+  }
 
-  // Combine row by row, as far as both got.
+  // Combine row by row, as far as every run got.
   const scene_model::Model model(loaded.scene);
   const int n = model.n(), m_all = static_cast<int>(model.all_row_names().size());
   const bool energy = model.conservative();
   const int events_column = 1 + 2 * n + 2 * m_all + 4;  // t, q, v, lambda, phi, max_abs_phi, passes, active_rows, cond_s
-  const auto rows_h = read_rows(coarse.out_dir + "/trajectory.csv", events_column);
-  const auto rows_h2 = read_rows(fine.out_dir + "/trajectory.csv", events_column);
+  std::vector<std::map<long long, Row>> rows;
+  for (const Summary& r : runs) rows.push_back(read_rows(r.out_dir + "/trajectory.csv", events_column));
   std::optional<Reference> reference;
   if (!options.reference.empty()) reference.emplace(options.reference, model.coordinate_names());
 
-  Summary s = fine;
-  s.extrapolation = "richardson";
-  s.status = first_failure(coarse, fine);
+  Summary s = runs.back();
+  s.extrapolation = "richardson-" + std::to_string(levels);
+  s.status = "ok";
+  for (std::size_t j = 0; j < runs.size() && s.status == "ok"; ++j) {
+    if (runs[j].status != "ok") s.status = "the run at h/" + std::to_string(1 << j) + ": " + runs[j].status;
+  }
   s.h = h;
   s.out_dir = out_dir;
-  s.steps = coarse.steps + fine.steps;
-  s.passes_mean = s.steps ? (coarse.passes_mean * static_cast<double>(coarse.steps) +
-                             fine.passes_mean * static_cast<double>(fine.steps)) /
-                                static_cast<double>(s.steps)
-                          : 0.0;
-  s.passes_max = std::max(coarse.passes_max, fine.passes_max);
-  s.nonconverged_steps = coarse.nonconverged_steps + fine.nonconverged_steps;
-  s.max_cond_s = std::max(coarse.max_cond_s, fine.max_cond_s);
-  s.messages = coarse.messages + fine.messages;
-  s.bytes = coarse.bytes + fine.bytes;
-  s.setup_time_s = coarse.setup_time_s + fine.setup_time_s;
-  s.wall_time_s = coarse.wall_time_s + fine.wall_time_s;  // the two stepping loops, one after the other
+  s.steps = 0;
+  s.passes_mean = 0.0;
+  s.passes_max = 0;
+  s.nonconverged_steps = 0;
+  s.max_cond_s = 0.0;
+  s.messages = s.bytes = 0;
+  s.setup_time_s = s.wall_time_s = 0.0;  // the stepping loops, one after the other
+  for (const Summary& r : runs) {
+    s.steps += r.steps;
+    s.passes_mean += r.passes_mean * static_cast<double>(r.steps);
+    s.passes_max = std::max(s.passes_max, r.passes_max);
+    s.nonconverged_steps += r.nonconverged_steps;
+    s.max_cond_s = std::max(s.max_cond_s, r.max_cond_s);
+    s.messages += r.messages;
+    s.bytes += r.bytes;
+    s.setup_time_s += r.setup_time_s;
+    s.wall_time_s += r.wall_time_s;
+  }
+  if (s.steps) s.passes_mean /= static_cast<double>(s.steps);
   s.max_constraint_violation = 0.0;
   s.max_energy_drift.reset();
   s.trajectory_error_max.reset();
@@ -121,24 +127,32 @@ Summary run_extrapolated(const RunOptions& options) {
   {
     TrajectoryWriter writer(out_dir + "/trajectory.csv", model, energy);
     const std::vector<int>& row_ids = model.active_row_ids();
+    const auto passes_column = static_cast<std::size_t>(1 + 2 * n + 2 * m_all + 1);
+    const auto cond_column = static_cast<std::size_t>(events_column - 1);
+    const auto width = static_cast<Eigen::Index>(1 + 2 * n + m_all);  // t, q, v, lambda: extrapolated
     std::optional<double> e0;
-    for (const auto& [key, a] : rows_h) {
-      const auto it = rows_h2.find(key);
-      if (it == rows_h2.end()) continue;
-      const Row& b = it->second;
-      auto extrapolated = [&](int first, int count) {
-        Eigen::VectorXd x(count);
-        for (int i = 0; i < count; ++i) {
-          const auto c = static_cast<std::size_t>(first + i);
-          x[i] = (4.0 * b.cells[c] - a.cells[c]) / 3.0;
-        }
-        return x;
-      };
-      const double t = a.cells.front();
-      const Eigen::VectorXd q = extrapolated(1, n), v = extrapolated(1 + n, n);
-      const Eigen::VectorXd lambda_all = extrapolated(1 + 2 * n, m_all);
+    for (const auto& [key, coarse_row] : rows.front()) {
+      // The Romberg tableau over the runs: T[j][k] = T[j][k-1] + (T[j][k-1] - T[j-1][k-1]) / (4^k - 1).
+      std::vector<Eigen::VectorXd> column;
+      double cond = 0.0;
+      int passes = 0;
+      for (const auto& level : rows) {
+        const auto it = level.find(key);
+        if (it == level.end()) break;
+        column.push_back(Eigen::Map<const Eigen::VectorXd>(it->second.cells.data(), width));
+        cond = std::max(cond, it->second.cells[cond_column]);
+        passes = static_cast<int>(it->second.cells[passes_column]);
+      }
+      if (column.size() != rows.size()) continue;
+      for (std::size_t k = 1; k < column.size(); ++k) {
+        const double factor = std::pow(4.0, static_cast<double>(k)) - 1.0;
+        for (std::size_t j = column.size() - 1; j >= k; --j) column[j] += (column[j] - column[j - 1]) / factor;
+      }
+      const Eigen::VectorXd& y = column.back();
+      const double t = coarse_row.cells.front();
+      const Eigen::VectorXd q = y.segment(1, n), v = y.segment(1 + n, n);
       Eigen::VectorXd lambda(static_cast<Eigen::Index>(row_ids.size()));
-      for (std::size_t i = 0; i < row_ids.size(); ++i) lambda[static_cast<Eigen::Index>(i)] = lambda_all[row_ids[i]];
+      for (std::size_t i = 0; i < row_ids.size(); ++i) lambda[static_cast<Eigen::Index>(i)] = y[1 + 2 * n + row_ids[i]];
       const Eigen::VectorXd phi = model.phi(q, v, t);
       const double e = energy ? model.kinetic_energy(v) + model.potential_energy(q, t) : 0.0;
       if (energy) {
@@ -153,14 +167,11 @@ Summary run_extrapolated(const RunOptions& options) {
           s.trajectory_error_end = err;
         }
       }
-      const auto passes = static_cast<int>(b.cells[static_cast<std::size_t>(1 + 2 * n + 2 * m_all + 1)]);
-      const double cond = std::max(a.cells[static_cast<std::size_t>(events_column - 1)],
-                                   b.cells[static_cast<std::size_t>(events_column - 1)]);
       writer.row(t, q, v, lambda, phi, row_ids, passes, cond, "", e);
     }
     writer.flush();
-    if (options.plot) s.plot = plot_violation(out_dir, name + " " + settings.method + " (extrapolated)", writer.max_abs_phi_column());
-    else s.plot = "skipped";
+    s.plot = options.plot ? plot_violation(out_dir, name + " " + settings.method + " (extrapolated)", writer.max_abs_phi_column())
+                          : "skipped";
   }
   write_summary(out_dir + "/summary.json", s);
   return s;

@@ -64,9 +64,10 @@ int main(int argc, char** argv) {
   app.add_option("--dynamics-public-key", options.dynamics_public_key, "CURVE: the dynamics module's public key file");
   app.add_option("--constraint-public-key", options.constraint_public_key, "CURVE: the constraint module's public key file");
   app.add_flag("--no-plot", no_plot, "do not draw constraint_violation.png");
-  app.add_flag("--extrapolate", options.extrapolate,
-               "Richardson extrapolation: run at h and at h/2 and write (4 y_{h/2} - y_h)/3 at the output times "
-               "(order 4 for smooth solutions; the two runs in OUT/h and OUT/h2)");
+  app.add_option("--extrapolate", options.extrapolate,
+                 "Richardson extrapolation over L = 2..4 runs at h, h/2, ... (Romberg; order 2L for smooth solutions; "
+                 "2: (4 y_{h/2} - y_h)/3); the runs in OUT/h, OUT/h2, ...")
+      ->check(CLI::Range(2, 4));
   std::string resume_dir;
   std::string pass_link = "on";
   app.add_option("--pass-link", pass_link,

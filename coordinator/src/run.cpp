@@ -301,7 +301,7 @@ bool use_pass_link(const RunOptions& options, const Settings& settings) {
 }
 
 Summary run(const RunOptions& options) {
-  if (options.extrapolate) return run_extrapolated(options);
+  if (options.extrapolate > 0) return run_extrapolated(options);
   const auto setup_start = Clock::now();
   const scene_model::LoadedScene& loaded = options.scene;
   Settings settings = resolve_settings(loaded, options.overrides);

@@ -64,7 +64,7 @@ int main(int argc, char** argv) {
   using namespace stagger;
   CLI::App app{"Stagger sweep: a grid of runs, one CSV row each, and work-precision diagrams (gnuplot).", "sweep"};
   std::vector<std::string> scenes{"scenes/pendulum.pbtxt"}, methods{"staggered"}, iterations{"fixed-point"},
-      transports{"direct"}, extrapolations{"off"};
+      transports{"direct"};
   std::vector<double> steps{0.01}, eps_list{1e-8}, tols{1e-10}, ida_rtols;
   std::vector<int> passes{30}, predictors{1};
   std::optional<double> end_time;
@@ -79,9 +79,9 @@ int main(int argc, char** argv) {
   app.add_option("--predictor", predictors, "predictors 0..3")->delimiter(',');
   app.add_option("--iteration", iterations, "fixed-point, newton")->delimiter(',');
   app.add_option("--transport", transports, "direct, inproc, ipc, tcp")->delimiter(',');
-  app.add_option("--extrapolate", extrapolations, "off, on (Richardson over h and h/2; h is the coarse step)")
-      ->delimiter(',')
-      ->check(CLI::IsMember({"off", "on"}));
+  std::vector<int> extrapolations{0};
+  app.add_option("--extrapolate", extrapolations, "Richardson levels: 0 (off), 2, 3, 4 (runs at h, h/2, ...; h the coarsest)")
+      ->delimiter(',');
   app.add_option("--end-time", end_time, "end time T (s) for every scene");
   app.add_option("--repeat", repeat, "repetitions of each run (medians in the diagrams)")->check(CLI::PositiveNumber);
   app.add_option("--reference-dir", reference_dir, "where ref_<scene>.csv are");
@@ -101,7 +101,7 @@ int main(int argc, char** argv) {
     std::string scene_file, method, transport, iteration;
     double h, eps, tol;
     int max_passes, predictor;
-    bool extrapolate;
+    int extrapolate;
   };
   std::vector<Config> grid;
   for (const auto& sc : scenes)
@@ -113,7 +113,7 @@ int main(int argc, char** argv) {
               for (int pr : predictors)
                 for (const auto& it : iterations)
                   for (const auto& tr : transports)
-                    for (const auto& x : extrapolations) grid.push_back({sc, m, tr, it, h, e, t, p, pr, x == "on"});
+                    for (int x : extrapolations) grid.push_back({sc, m, tr, it, h, e, t, p, pr, x});
   // Which dimensions vary (they go into the curve label; h is the curve's parameter).
   auto varies = [&](auto member) {
     for (const auto& c : grid) {
@@ -171,7 +171,7 @@ int main(int argc, char** argv) {
         if (v_pred) row.label += " pred" + std::to_string(c.predictor);
         if (v_it) row.label += " " + c.iteration;
         if (v_tr) row.label += " " + c.transport;
-        if (c.extrapolate) row.label += " extrapolated";
+        if (c.extrapolate) row.label += " extrapolated x" + std::to_string(c.extrapolate);
         row.s = coordinator::run(o);
         row.status = row.s.status;
         rows.push_back(std::move(row));

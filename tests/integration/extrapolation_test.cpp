@@ -14,10 +14,11 @@ namespace {
 
 const std::string kTight = " --constraint-solver staggered --eps 1e-10 --tol 1e-12 --max-passes 20 --output-interval 0.02";
 
-Summary extrapolated_run(const std::string& scene, double h, const std::string& transport, const std::string& out) {
+Summary extrapolated_run(const std::string& scene, double h, const std::string& transport, const std::string& out,
+                         int levels = 2) {
   const CommandResult r = run_coordinator("--scene " + source_path("scenes/" + scene + ".pbtxt") + kTight +
                                               " --step " + std::to_string(h) + " --transport " + transport +
-                                              " --extrapolate --reference " +
+                                              " --extrapolate " + std::to_string(levels) + " --reference " +
                                               source_path("tests/reference/ref_" + scene + ".csv"),
                                           out);
   EXPECT_EQ(r.exit_code, 0) << r.output;
@@ -38,7 +39,7 @@ TEST(Extrapolation, OrderFourOnThePendulumAndTheCrank) {
     const Summary coarse = extrapolated_run(c.scene, 0.01, "ipc", out + "/a");
     const Summary fine = extrapolated_run(c.scene, 0.005, "direct", out + "/b");
     EXPECT_EQ(coarse.text("status"), "ok");
-    EXPECT_EQ(coarse.text("extrapolation"), "richardson");
+    EXPECT_EQ(coarse.text("extrapolation"), "richardson-2");
     EXPECT_EQ(coarse.number("steps"), 1000 + 2000) << c.scene;
     const double e1 = coarse.number("trajectory_error_max"), e2 = fine.number("trajectory_error_max");
     EXPECT_LT(e1, c.bound_coarse) << c.scene;
@@ -54,11 +55,24 @@ TEST(Extrapolation, OrderFourOnThePendulumAndTheCrank) {
   }
 }
 
+// Three levels (h, h/2, h/4; Romberg, order 6): from h = 0.02, 3,500 steps in all. Measured: pendulum
+// 4.4e-8, crank 1.1e-6, where two levels from h = 0.01 (3,000 steps) give 3.9e-6 and 2.0e-5.
+TEST(Extrapolation, ThreeLevelsOrderSix) {
+  const std::string out = fresh_dir("extrapolate-3");
+  const Summary p = extrapolated_run("pendulum", 0.02, "direct", out + "/p", 3);
+  EXPECT_EQ(p.text("extrapolation"), "richardson-3");
+  EXPECT_EQ(p.number("steps"), 500 + 1000 + 2000);
+  EXPECT_LT(p.number("trajectory_error_max"), 1e-7);
+  const Summary c = extrapolated_run("slider_crank", 0.02, "direct", out + "/c", 3);
+  EXPECT_LT(c.number("trajectory_error_max"), 2e-6);
+  EXPECT_TRUE(std::filesystem::exists(out + "/c/h4/trajectory.csv"));
+}
+
 // A scene with events has no smooth error expansion across them: refused before anything runs.
 TEST(Extrapolation, RefusedForScenesWithEvents) {
   const std::string out = fresh_dir("extrapolate-events");
   const CommandResult r =
-      run_coordinator("--scene " + source_path("scenes/three_link_deploy_a.pbtxt") + " --extrapolate", out);
+      run_coordinator("--scene " + source_path("scenes/three_link_deploy_a.pbtxt") + " --extrapolate 2", out);
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_NE(r.output.find("--extrapolate: the scene has events"), std::string::npos) << r.output;
 }

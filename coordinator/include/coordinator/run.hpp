@@ -77,14 +77,14 @@ struct RunOptions {
   std::int64_t checkpoint_every = 0;  // write out_dir/checkpoint.pb every N steps (0: never)
   bool resume = false;                // continue the run in out_dir from its checkpoint.pb
   bool progress = true;              // on stderr, when it is a terminal and the run is long
-  bool extrapolate = false;          // Richardson: runs at h and h/2, combined (run_extrapolated)
+  int extrapolate = 0;               // Richardson over this many runs (h, h/2, ...; 0: off; run_extrapolated)
   InprocServer inproc_dynamics, inproc_constraint;
   DirectHandler direct_dynamics, direct_constraint;
 };
 
 struct Summary {
   std::string scene, method, transport, status = "ok", out_dir;
-  std::string extrapolation;  // "" or "richardson" (two runs, at h and h/2; steps, messages, times summed)
+  std::string extrapolation;  // "" or "richardson-L" (L runs, h to h/2^(L-1); steps, messages, times summed)
   double h = 0, end_time = 0, eps = 0, tol = 0;
   int max_passes = 0, predictor = 1;
   std::string iteration = "fixed-point";
@@ -112,10 +112,11 @@ struct Summary {
 /// for bad settings found before anything starts.
 Summary run(const RunOptions& options);
 
-/// Global Richardson extrapolation: runs at h and h/2 (out_dir/h, out_dir/h2), one after the other,
-/// and writes (4 y_{h/2} - y_h) / 3 of q, v and lambda at their common output times, with Phi and
-/// the energy evaluated there. Refused for scenes with events, connected modules, checkpoints and
-/// recordings. run() calls it when RunOptions::extrapolate is set.
+/// Global Richardson extrapolation over RunOptions::extrapolate = L runs (2..4) at h, h/2, ...
+/// (out_dir/h, out_dir/h2, out_dir/h4, out_dir/h8), one after the other: writes the Romberg
+/// combination of q, v and lambda at their common output times (order 2L on smooth solutions;
+/// L = 2: (4 y_{h/2} - y_h) / 3), with Phi and the energy evaluated there. Refused for scenes with
+/// events, connected modules, checkpoints and recordings. run() calls it when L > 0.
 Summary run_extrapolated(const RunOptions& options);
 
 }  // namespace stagger::coordinator
