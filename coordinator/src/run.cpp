@@ -670,19 +670,20 @@ Summary run(const RunOptions& options) {
         Eigen::VectorXd phi_prev = model.phi(wire::get(point.point().q(), n, "DynPoint.q"),
                                              wire::get(point.point().v(), n, "DynPoint.v"), t);
         // One pass of each module: constraint at the point, then dynamics with the given force.
-        auto constraint_pass = [&](const wire::DynPoint& at) {
+        // The point is handed over, not copied: no caller reads it after its pass.
+        auto constraint_pass = [&](wire::DynPoint* at) {
           wire::Request pass;
           pass.mutable_pass()->set_step(k);
           pass.mutable_pass()->set_t(t);
-          *pass.mutable_pass()->mutable_point() = at;
+          pass.mutable_pass()->mutable_point()->Swap(at);
           wire::Reply force = con.call(pass, wire::Reply::kForce, "Pass", k, t);
           step_cond_s = std::max(step_cond_s, force.force().cond_s());
           summary.max_cond_s = std::max(summary.max_cond_s, step_cond_s);
           return force;
         };
-        auto dynamics_apply = [&](const Doubles& f) {
+        auto dynamics_apply = [&](Doubles* f) {  // f is handed over too
           wire::Request apply;
-          *apply.mutable_apply()->mutable_f() = f;
+          apply.mutable_apply()->mutable_f()->Swap(f);
           point = dyn.call(apply, wire::Reply::kPoint, "Apply", k, t);
           qk = wire::get(point.point().q(), n, "DynPoint.q");
           vk = wire::get(point.point().v(), n, "DynPoint.v");
@@ -692,8 +693,8 @@ Summary run(const RunOptions& options) {
           // Block Gauss-Seidel between the modules (METHOD.md section 1, step 5).
           for (;;) {
             ++passes;
-            const wire::Reply force = constraint_pass(point.point());
-            dynamics_apply(force.force().f());
+            wire::Reply force = constraint_pass(point.mutable_point());
+            dynamics_apply(force.mutable_force()->mutable_f());
             lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
             if (passes >= settings.max_passes) {
               if (passes > 1) converged = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
@@ -725,8 +726,8 @@ Summary run(const RunOptions& options) {
           wire::Reply at = point;  // the DynPoint at x
           for (;;) {
             ++passes;
-            const wire::Reply force = constraint_pass(at.point());
-            dynamics_apply(force.force().f());
+            wire::Reply force = constraint_pass(at.mutable_point());
+            dynamics_apply(force.mutable_force()->mutable_f());
             lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
             const Eigen::VectorXd r = stack(qk, vk) - x;
             const bool small = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
@@ -739,8 +740,8 @@ Summary run(const RunOptions& options) {
               const double d = 1e-7 * (1.0 + std::abs(x[j]));
               Eigen::VectorXd xj = x;
               xj[j] += d;
-              const wire::Reply pj = evaluate(xj.head(n), xj.tail(n));
-              dynamics_apply(constraint_pass(pj.point()).force().f());
+              wire::Reply pj = evaluate(xj.head(n), xj.tail(n));
+              dynamics_apply(constraint_pass(pj.mutable_point()).mutable_force()->mutable_f());
               J.col(j) = (stack(qk, vk) - xj - r) / d;
             }
             x -= J.fullPivLu().solve(r);
