@@ -129,14 +129,14 @@ class Session {
   PassOutput pass_at(const wire::DynPoint& pt, std::int64_t step, double t, const std::string& field) {
     auto& solver = require_solver("Pass");
     const int n = model_.n();
-    PassInput in;
+    PassInput& in = pass_input_;  // its storage reused from pass to pass
     in.step = step;
     in.t = t;
-    in.q = wire::get(pt.q(), n, field + ".q");
-    in.v = wire::get(pt.v(), n, field + ".v");
-    in.w = wire::get(pt.w(), n, field + ".w");
-    in.hq = wire::get(pt.hq(), n, field + ".hq");
-    in.a_free = wire::get(pt.a_free(), n, field + ".a_free");
+    wire::get_into(pt.q(), n, field + ".q", in.q);
+    wire::get_into(pt.v(), n, field + ".v", in.v);
+    wire::get_into(pt.w(), n, field + ".w", in.w);
+    wire::get_into(pt.hq(), n, field + ".hq", in.hq);
+    wire::get_into(pt.a_free(), n, field + ".a_free", in.a_free);
     return solver.pass(in);
   }
 
@@ -257,6 +257,7 @@ class Session {
   zmq::context_t* ctx_;
   std::shared_ptr<wire::ModuleSecurity> security_;
   std::unique_ptr<wire::Client> dynamics_;  // the pass link, when the handshake set one up
+  PassInput pass_input_;
   wire::ConCommitted last_commit_;          // what the next Predict commits in the dynamics module
   Eigen::VectorXd q_prev_;
   std::int64_t committed_step_ = 0;

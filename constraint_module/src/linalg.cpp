@@ -12,6 +12,15 @@ namespace stagger::constraint {
 
 double condition_estimate(const Eigen::MatrixXd& S) {
   if (S.rows() == 0 || S.rows() > kConditionMaxRows) return 0.0;
+  const double inf = std::numeric_limits<double>::infinity();
+  if (S.rows() == 1) return S(0, 0) > 0.0 ? 1.0 : inf;
+  if (S.rows() == 2) {
+    // Closed form for a symmetric 2 x 2: mean +- sqrt(((a - d) / 2)^2 + b^2), no allocation.
+    const double mean = 0.5 * (S(0, 0) + S(1, 1)), half = 0.5 * (S(0, 0) - S(1, 1));
+    const double radius = std::hypot(half, 0.5 * (S(0, 1) + S(1, 0)));
+    const double lo = mean - radius, hi = mean + radius;
+    return lo > 0.0 ? hi / lo : inf;
+  }
   // The 2-norm condition number from the eigenvalues of the symmetric S (small m only).
   const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(S, Eigen::EigenvaluesOnly);
   const double lo = eig.eigenvalues()[0], hi = eig.eigenvalues()[S.rows() - 1];

@@ -40,7 +40,9 @@ class Staggered final : public Solver {
     const auto& nh = model_.nonholonomic_rows();
     const bool sparse = m > scene_model::kDenseMaxRows;
     // B at the pass point, dense for small scenes, sparse (and S banded for a chain) for large ones.
-    Eigen::MatrixXd B, S;
+    // Workspaces are members: their storage is reused from pass to pass.
+    Eigen::MatrixXd& B = B_;
+    Eigen::MatrixXd& S = S_;
     Eigen::SparseMatrix<double> Bs, As;
     if (sparse) {
       Bs = model_.B_sparse(in.q, in.t);
@@ -50,9 +52,15 @@ class Staggered final : public Solver {
       S = scene_model::schur(model_, B);
     }
     auto times_B = [&](const Eigen::VectorXd& x) -> Eigen::VectorXd { return sparse ? Eigen::VectorXd(Bs * x) : Eigen::VectorXd(B * x); };
-    const Eigen::VectorXd hl = lambda_ + delta_ * lambda_d_;
-    Eigen::VectorXd rhs(m), diag(m);
-    const Eigen::VectorXd Bw = times_B(in.w);
+    hl_ = lambda_ + delta_ * lambda_d_;
+    const Eigen::VectorXd& hl = hl_;
+    Eigen::VectorXd& rhs = rhs_;
+    Eigen::VectorXd& diag = diag_;
+    rhs.resize(m);
+    diag.resize(m);
+    Eigen::VectorXd& Bw = Bw_;
+    if (sparse) Bw = Bs * in.w;
+    else Bw.noalias() = B * in.w;
     const bool position = variant_ == Variant::position;
     Eigen::VectorXd phi_h, free_shift, g, phi_t, Ba;
     if (position) {
@@ -96,20 +104,23 @@ class Staggered final : public Solver {
       require_finite(out.lambda, model_.row_names(), in.step, in.t);
       out.f = Bs.transpose() * out.lambda;
     } else {
-      Eigen::MatrixXd A = (delta_ * delta_) * S;
+      Eigen::MatrixXd& A = A_;
+      A = (delta_ * delta_) * S;
       A.diagonal() += diag;
-      out.lambda = factor_or_throw(A, "eps*I + delta^2*S", model_.row_names(), in.step, in.t).solve(rhs);
+      llt_.compute(A);
+      if (llt_.info() != Eigen::Success) (void)factor_or_throw(A, "eps*I + delta^2*S", model_.row_names(), in.step, in.t);
+      out.lambda = llt_.solve(rhs);
       require_finite(out.lambda, model_.row_names(), in.step, in.t);
       out.f = B.transpose() * out.lambda;
       out.cond_s = condition_estimate(S);
     }
-    hl_ = hl;
     lambda_pass_ = out.lambda;
+    have_pass_ = true;
     return out;
   }
 
   CommitOutput commit(std::int64_t step, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v) override {
-    if (lambda_pass_.size() != model_.m()) {
+    if (!have_pass_ || lambda_pass_.size() != model_.m()) {
       throw Error(ErrorCode::bad_message, "ConCommit without a pass in this step", step, t);
     }
     lambda_d_ = (lambda_pass_ - hl_) / delta_;
@@ -121,7 +132,7 @@ class Staggered final : public Solver {
     } else {
       phi_ = model_.phi(q, v, t);
     }
-    lambda_pass_.resize(0);
+    have_pass_ = false;
     return out;
   }
 
@@ -193,6 +204,10 @@ class Staggered final : public Solver {
   Variant variant_;
   Eigen::VectorXd lambda_, lambda_d_, phi_;  // committed at step n
   Eigen::VectorXd hl_, lambda_pass_;         // of the step in progress
+  bool have_pass_ = false;
+  Eigen::MatrixXd B_, S_, A_;                // pass workspaces (dense)
+  Eigen::VectorXd rhs_, diag_, Bw_;
+  Eigen::LLT<Eigen::MatrixXd> llt_;
   // Large scenes: the sparse factor, its symbolic part reused while the pattern is unchanged.
   Eigen::SimplicialLLT<Eigen::SparseMatrix<double>> sparse_llt_;
   bool llt_ready_ = false;

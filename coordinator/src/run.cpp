@@ -685,8 +685,8 @@ Summary run(const RunOptions& options) {
           wire::Request apply;
           apply.mutable_apply()->mutable_f()->Swap(f);
           point = dyn.call(apply, wire::Reply::kPoint, "Apply", k, t);
-          qk = wire::get(point.point().q(), n, "DynPoint.q");
-          vk = wire::get(point.point().v(), n, "DynPoint.v");
+          wire::get_into(point.point().q(), n, "DynPoint.q", qk);
+          wire::get_into(point.point().v(), n, "DynPoint.v", vk);
           phi_k = model.phi(qk, vk, t);
         };
         if (!settings.newton) {
@@ -695,7 +695,7 @@ Summary run(const RunOptions& options) {
             ++passes;
             wire::Reply force = constraint_pass(point.mutable_point());
             dynamics_apply(force.mutable_force()->mutable_f());
-            lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
+            wire::get_into(force.force().lambda(), m, "ConForce.lambda", lambda);
             if (passes >= settings.max_passes) {
               if (passes > 1) converged = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
               break;

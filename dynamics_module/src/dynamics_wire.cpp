@@ -74,7 +74,8 @@ class Session {
       }
       case wire::Request::kApply: {
         auto& integrator = require_integrator("Apply");
-        put_point(integrator.apply(wire::get(request.apply().f(), n, "Apply.f")), reply.mutable_point());
+        wire::get_into(request.apply().f(), n, "Apply.f", f_);
+        put_point(integrator.apply(f_), reply.mutable_point());
         return reply;
       }
       case wire::Request::kCommit: {
@@ -151,6 +152,7 @@ class Session {
   zmq::context_t* ctx_;
   std::shared_ptr<wire::ModuleSecurity> security_;
   std::optional<zmq::socket_t> peer_;
+  Eigen::VectorXd f_;  // Apply.f, its storage reused
   std::unique_ptr<Integrator> integrator_;
 };
 

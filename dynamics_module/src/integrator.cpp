@@ -32,12 +32,17 @@ void Integrator::restore(std::int64_t step, const Eigen::VectorXd& q, const Eige
   step_ = step;
 }
 
-PassPoint Integrator::point_at(const Eigen::VectorXd& qh, const Eigen::VectorXd& vh) {
+const PassPoint& Integrator::point_at(const Eigen::VectorXd& qh, const Eigen::VectorXd& vh) {
   a_free_ = model_.inv_mass().cwiseProduct(model_.Q(qh, vh, t_next()));
-  return PassPoint{qh, vh, hv_ + delta_ * a_free_, hq_, a_free_};
+  point_.q = qh;
+  point_.v = vh;
+  point_.w = hv_ + delta_ * a_free_;
+  point_.hq = hq_;
+  point_.a_free = a_free_;
+  return point_;
 }
 
-PassPoint Integrator::predict(std::int64_t step, int predictor) {
+const PassPoint& Integrator::predict(std::int64_t step, int predictor) {
   if (step != step_ + 1) {
     throw Error(ErrorCode::bad_message, "Predict.step is " + std::to_string(step) + ", expected " +
                                             std::to_string(step_ + 1) + " (the step after the committed one)");
@@ -56,14 +61,14 @@ PassPoint Integrator::predict(std::int64_t step, int predictor) {
   }
 }
 
-PassPoint Integrator::evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) {
+const PassPoint& Integrator::evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) {
   if (pending_step_ < 0) throw Error(ErrorCode::bad_message, "Evaluate before Predict: no step in progress");
   require_size("Integrator::evaluate", "q", q.size(), model_.n());
   require_size("Integrator::evaluate", "v", v.size(), model_.n());
   return point_at(q, v);
 }
 
-PassPoint Integrator::apply(const Eigen::VectorXd& f) {
+const PassPoint& Integrator::apply(const Eigen::VectorXd& f) {
   if (pending_step_ < 0) throw Error(ErrorCode::bad_message, "Apply before Predict: no step in progress");
   require_size("Integrator::apply", "f", f.size(), model_.n());
   ak_ = a_free_ - model_.inv_mass().cwiseProduct(f);

@@ -31,14 +31,15 @@ class Integrator {
 
   /// Begins step `step` (t = t0 + step h) from the committed state: predictor 0..3
   /// (METHOD.md section 1; 1 = qh = q + h v + h^2/2 a, vh = v + h a).
-  PassPoint predict(std::int64_t step, int predictor);
+  /// The returned point is the integrator's own (valid until its next call).
+  const PassPoint& predict(std::int64_t step, int predictor);
 
   /// Moves the pass point of the step in progress to (q, v) (n each); the next apply() evaluates
   /// Q there. For Newton iteration, where the coordinator chooses the points.
-  PassPoint evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v);
+  const PassPoint& evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v);
 
   /// One pass: applies the constraint force f (n) and returns the new iterate as the next point.
-  PassPoint apply(const Eigen::VectorXd& f);
+  const PassPoint& apply(const Eigen::VectorXd& f);
 
   /// Commits the last iterate, corrected by dq, dv (n or empty). If f (n) is non-empty the
   /// acceleration is re-evaluated at the corrected state: a = M^-1 (Q(q, v) - f).
@@ -54,7 +55,7 @@ class Integrator {
   std::int64_t committed_step() const { return step_; }
 
  private:
-  PassPoint point_at(const Eigen::VectorXd& qh, const Eigen::VectorXd& vh);
+  const PassPoint& point_at(const Eigen::VectorXd& qh, const Eigen::VectorXd& vh);
   double t_next() const { return t0_ + static_cast<double>(pending_step_) * h_; }
 
   const scene_model::Model& model_;
@@ -66,6 +67,7 @@ class Integrator {
   Eigen::VectorXd hq_, hv_;        // history of step n+1
   Eigen::VectorXd qk_, vk_, ak_;   // latest iterate of step n+1
   Eigen::VectorXd a_free_;         // M^-1 Q at the current pass point
+  PassPoint point_;                // the current pass point (its storage reused from pass to pass)
 };
 
 }  // namespace stagger::dynamics

@@ -20,13 +20,19 @@ inline void put(const Eigen::VectorXd& x, Doubles* out) {
 
 /// Copies a wire vector into an Eigen vector of the expected size, else bad_message naming the
 /// message and field ("Apply.f has 3 entries, expected 4").
-inline Eigen::VectorXd get(const Doubles& in, Eigen::Index expected, std::string_view field) {
+/// Into `out`, whose storage is reused when it has the size already (no allocation per message).
+inline void get_into(const Doubles& in, Eigen::Index expected, std::string_view field, Eigen::VectorXd& out) {
   if (in.size() != expected) {
     throw Error(ErrorCode::bad_message, std::string(field) + " has " + std::to_string(in.size()) +
                                             " entries, expected " + std::to_string(expected));
   }
-  Eigen::VectorXd x(expected);
-  if (expected) std::memcpy(x.data(), in.data(), sizeof(double) * static_cast<std::size_t>(expected));
+  out.resize(expected);
+  if (expected) std::memcpy(out.data(), in.data(), sizeof(double) * static_cast<std::size_t>(expected));
+}
+
+inline Eigen::VectorXd get(const Doubles& in, Eigen::Index expected, std::string_view field) {
+  Eigen::VectorXd x;
+  get_into(in, expected, field, x);
   return x;
 }
 
