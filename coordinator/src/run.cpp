@@ -89,7 +89,11 @@ std::string pass_endpoint_beside(const std::string& endpoint) {
   if (endpoint.rfind("ipc://", 0) == 0) return endpoint + "-pass";
   if (endpoint.rfind("tcp://", 0) == 0) {
     const auto colon = endpoint.rfind(':');
-    if (colon > 5) return endpoint.substr(0, colon) + ":*";
+    if (colon <= 6) return {};
+    std::string host = endpoint.substr(6, colon - 6);
+    if (const auto semicolon = host.rfind(';'); semicolon != std::string::npos) host = host.substr(semicolon + 1);
+    if (host == "localhost") host = "127.0.0.1";  // libzmq binds addresses and interfaces, not names
+    return "tcp://" + host + ":*";
   }
   return {};
 }

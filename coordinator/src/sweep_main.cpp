@@ -172,7 +172,11 @@ int main(int argc, char** argv) {
         if (v_it) row.label += " " + c.iteration;
         if (v_tr) row.label += " " + c.transport;
         if (c.extrapolate) row.label += " extrapolated x" + std::to_string(c.extrapolate);
-        row.s = coordinator::run(o);
+        try {
+          row.s = coordinator::run(o);
+        } catch (const Error& e) {
+          row.s.status = e.what();  // this configuration is refused (e.g. --extrapolate with events); the sweep goes on
+        }
         row.status = row.s.status;
         rows.push_back(std::move(row));
         progress();

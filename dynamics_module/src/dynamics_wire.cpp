@@ -1,4 +1,5 @@
 // The transport edge of the dynamics module: Request -> Integrator -> Reply.
+#include <cstdio>
 #include <memory>
 #include <optional>
 
@@ -39,11 +40,20 @@ class Session {
             if (!security_) {
               throw Error(ErrorCode::handshake, "dynamics module: Hello.peer_client_key: this module has no CURVE key (--curve-key)");
             }
-            security_->authenticator->admit(client_key);
+            security_->authenticator->admit(client_key, wire::kPassLinkDomain);
           }
-          peer_ = wire::open_server_socket(*ctx_, request.hello().peer_endpoint(), true,
-                                           client_key.empty() ? nullptr : security_.get());
-          reply.mutable_hello()->set_peer_endpoint(peer_->get(zmq::sockopt::last_endpoint));
+          peer_.reset();  // a second Hello: the old socket goes before the new one binds its path
+          try {
+            peer_ = wire::open_server_socket(*ctx_, request.hello().peer_endpoint(), true,
+                                             client_key.empty() ? nullptr : security_.get(), wire::kPassLinkDomain);
+            reply.mutable_hello()->set_peer_endpoint(peer_->get(zmq::sockopt::last_endpoint));
+          } catch (const zmq::error_t& e) {
+            // Not an address of this machine (a host name, a NAT): no pass link, and an empty
+            // HelloReply.peer_endpoint tells the coordinator to carry the passes itself.
+            peer_.reset();
+            std::fprintf(stderr, "dynamics module: no pass link: cannot bind %s (%s)\n",
+                         request.hello().peer_endpoint().c_str(), e.what());
+          }
         }
         return reply;
       case wire::Request::kInit: {

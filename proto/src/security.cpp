@@ -1,13 +1,18 @@
 #include "stagger/security.hpp"
 
+#include <arpa/inet.h>
+#include <fcntl.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <array>
 #include <atomic>
+#include <cerrno>
 #include <cstring>
 #include <cstdio>
 #include <filesystem>
+#include <map>
 #include <fstream>
 #include <mutex>
 #include <set>
@@ -84,14 +89,18 @@ bool is_private_endpoint(const std::string& endpoint) {
   if (endpoint.rfind("ipc://", 0) == 0 || endpoint.rfind("inproc://", 0) == 0) return true;
   if (endpoint.rfind("tcp://", 0) != 0) return false;
   std::string host = endpoint.substr(6);
-  // tcp://source;host:port: the address that listens or is reached is after the ';'.
-  if (const auto semicolon = host.find(';'); semicolon != std::string::npos) host = host.substr(semicolon + 1);
+  // tcp://source;host:port: the address that listens or is reached is after the last ';' (as libzmq
+  // splits it).
+  if (const auto semicolon = host.rfind(';'); semicolon != std::string::npos) host = host.substr(semicolon + 1);
   if (!host.empty() && host.front() == '[') {
     const auto close = host.find(']');
     return close != std::string::npos && host.substr(1, close - 1) == "::1";
   }
   host = host.substr(0, host.rfind(':'));
-  return host == "localhost" || host.rfind("127.", 0) == 0;
+  if (host == "localhost") return true;
+  // A numeric IPv4 address in 127.0.0.0/8 only: "127.0.0.1.example.com" is a DNS name, resolved anywhere.
+  in_addr address{};
+  return ::inet_pton(AF_INET, host.c_str(), &address) == 1 && (ntohl(address.s_addr) >> 24) == 127;
 }
 
 CurveKeyPair make_key_pair() {
@@ -105,10 +114,16 @@ CurveKeyPair make_key_pair() {
 void write_key_files(const std::string& path, const CurveKeyPair& key) {
   const std::string secret_path = path + ".key", public_path = path + ".pub";
   {
-    // Created with mode 0600 before anything secret is written to it.
-    std::FILE* f = std::fopen(secret_path.c_str(), "w");
-    if (!f || ::chmod(secret_path.c_str(), 0600) != 0) {
-      if (f) std::fclose(f);
+    // Created with mode 0600 (never readable by others, not even for a moment); an existing file is
+    // not overwritten.
+    const int fd = ::open(secret_path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0600);
+    if (fd < 0) {
+      throw Error(ErrorCode::io, secret_path + ": cannot create the key file (" + std::strerror(errno) +
+                                     (errno == EEXIST ? "; remove it first" : "") + ")");
+    }
+    std::FILE* f = ::fdopen(fd, "w");
+    if (!f) {
+      ::close(fd);
       throw Error(ErrorCode::io, secret_path + ": cannot write the key file");
     }
     std::fprintf(f,
@@ -129,7 +144,7 @@ CurveKeyPair read_key_pair(const std::string& path) {
   if (st.st_mode & 077) {
     char mode[8];
     std::snprintf(mode, sizeof mode, "%04o", static_cast<unsigned>(st.st_mode & 07777));
-    throw Error(ErrorCode::io, path + ": the secret key file is readable by others (mode " + mode +
+    throw Error(ErrorCode::io, path + ": the secret key file is open to others (mode " + mode +
                                    "); chmod 600 it");
   }
   const KeyLines keys = read_key_lines(path);
@@ -171,10 +186,10 @@ std::string read_public_key(const std::string& path) {
   return keys.front();
 }
 
-void make_curve_server(zmq::socket_t& socket, const CurveKeyPair& key) {
+void make_curve_server(zmq::socket_t& socket, const CurveKeyPair& key, const std::string& domain) {
   socket.set(zmq::sockopt::curve_server, true);
   socket.set(zmq::sockopt::curve_secretkey, key.secret_key);
-  socket.set(zmq::sockopt::zap_domain, "stagger");
+  socket.set(zmq::sockopt::zap_domain, domain);
 }
 
 void make_curve_client(zmq::socket_t& socket, const CurveKeyPair& key, const std::string& server_public_key) {
@@ -187,56 +202,68 @@ void make_curve_client(zmq::socket_t& socket, const CurveKeyPair& key, const std
 
 struct Authenticator::State {
   std::mutex mutex;
-  std::set<std::string> admitted;
+  std::map<std::string, std::set<std::string>> admitted;  // ZAP domain -> public keys
   std::string log_name;
   std::atomic<bool> stop{false};
   std::atomic<int> refused{0};
   std::thread thread;
+
+  // One ZAP request (RFC 27): version, request id, domain, address, routing id, mechanism,
+  // credentials. Returns the six reply frames.
+  std::vector<std::string> answer(const std::vector<zmq::message_t>& frames) {
+    auto frame = [&frames](std::size_t i) { return i < frames.size() ? frames[i].to_string() : std::string(); };
+    const std::string request_id = frame(1), domain = frame(2), address = frame(3), mechanism = frame(5);
+    if (frame(0) != "1.0") return {"1.0", request_id, "500", "ZAP version is not 1.0", "", ""};
+    std::string client_key;
+    if (mechanism == "CURVE" && frames.size() >= 7 && frames[6].size() == 32) client_key = z85_of(frames[6].data());
+    bool ok = false;
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      const auto keys = admitted.find(domain);
+      ok = !client_key.empty() && keys != admitted.end() && keys->second.count(client_key) > 0;
+    }
+    if (!ok) {
+      ++refused;
+      std::fprintf(stderr, "%s: refused a %s client from %s on %s%s\n", log_name.c_str(), mechanism.c_str(),
+                   address.c_str(), domain == kPassLinkDomain ? "the pass link" : "its endpoint",
+                   client_key.empty() ? "" : (" (public key " + short_key(client_key) + " is not admitted)").c_str());
+      return {"1.0", request_id, "400", "public key not admitted", "", ""};
+    }
+    return {"1.0", request_id, "200", "OK", short_key(client_key), ""};
+  }
 };
 
 Authenticator::Authenticator(zmq::context_t& ctx, std::vector<std::string> admitted, std::string log_name)
     : state_(std::make_unique<State>()) {
-  state_->admitted.insert(admitted.begin(), admitted.end());
+  state_->admitted[kModuleDomain].insert(admitted.begin(), admitted.end());
   state_->log_name = std::move(log_name);
   zmq::socket_t socket(ctx, zmq::socket_type::rep);
   socket.set(zmq::sockopt::linger, 0);
   socket.bind("inproc://zeromq.zap.01");  // bound here, before any CURVE server can handshake
   state_->thread = std::thread([state = state_.get(), socket = std::move(socket)]() mutable {
     while (!state->stop) {
-      zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
-      if (zmq::poll(&item, 1, std::chrono::milliseconds(100)) <= 0) continue;
-      std::vector<zmq::message_t> frames;
-      for (;;) {
-        zmq::message_t frame;
-        if (!socket.recv(frame, zmq::recv_flags::dontwait)) break;
-        const bool more = frame.more();
-        frames.push_back(std::move(frame));
-        if (!more) break;
+      try {
+        zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
+        if (zmq::poll(&item, 1, std::chrono::milliseconds(100)) <= 0) continue;
+        std::vector<zmq::message_t> frames;
+        for (;;) {
+          zmq::message_t frame;
+          if (!socket.recv(frame, zmq::recv_flags::dontwait)) break;
+          const bool more = frame.more();
+          frames.push_back(std::move(frame));
+          if (!more) break;
+        }
+        if (frames.empty()) continue;  // nothing received: nothing to answer
+        const std::vector<std::string> reply = state->answer(frames);
+        for (std::size_t i = 0; i < reply.size(); ++i) {
+          socket.send(zmq::buffer(reply[i]), i + 1 < reply.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
+        }
+      } catch (const zmq::error_t& e) {
+        if (e.num() == ETERM) break;  // the context is closing
+        if (e.num() == EINTR) continue;
+        std::fprintf(stderr, "%s: CURVE authenticator: %s\n", state->log_name.c_str(), e.what());
+        break;  // handshakes then fail (no ZAP answer): refused, never admitted
       }
-      // version, request id, domain, address, routing id, mechanism, credentials... A request
-      // without them is refused (a REP socket must answer every request).
-      auto frame = [&frames](std::size_t i) { return i < frames.size() ? frames[i].to_string() : std::string(); };
-      const std::string request_id = frame(1), address = frame(3), mechanism = frame(5);
-      std::string client_key;
-      if (mechanism == "CURVE" && frames.size() >= 7 && frames[6].size() == 32) client_key = z85_of(frames[6].data());
-      bool ok = false;
-      {
-        std::lock_guard<std::mutex> lock(state->mutex);
-        ok = !client_key.empty() && state->admitted.count(client_key) > 0;
-      }
-      if (!ok) {
-        ++state->refused;
-        std::fprintf(stderr, "%s: refused a %s client from %s%s\n", state->log_name.c_str(), mechanism.c_str(),
-                     address.c_str(),
-                     client_key.empty() ? "" : (" (public key " + short_key(client_key) + " is not admitted)").c_str());
-      }
-      const std::string status = ok ? "200" : "400", text = ok ? "OK" : "public key not admitted";
-      socket.send(zmq::buffer(std::string("1.0")), zmq::send_flags::sndmore);
-      socket.send(zmq::buffer(request_id), zmq::send_flags::sndmore);
-      socket.send(zmq::buffer(status), zmq::send_flags::sndmore);
-      socket.send(zmq::buffer(text), zmq::send_flags::sndmore);
-      socket.send(zmq::buffer(ok ? short_key(client_key) : std::string()), zmq::send_flags::sndmore);
-      socket.send(zmq::buffer(std::string()), zmq::send_flags::none);
     }
   });
 }
@@ -246,10 +273,10 @@ Authenticator::~Authenticator() {
   if (state_->thread.joinable()) state_->thread.join();
 }
 
-void Authenticator::admit(const std::string& public_key) {
+void Authenticator::admit(const std::string& public_key, const std::string& domain) {
   if (!valid_z85_key(public_key)) throw Error(ErrorCode::bad_message, "not a 40-character Z85 CURVE public key");
   std::lock_guard<std::mutex> lock(state_->mutex);
-  state_->admitted.insert(public_key);
+  state_->admitted[domain].insert(public_key);
 }
 
 int Authenticator::refused() const { return state_->refused; }
@@ -287,10 +314,10 @@ std::string HandshakeMonitor::failure() {
     } else if (id == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL && value == ZMQ_PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH) {
       what << "security mechanism mismatch: one side uses CURVE and the other does not";
     } else if (id == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL && value == ZMQ_PROTOCOL_ERROR_ZMTP_CRYPTOGRAPHIC) {
-      what << "CURVE cryptographic error: a wrong server public key";
+      what << "CURVE cryptographic error (keys that do not match)";
     } else if (id == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) {
       what << "the peer closed the connection (" << zmq_strerror(static_cast<int>(value))
-           << "): a wrong server public key, or CURVE on one side only";
+           << "): with CURVE, most often a wrong server public key or CURVE on one side only";
     } else {
       what << "ZMTP protocol error 0x" << std::hex << value;
     }

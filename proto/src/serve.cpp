@@ -8,7 +8,7 @@
 namespace stagger::wire {
 
 zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoint, bool bind,
-                                 const ModuleSecurity* security) {
+                                 const ModuleSecurity* security, const std::string& domain) {
   zmq::socket_t socket(ctx, zmq::socket_type::rep);
   socket.set(zmq::sockopt::linger, 0);
   socket.set(zmq::sockopt::sndtimeo, 5000);
@@ -18,7 +18,7 @@ zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoin
                     ": off loopback a module listens only with CURVE (--bind --curve-key FILE --curve-clients "
                     "FILE|DIR; stagger_keygen makes keys), or use tcp://127.0.0.1 or ipc://");
   }
-  if (security) make_curve_server(socket, security->key);
+  if (security) make_curve_server(socket, security->key, domain);
   if (bind) {
     socket.bind(endpoint);
   } else {

@@ -104,7 +104,7 @@ using ServerFn = std::function<int(zmq::context_t&, const ServeOptions&)>;
 /// needs `security` (a CURVE server whose clients its Authenticator checks); without it the bind
 /// is refused with Error(handshake) naming the endpoint.
 zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoint, bool bind,
-                                 const ModuleSecurity* security = nullptr);
+                                 const ModuleSecurity* security = nullptr, const std::string& domain = kModuleDomain);
 
 }  // namespace stagger::wire
 

@@ -44,11 +44,12 @@ bool is_private_endpoint(const std::string& endpoint);
 /// A fresh key pair (zmq_curve_keypair).
 CurveKeyPair make_key_pair();
 
-/// Writes PATH.key (both keys, mode 0600) and PATH.pub (the public key only).
+/// Writes PATH.key (both keys, created with mode 0600; an existing file is refused) and PATH.pub
+/// (the public key only).
 void write_key_files(const std::string& path, const CurveKeyPair& key);
 
-/// Reads a key pair from a file with `public-key` and `secret-key` lines. Throws Error(bad_scene)
-/// naming the file and line for a malformed key, and refuses a file others can read.
+/// Reads a key pair from a file with `public-key` and `secret-key` lines. Throws Error(io) naming
+/// the file and line for a malformed key, and refuses a file others can read or write.
 CurveKeyPair read_key_pair(const std::string& path);
 
 /// Every `public-key` line of a file, or of every file in a directory (a set of certificates).
@@ -57,8 +58,15 @@ std::vector<std::string> read_public_keys(const std::string& path);
 /// The one public key of a file (PATH.pub or PATH.key).
 std::string read_public_key(const std::string& path);
 
-/// Makes `socket` a CURVE server with `key`; its clients are checked by the context's Authenticator.
-void make_curve_server(zmq::socket_t& socket, const CurveKeyPair& key);
+/// ZAP domains: a module's own endpoint (the keys of --curve-clients) and the dynamics module's
+/// pass link (the one key the coordinator names in Hello.peer_client_key). A key admitted on one
+/// is not admitted on the other.
+inline const std::string kModuleDomain = "stagger";
+inline const std::string kPassLinkDomain = "stagger-pass";
+
+/// Makes `socket` a CURVE server with `key`; its clients are checked by the context's Authenticator
+/// against the keys admitted in `domain`.
+void make_curve_server(zmq::socket_t& socket, const CurveKeyPair& key, const std::string& domain = kModuleDomain);
 
 /// Makes `socket` a CURVE client with its own `key`, talking to the server with `server_public_key`.
 void make_curve_client(zmq::socket_t& socket, const CurveKeyPair& key, const std::string& server_public_key);
@@ -72,8 +80,8 @@ class Authenticator {
   Authenticator(const Authenticator&) = delete;
   Authenticator& operator=(const Authenticator&) = delete;
 
-  /// Admits one more public key (Z85), e.g. the constraint module's on the pass link.
-  void admit(const std::string& public_key);
+  /// Admits one more public key (Z85) in `domain`: the constraint module's on the pass link.
+  void admit(const std::string& public_key, const std::string& domain = kPassLinkDomain);
   /// Clients refused so far.
   int refused() const;
 
