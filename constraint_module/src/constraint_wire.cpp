@@ -22,6 +22,16 @@ class Session {
           std::shared_ptr<wire::ModuleSecurity> security)
       : model_(scene), events_(scene, model_), digest_(digest), ctx_(ctx), security_(std::move(security)) {}
 
+  /// Transport direct: a Pass is answered in `reply`'s own storage (no allocation when it holds a
+  /// ConForce already, as it does from the second pass on); every other request as handle() does.
+  void handle_into(const wire::Request& request, wire::Reply& reply) {
+    if (request.body_case() == wire::Request::kPass) {
+      answer_pass(request.pass(), reply.mutable_force());
+      return;
+    }
+    reply = handle(request);
+  }
+
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;
     const int n = model_.n();
@@ -72,14 +82,9 @@ class Session {
         reply.mutable_ack();
         return reply;
       }
-      case wire::Request::kPass: {
-        const wire::Pass& p = request.pass();
-        const PassOutput out = pass_at(p.point(), p.step(), p.t(), "Pass.point");
-        wire::put(out.lambda, reply.mutable_force()->mutable_lambda());
-        wire::put(out.f, reply.mutable_force()->mutable_f());
-        reply.mutable_force()->set_cond_s(out.cond_s);
+      case wire::Request::kPass:
+        answer_pass(request.pass(), reply.mutable_force());
         return reply;
-      }
       case wire::Request::kConCommit: {
         const wire::ConCommit& c = request.con_commit();
         const Eigen::VectorXd q_in = wire::get(c.q(), n, "ConCommit.q");
@@ -126,6 +131,14 @@ class Session {
   }
 
  private:
+  // Every field of ConForce is written: a reused one keeps nothing of its last pass.
+  void answer_pass(const wire::Pass& p, wire::ConForce* force) {
+    const PassOutput out = pass_at(p.point(), p.step(), p.t(), "Pass.point");
+    wire::put(out.lambda, force->mutable_lambda());
+    wire::put(out.f, force->mutable_f());
+    force->set_cond_s(out.cond_s);
+  }
+
   PassOutput pass_at(const wire::DynPoint& pt, std::int64_t step, double t, const std::string& field) {
     auto& solver = require_solver("Pass");
     const int n = model_.n();
@@ -267,6 +280,10 @@ class Session {
 
 wire::Handler make_handler(const std::string& scene_path) {
   return scene_model::make_session<Session>("constraint", scene_path, nullptr).second;
+}
+
+wire::InPlaceHandler make_direct_handler(const std::string& scene_path) {
+  return scene_model::make_direct_handler<Session>("constraint", scene_path);
 }
 
 int run_server(zmq::context_t& ctx, const wire::ServeOptions& options) {

@@ -134,7 +134,7 @@ class ModuleLink {
     });
   }
 
-  void open_direct(wire::Handler handler) { client_ = std::make_unique<wire::Client>(role_ + " module", std::move(handler)); }
+  void open_direct(wire::InPlaceHandler handler) { client_ = std::make_unique<wire::Client>(role_ + " module", std::move(handler)); }
 
   void open(zmq::context_t& ctx, const std::string& endpoint, bool bind, std::chrono::milliseconds timeout,
             const std::optional<wire::CurveClient>& curve = std::nullopt) {
@@ -157,9 +157,17 @@ class ModuleLink {
 
   /// Sends a request and returns its reply, which must have body `expected`.
   wire::Reply call(wire::Request& request, wire::Reply::BodyCase expected, const char* what, std::int64_t step, double t) {
-    std::optional<wire::Reply> reply;
+    wire::Reply reply;
+    call_into(request, reply, expected, what, step, t);
+    return reply;
+  }
+
+  /// The same into `reply`, whose storage a reply of the same type reuses (transport direct).
+  void call_into(wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
+                 std::int64_t step, double t) {
+    bool answered = false;
     try {
-      reply = client_->call(request);
+      answered = client_->call_into(request, reply);
     } catch (const Error& e) {
       // A dead process (from the liveness check) or a reply that does not parse: say where.
       std::string msg = e.what();
@@ -168,38 +176,37 @@ class ModuleLink {
       const bool named = msg.rfind("dynamics module (pid", 0) == 0 || msg.rfind("constraint module (pid", 0) == 0;
       throw Error(e.code(), (named ? msg : describe() + ": " + msg) + " during " + what, step, t);
     }
-    if (recorder_ && reply) recorder_->write(role_, request, *reply);
-    if (trace_ && reply) {
+    if (recorder_ && answered) recorder_->write(role_, request, reply);
+    if (trace_ && answered) {
       wire::Request req = request;
-      wire::Reply rep = *reply;
+      wire::Reply rep = reply;
       req.clear_seq();
       rep.clear_seq();
       const auto* req_field = wire::Request::descriptor()->FindFieldByNumber(static_cast<int>(request.body_case()));
-      const auto* rep_field = wire::Reply::descriptor()->FindFieldByNumber(static_cast<int>(reply->body_case()));
+      const auto* rep_field = wire::Reply::descriptor()->FindFieldByNumber(static_cast<int>(reply.body_case()));
       std::fprintf(trace_, "%s,%lld,%s,%zu,%s,%zu\n", role_.c_str(), static_cast<long long>(step),
                    req_field ? req_field->name().c_str() : "?", req.ByteSizeLong(),
                    rep_field ? rep_field->name().c_str() : "?", rep.ByteSizeLong());
     }
-    if (!reply) {
+    if (!answered) {
       if (child_) child_->require_alive();
       throw Error(ErrorCode::timeout, describe() + " did not answer " + what + " within " +
                                           std::to_string(timeout_.count()) + " ms", step, t);
     }
-    if (reply->has_error()) {
+    if (reply.has_error()) {
       // The module's message already says the step and t where it knows them.
-      const std::string& code = reply->error().code();
+      const std::string& code = reply.error().code();
       const ErrorCode c = std::string_view(what) == "Hello" ? ErrorCode::handshake
                           : code == "solver_failed"         ? ErrorCode::solver_failed
                           : code == "bad_message"           ? ErrorCode::bad_message
                           : code == "timeout"               ? ErrorCode::timeout
                                                             : ErrorCode::peer_failed;
-      throw Error(c, describe() + " refused " + what + ": " + reply->error().message());
+      throw Error(c, describe() + " refused " + what + ": " + reply.error().message());
     }
-    if (reply->body_case() != expected) {
+    if (reply.body_case() != expected) {
       throw Error(ErrorCode::bad_message, describe() + " answered " + what + " with the wrong message type (field " +
-                                              std::to_string(static_cast<int>(reply->body_case())) + ")", step, t);
+                                              std::to_string(static_cast<int>(reply.body_case())) + ")", step, t);
     }
-    return std::move(*reply);
   }
 
   std::string describe() const {
@@ -615,6 +622,10 @@ Summary run(const RunOptions& options) {
     Eigen::VectorXd q_committed = q;
     wire::ConCommitted pending;  // the constraint module's corrections of the last step
     bool have_pending = false;
+    // The messages of the pass loop, kept from pass to pass and step to step: on transport direct
+    // a reply of the same type reuses their storage, so a pass allocates no message.
+    wire::Request pass_request, apply_request;
+    wire::Reply point, force;
     for (k = k_first; k <= settings.steps; ++k) {
       const double t = t0 + static_cast<double>(k) * h;
       fault::at_step("coordinator", k);
@@ -670,25 +681,24 @@ Summary run(const RunOptions& options) {
           *p->mutable_dv() = pending.dv();
           *p->mutable_f() = pending.f();
         }
-        wire::Reply point = dyn.call(predict, wire::Reply::kPoint, "Predict", k, t);
+        dyn.call_into(predict, point, wire::Reply::kPoint, "Predict", k, t);
         Eigen::VectorXd phi_prev = model.phi(wire::get(point.point().q(), n, "DynPoint.q"),
                                              wire::get(point.point().v(), n, "DynPoint.v"), t);
         // One pass of each module: constraint at the point, then dynamics with the given force.
         // The point is handed over, not copied: no caller reads it after its pass.
-        auto constraint_pass = [&](wire::DynPoint* at) {
-          wire::Request pass;
-          pass.mutable_pass()->set_step(k);
-          pass.mutable_pass()->set_t(t);
-          pass.mutable_pass()->mutable_point()->Swap(at);
-          wire::Reply force = con.call(pass, wire::Reply::kForce, "Pass", k, t);
+        auto constraint_pass = [&](wire::DynPoint* at) -> wire::Reply& {
+          wire::Pass* pass = pass_request.mutable_pass();
+          pass->set_step(k);
+          pass->set_t(t);
+          pass->mutable_point()->Swap(at);
+          con.call_into(pass_request, force, wire::Reply::kForce, "Pass", k, t);
           step_cond_s = std::max(step_cond_s, force.force().cond_s());
           summary.max_cond_s = std::max(summary.max_cond_s, step_cond_s);
           return force;
         };
         auto dynamics_apply = [&](Doubles* f) {  // f is handed over too
-          wire::Request apply;
-          apply.mutable_apply()->mutable_f()->Swap(f);
-          point = dyn.call(apply, wire::Reply::kPoint, "Apply", k, t);
+          apply_request.mutable_apply()->mutable_f()->Swap(f);
+          dyn.call_into(apply_request, point, wire::Reply::kPoint, "Apply", k, t);
           wire::get_into(point.point().q(), n, "DynPoint.q", qk);
           wire::get_into(point.point().v(), n, "DynPoint.v", vk);
           phi_k = model.phi(qk, vk, t);
@@ -697,9 +707,9 @@ Summary run(const RunOptions& options) {
           // Block Gauss-Seidel between the modules (METHOD.md section 1, step 5).
           for (;;) {
             ++passes;
-            wire::Reply force = constraint_pass(point.mutable_point());
-            dynamics_apply(force.mutable_force()->mutable_f());
-            wire::get_into(force.force().lambda(), m, "ConForce.lambda", lambda);
+            wire::Reply& forces = constraint_pass(point.mutable_point());
+            dynamics_apply(forces.mutable_force()->mutable_f());
+            wire::get_into(forces.force().lambda(), m, "ConForce.lambda", lambda);
             if (passes >= settings.max_passes) {
               if (passes > 1) converged = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
               break;
@@ -730,9 +740,9 @@ Summary run(const RunOptions& options) {
           wire::Reply at = point;  // the DynPoint at x
           for (;;) {
             ++passes;
-            wire::Reply force = constraint_pass(at.mutable_point());
-            dynamics_apply(force.mutable_force()->mutable_f());
-            lambda = wire::get(force.force().lambda(), m, "ConForce.lambda");
+            wire::Reply& forces = constraint_pass(at.mutable_point());
+            dynamics_apply(forces.mutable_force()->mutable_f());
+            lambda = wire::get(forces.force().lambda(), m, "ConForce.lambda");
             const Eigen::VectorXd r = stack(qk, vk) - x;
             const bool small = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= settings.tol;
             if (small || passes >= settings.max_passes) {

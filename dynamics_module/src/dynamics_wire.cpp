@@ -26,6 +26,16 @@ class Session {
   /// The pass-link socket once the handshake bound it (served by the same loop), else null.
   zmq::socket_t* peer() { return peer_ ? &*peer_ : nullptr; }
 
+  /// Transport direct: an Apply is answered in `reply`'s own storage (no allocation when it holds a
+  /// DynPoint already); every other request as handle() does.
+  void handle_into(const wire::Request& request, wire::Reply& reply) {
+    if (request.body_case() == wire::Request::kApply) {
+      answer_apply(request.apply(), reply.mutable_point());
+      return;
+    }
+    reply = handle(request);
+  }
+
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;
     const int n = model_.n();
@@ -82,12 +92,9 @@ class Session {
         put_point(integrator.evaluate(q, v), reply.mutable_point());
         return reply;
       }
-      case wire::Request::kApply: {
-        auto& integrator = require_integrator("Apply");
-        wire::get_into(request.apply().f(), n, "Apply.f", f_);
-        put_point(integrator.apply(f_), reply.mutable_point());
+      case wire::Request::kApply:
+        answer_apply(request.apply(), reply.mutable_point());
         return reply;
-      }
       case wire::Request::kCommit: {
         auto& integrator = require_integrator("Commit");
         const wire::Commit& c = request.commit();
@@ -148,6 +155,13 @@ class Session {
     if (!integrator_) throw Error(ErrorCode::bad_message, std::string(what) + " before Hello");
     return *integrator_;
   }
+  void answer_apply(const wire::Apply& apply, wire::DynPoint* point) {
+    auto& integrator = require_integrator("Apply");
+    wire::get_into(apply.f(), model_.n(), "Apply.f", f_);
+    put_point(integrator.apply(f_), point);
+  }
+
+  // Every field of DynPoint is written: a reused one keeps nothing of its last pass.
   static void put_point(const PassPoint& p, wire::DynPoint* out) {
     wire::put(p.q, out->mutable_q());
     wire::put(p.v, out->mutable_v());
@@ -170,6 +184,10 @@ class Session {
 
 wire::Handler make_handler(const std::string& scene_path) {
   return scene_model::make_session<Session>("dynamics", scene_path, nullptr).second;
+}
+
+wire::InPlaceHandler make_direct_handler(const std::string& scene_path) {
+  return scene_model::make_direct_handler<Session>("dynamics", scene_path);
 }
 
 int run_server(zmq::context_t& ctx, const wire::ServeOptions& options) {

@@ -50,7 +50,7 @@ Client::Client(zmq::context_t& ctx, std::string name, const std::string& endpoin
   }
 }
 
-Client::Client(std::string name, Handler handler)
+Client::Client(std::string name, InPlaceHandler handler)
     : direct_(std::move(handler)), name_(std::move(name)), endpoint_("direct"), timeout_(0) {}
 
 bool Client::wait_for(short events, std::chrono::steady_clock::time_point deadline) {
@@ -70,26 +70,31 @@ bool Client::wait_for(short events, std::chrono::steady_clock::time_point deadli
 }
 
 std::optional<Reply> Client::call(Request& request) {
+  Reply reply;
+  if (!call_into(request, reply)) return std::nullopt;
+  return reply;
+}
+
+bool Client::call_into(Request& request, Reply& reply) {
   request.set_seq(++seq_);
   if (direct_) {
-    Reply reply = handle_request(direct_, request);
+    handle_request_into(direct_, request, reply);
     stats_.messages += 2;
     stats_.bytes += request.ByteSizeLong() + reply.ByteSizeLong();
-    return reply;
+    return true;
   }
   const std::string out = request.SerializeAsString();
   const auto deadline = std::chrono::steady_clock::now() + timeout_;
   // A REQ socket without a connected peer cannot send: wait for one, watching the peer process.
-  if (!wait_for(ZMQ_POLLOUT, deadline)) return std::nullopt;
-  if (!socket_.send(zmq::buffer(out), zmq::send_flags::dontwait)) return std::nullopt;
+  if (!wait_for(ZMQ_POLLOUT, deadline)) return false;
+  if (!socket_.send(zmq::buffer(out), zmq::send_flags::dontwait)) return false;
   stats_.messages += 1;
   stats_.bytes += out.size();
-  if (!wait_for(ZMQ_POLLIN, deadline)) return std::nullopt;
+  if (!wait_for(ZMQ_POLLIN, deadline)) return false;
   zmq::message_t in;
-  if (!socket_.recv(in, zmq::recv_flags::dontwait)) return std::nullopt;
+  if (!socket_.recv(in, zmq::recv_flags::dontwait)) return false;
   stats_.messages += 1;
   stats_.bytes += in.size();
-  Reply reply;
   if (!reply.ParseFromArray(in.data(), static_cast<int>(in.size()))) {
     throw Error(ErrorCode::bad_message, name_ + ": reply of " + std::to_string(in.size()) +
                                             " bytes does not parse as stagger.wire.Reply");
@@ -98,7 +103,7 @@ std::optional<Reply> Client::call(Request& request) {
     throw Error(ErrorCode::bad_message, name_ + ": reply seq " + std::to_string(reply.seq()) +
                                             ", expected " + std::to_string(request.seq()));
   }
-  return reply;
+  return true;
 }
 
 }  // namespace wire

@@ -43,6 +43,20 @@ Reply handle_request(const Handler& handler, const Request& request) {
   return reply;
 }
 
+void handle_request_into(const InPlaceHandler& handler, const Request& request, Reply& reply) {
+  try {
+    handler(request, reply);
+  } catch (const Error& e) {
+    reply.Clear();
+    reply.mutable_error()->set_message(e.what());
+    reply.mutable_error()->set_code(std::string(to_string(e.code())));
+  } catch (const std::exception& e) {
+    reply.Clear();
+    reply.mutable_error()->set_message(e.what());
+  }
+  reply.set_seq(request.seq());
+}
+
 std::string handle_bytes(const Handler& handler, const void* data, std::size_t size, bool* shutdown) {
   Request request;
   Reply reply;

@@ -12,8 +12,8 @@ namespace stagger::coordinator {
 inline void use_builtin_modules(RunOptions& options) {
   options.inproc_dynamics = dynamics::run_server;
   options.inproc_constraint = constraint::run_server;
-  options.direct_dynamics = dynamics::make_handler;
-  options.direct_constraint = constraint::make_handler;
+  options.direct_dynamics = dynamics::make_direct_handler;
+  options.direct_constraint = constraint::make_direct_handler;
 }
 
 }  // namespace stagger::coordinator

@@ -53,7 +53,7 @@ bool use_pass_link(const RunOptions& options, const Settings& settings);
 using InprocServer = wire::ServerFn;
 
 /// A module's request handler made from a scene file (transport direct): the module's make_handler.
-using DirectHandler = std::function<std::function<wire::Reply(const wire::Request&)>(const std::string& scene_path)>;
+using DirectHandler = std::function<wire::InPlaceHandler(const std::string& scene_path)>;
 
 struct RunOptions {
   scene_model::LoadedScene scene;

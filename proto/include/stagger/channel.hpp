@@ -25,13 +25,17 @@ struct ChannelStats {
 /// A module's request handler: returns the reply body for one request.
 using Handler = std::function<Reply(const Request&)>;
 
+/// The same, writing into a reply the caller keeps from call to call (transport direct): a reply
+/// of the same type reuses its storage, so a pass allocates no message.
+using InPlaceHandler = std::function<void(const Request&, Reply&)>;
+
 /// The coordinator's end of a link to one module: sends a Request, waits for its Reply.
 class Client {
  public:
   /// Transport "direct": no socket; each request is handed to `handler` in this thread as it is
   /// (no serialization: the same message objects, the same doubles), and counted as the bytes it
   /// would take on a socket (ByteSizeLong).
-  Client(std::string name, Handler handler);
+  Client(std::string name, InPlaceHandler handler);
 
   /// bind = true: bind `endpoint` (may end in ":*" for an OS-chosen tcp port); false: connect,
   /// with CURVE if `curve` is given, and a failed handshake (a refused key, CURVE on one side
@@ -50,6 +54,9 @@ class Client {
   /// Throws stagger::Error(bad_message) if the reply does not parse or echoes another seq.
   [[nodiscard]] std::optional<Reply> call(Request& request);
 
+  /// As call(), into `reply` (whose storage is reused on transport direct); false on timeout.
+  [[nodiscard]] bool call_into(Request& request, Reply& reply);
+
   const ChannelStats& stats() const { return stats_; }
   void set_timeout(std::chrono::milliseconds timeout) { timeout_ = timeout; }
   std::chrono::milliseconds timeout() const { return timeout_; }
@@ -59,7 +66,7 @@ class Client {
 
   zmq::socket_t socket_;
   std::unique_ptr<HandshakeMonitor> monitor_;
-  Handler direct_;
+  InPlaceHandler direct_;
   std::string name_;
   std::string endpoint_;
   std::chrono::milliseconds timeout_;
@@ -75,6 +82,7 @@ std::string handle_bytes(const Handler& handler, const void* data, std::size_t s
 /// The same for a request already parsed (transport direct): an exception becomes an ErrorReply,
 /// the reply echoes the request's seq.
 Reply handle_request(const Handler& handler, const Request& request);
+void handle_request_into(const InPlaceHandler& handler, const Request& request, Reply& reply);
 
 enum class ServeResult { shutdown, idle_timeout };
 

@@ -28,6 +28,14 @@ std::pair<std::shared_ptr<Session>, wire::Handler> make_session(const std::strin
   return {std::move(session), std::move(handler)};
 }
 
+/// The in-place handler of a Session for transport direct (Session::handle_into). No fault
+/// injection here: the faults of the tests are those of processes.
+template <class Session>
+wire::InPlaceHandler make_direct_handler(const std::string& role, const std::string& scene_path) {
+  auto session = make_session<Session>(role, scene_path, nullptr).first;
+  return [session](const wire::Request& request, wire::Reply& reply) { session->handle_into(request, reply); };
+}
+
 /// Serves a Session on `endpoint` until Shutdown (0) or the idle timeout (3). `extra` returns a
 /// second socket of the session to serve too (the dynamics module's pass link), or null.
 template <class Session>
