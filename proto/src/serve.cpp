@@ -29,17 +29,7 @@ zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoin
 
 Reply handle_request(const Handler& handler, const Request& request) {
   Reply reply;
-  try {
-    reply = handler(request);
-  } catch (const Error& e) {
-    reply.Clear();
-    reply.mutable_error()->set_message(e.what());
-    reply.mutable_error()->set_code(std::string(to_string(e.code())));
-  } catch (const std::exception& e) {
-    reply.Clear();
-    reply.mutable_error()->set_message(e.what());
-  }
-  reply.set_seq(request.seq());
+  handle_request_into([&handler](const Request& r, Reply& out) { out = handler(r); }, request, reply);
   return reply;
 }
 

@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -127,6 +128,29 @@ std::vector<std::string> curve_module_args(const std::string& program, const std
   return args;
 }
 
+// The coordinator's CURVE flags: its key pair (a file of `keys`) and the two modules' public keys.
+std::string coordinator_keys(const Keys& keys, const std::string& own = "coordinator.key",
+                             const std::string& dynamics = "dynamics.pub") {
+  return " --curve-key " + keys(own) + " --dynamics-public-key " + keys(dynamics) + " --constraint-public-key " +
+         keys("constraint.pub");
+}
+
+// The two modules, bound with CURVE on every interface at OS-chosen free ports.
+struct CurveModules {
+  CurveModules(const Keys& keys, const std::string& dir) {
+    dyn.emplace(curve_module_args("dynamics_module", "tcp://0.0.0.0:" + std::to_string(dyn_port), keys, "dynamics"),
+                dir + "/dyn.log");
+    con.emplace(curve_module_args("constraint_module", "tcp://0.0.0.0:" + std::to_string(con_port), keys, "constraint"),
+                dir + "/con.log");
+  }
+  std::string endpoints(const std::string& host) const {
+    return " --dynamics-endpoint tcp://" + host + ":" + std::to_string(dyn_port) + " --constraint-endpoint tcp://" +
+           host + ":" + std::to_string(con_port);
+  }
+  int dyn_port = free_port(), con_port = free_port();
+  std::optional<Background> dyn, con;
+};
+
 // Without CURVE keys neither module listens on every interface, nor on the machine's own address;
 // each says why and exits at once (status 2), binding nothing.
 TEST(Security, ModuleRefusesToListenOffLoopbackInTheClear) {
@@ -181,19 +205,13 @@ TEST(Security, CoordinatorRefusesToConnectOffLoopbackInTheClear) {
 TEST(Security, CurveRunOffLoopbackMatchesLaunchedRun) {
   const std::string dir = fresh_dir("sec-curve");
   const Keys keys(dir);
-  const int dyn_port = free_port(), con_port = free_port();
-  Background dyn(curve_module_args("dynamics_module", "tcp://0.0.0.0:" + std::to_string(dyn_port), keys, "dynamics"),
-                 dir + "/dyn.log");
-  Background con(curve_module_args("constraint_module", "tcp://0.0.0.0:" + std::to_string(con_port), keys, "constraint"),
-                 dir + "/con.log");
+  CurveModules modules(keys, dir);
+  Background& dyn = *modules.dyn;
+  Background& con = *modules.con;
   std::string host = outside_address();
   if (host.empty()) host = "127.0.0.1";  // a machine without a network: loopback still exercises CURVE
-  const CommandResult r = run_coordinator(
-      kCrankOneSecond + " --timeout-ms 5000 --dynamics-endpoint tcp://" + host + ":" + std::to_string(dyn_port) +
-          " --constraint-endpoint tcp://" + host + ":" + std::to_string(con_port) + " --curve-key " +
-          keys("coordinator.key") + " --dynamics-public-key " + keys("dynamics.pub") + " --constraint-public-key " +
-          keys("constraint.pub"),
-      dir + "/run");
+  const CommandResult r =
+      run_coordinator(kCrankOneSecond + " --timeout-ms 5000" + modules.endpoints(host) + coordinator_keys(keys), dir + "/run");
   ASSERT_EQ(r.exit_code, 0) << r.output << dyn.log() << con.log();
   EXPECT_EQ(dyn.wait_exit(5.0), 0) << dyn.log();  // Shutdown at the end of the run
   EXPECT_EQ(con.wait_exit(5.0), 0) << con.log();
@@ -212,28 +230,21 @@ TEST(Security, CurveRunOffLoopbackMatchesLaunchedRun) {
 TEST(Security, PeerWithoutTheRightKeyIsRefused) {
   const std::string dir = fresh_dir("sec-wrong");
   const Keys keys(dir);
-  const int dyn_port = free_port(), con_port = free_port();
-  Background dyn(curve_module_args("dynamics_module", "tcp://0.0.0.0:" + std::to_string(dyn_port), keys, "dynamics"),
-                 dir + "/dyn.log");
-  Background con(curve_module_args("constraint_module", "tcp://0.0.0.0:" + std::to_string(con_port), keys, "constraint"),
-                 dir + "/con.log");
-  const std::string endpoints = " --timeout-ms 10000 --dynamics-endpoint tcp://127.0.0.1:" + std::to_string(dyn_port) +
-                                " --constraint-endpoint tcp://127.0.0.1:" + std::to_string(con_port);
+  CurveModules modules(keys, dir);
+  Background& dyn = *modules.dyn;
+  const int dyn_port = modules.dyn_port;
+  const std::string endpoints = " --timeout-ms 10000" + modules.endpoints("127.0.0.1");
   struct Case {
     const char* name;
     std::string keys;
     std::vector<const char*> reasons;  // one of them (which side notices first is a race)
   };
   const std::vector<Case> cases = {
-      {"a key the modules do not admit",
-       " --curve-key " + keys("intruder.key") + " --dynamics-public-key " + keys("dynamics.pub") +
-           " --constraint-public-key " + keys("constraint.pub"),
+      {"a key the modules do not admit", coordinator_keys(keys, "intruder.key"),
        {"refused by the peer's authenticator (ZAP status 400): this side's CURVE key is not admitted"}},
       {"no CURVE at all", "",
        {"security mechanism mismatch: one side uses CURVE and the other does not", "the peer closed the connection"}},
-      {"the wrong server public key",
-       " --curve-key " + keys("coordinator.key") + " --dynamics-public-key " + keys("constraint.pub") +
-           " --constraint-public-key " + keys("constraint.pub"),
+      {"the wrong server public key", coordinator_keys(keys, "coordinator.key", "constraint.pub"),
        {"the peer closed the connection"}},
   };
   for (const Case& c : cases) {
@@ -251,10 +262,7 @@ TEST(Security, PeerWithoutTheRightKeyIsRefused) {
   }
   EXPECT_NE(dyn.log().find("dynamics_module: refused a CURVE client from 127.0.0.1"), std::string::npos) << dyn.log();
   // The right keys: the same modules serve the whole run.
-  const CommandResult good = run_coordinator(kCrankOneSecond + endpoints + " --curve-key " + keys("coordinator.key") +
-                                                 " --dynamics-public-key " + keys("dynamics.pub") +
-                                                 " --constraint-public-key " + keys("constraint.pub"),
-                                             dir + "/good");
+  const CommandResult good = run_coordinator(kCrankOneSecond + endpoints + coordinator_keys(keys), dir + "/good");
   ASSERT_EQ(good.exit_code, 0) << good.output << dyn.log();
   EXPECT_EQ(Summary(dir + "/good/summary.json").number("steps"), 100);
   EXPECT_EQ(dyn.wait_exit(5.0), 0);
