@@ -22,18 +22,15 @@ class Session {
           std::shared_ptr<wire::ModuleSecurity> security)
       : model_(scene), events_(scene, model_), digest_(digest), ctx_(ctx), security_(std::move(security)) {}
 
-  /// Transport direct: a Pass is answered in `reply`'s own storage (no allocation when it holds a
-  /// ConForce already, as it does from the second pass on); every other request as handle() does.
-  void handle_into(const wire::Request& request, wire::Reply& reply) {
-    if (request.body_case() == wire::Request::kPass) {
-      answer_pass(request.pass(), reply.mutable_force());
-      return;
-    }
-    reply = handle(request);
-  }
-
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;
+    handle_into(request, reply);
+    return reply;
+  }
+
+  /// Answers `request` in `reply`, which may hold an earlier answer: each body is emptied before it
+  /// is written (wire::fresh), so a reply of the same type keeps its storage (transport direct).
+  void handle_into(const wire::Request& request, wire::Reply& reply) {
     const int n = model_.n();
     const int m = model_.m();
     switch (request.body_case()) {
@@ -72,7 +69,7 @@ class Session {
                                                      std::chrono::milliseconds(hello.peer_timeout_ms()), curve);
           reply.mutable_hello()->set_pass_link(true);
         }
-        return reply;
+        return;
       }
       case wire::Request::kInit: {
         auto& solver = require_solver("Init");
@@ -80,24 +77,24 @@ class Session {
         const Eigen::VectorXd v0 = wire::get(request.init().v(), n, "Init.v");
         solver.init(q_prev_, v0, wire::get(request.init().lambda(), m, "Init.lambda"));
         reply.mutable_ack();
-        return reply;
+        return;
       }
       case wire::Request::kPass:
-        answer_pass(request.pass(), reply.mutable_force());
-        return reply;
+        answer_pass(request.pass(), wire::fresh(reply.mutable_force()));
+        return;
       case wire::Request::kConCommit: {
         const wire::ConCommit& c = request.con_commit();
         const Eigen::VectorXd q_in = wire::get(c.q(), n, "ConCommit.q");
         const Eigen::VectorXd v_in = wire::get(c.v(), n, "ConCommit.v");
-        commit_at(c.step(), c.t(), q_in, v_in, reply.mutable_committed());
-        return reply;
+        commit_at(c.step(), c.t(), q_in, v_in, wire::fresh(reply.mutable_committed()));
+        return;
       }
       case wire::Request::kStep:
-        run_step(request.step(), reply.mutable_step_done());
-        return reply;
+        run_step(request.step(), wire::fresh(reply.mutable_step_done()));
+        return;
       case wire::Request::kSnapshot: {
         auto& solver = require_solver("Snapshot");
-        wire::ModuleState* state = reply.mutable_state();
+        wire::ModuleState* state = wire::fresh(reply.mutable_state());
         state->set_role("constraint");
         state->set_step(committed_step_);
         std::vector<double> values;
@@ -106,7 +103,7 @@ class Session {
         values.insert(values.end(), own.begin(), own.end());
         for (double value : values) state->add_values(value);
         for (bool fired : events_.fired()) state->add_events_fired(fired);
-        return reply;
+        return;
       }
       case wire::Request::kRestore: {
         auto& solver = require_solver("Restore");
@@ -119,11 +116,11 @@ class Session {
         solver.restore(std::vector<double>(values.begin() + static_cast<std::ptrdiff_t>(at), values.end()));
         committed_step_ = state.step();
         reply.mutable_ack();
-        return reply;
+        return;
       }
       case wire::Request::kShutdown:
         reply.mutable_ack();
-        return reply;
+        return;
       default:
         throw Error(ErrorCode::bad_message, "constraint module: unexpected request type (field " +
                                                 std::to_string(static_cast<int>(request.body_case())) + ")");
@@ -131,7 +128,6 @@ class Session {
   }
 
  private:
-  // Every field of ConForce is written: a reused one keeps nothing of its last pass.
   void answer_pass(const wire::Pass& p, wire::ConForce* force) {
     const PassOutput out = pass_at(p.point(), p.step(), p.t(), "Pass.point");
     wire::put(out.lambda, force->mutable_lambda());

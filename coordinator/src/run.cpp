@@ -624,8 +624,8 @@ Summary run(const RunOptions& options) {
     bool have_pending = false;
     // The messages of the pass loop, kept from pass to pass and step to step: on transport direct
     // a reply of the same type reuses their storage, so a pass allocates no message.
-    wire::Request pass_request, apply_request;
-    wire::Reply point, force;
+    wire::Request pass_request, apply_request, commit_request;
+    wire::Reply point, force, committed;
     for (k = k_first; k <= settings.steps; ++k) {
       const double t = t0 + static_cast<double>(k) * h;
       fault::at_step("coordinator", k);
@@ -764,13 +764,13 @@ Summary run(const RunOptions& options) {
           }
         }
         // Commit in the constraint module; it may return corrections of q and v.
-        wire::Request commit;
-        wire::ConCommit* c = commit.mutable_con_commit();
+        wire::ConCommit* c = commit_request.mutable_con_commit();
         c->set_step(k);
         c->set_t(t);
         wire::put(qk, c->mutable_q());
         wire::put(vk, c->mutable_v());
-        pending = con.call(commit, wire::Reply::kCommitted, "ConCommit", k, t).committed();
+        con.call_into(commit_request, committed, wire::Reply::kCommitted, "ConCommit", k, t);
+        pending.Swap(committed.mutable_committed());  // the old one's storage goes back for the next step
         have_pending = true;
       }
       projections_total += pending.projection_iterations();

@@ -26,18 +26,15 @@ class Session {
   /// The pass-link socket once the handshake bound it (served by the same loop), else null.
   zmq::socket_t* peer() { return peer_ ? &*peer_ : nullptr; }
 
-  /// Transport direct: an Apply is answered in `reply`'s own storage (no allocation when it holds a
-  /// DynPoint already); every other request as handle() does.
-  void handle_into(const wire::Request& request, wire::Reply& reply) {
-    if (request.body_case() == wire::Request::kApply) {
-      answer_apply(request.apply(), reply.mutable_point());
-      return;
-    }
-    reply = handle(request);
-  }
-
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;
+    handle_into(request, reply);
+    return reply;
+  }
+
+  /// Answers `request` in `reply`, which may hold an earlier answer: each body is emptied before it
+  /// is written (wire::fresh), so a reply of the same type keeps its storage (transport direct).
+  void handle_into(const wire::Request& request, wire::Reply& reply) {
     const int n = model_.n();
     switch (request.body_case()) {
       case wire::Request::kHello:
@@ -65,14 +62,14 @@ class Session {
                          request.hello().peer_endpoint().c_str(), e.what());
           }
         }
-        return reply;
+        return;
       case wire::Request::kInit: {
         auto& integrator = require_integrator("Init");
         const Eigen::VectorXd q = wire::get(request.init().q(), n, "Init.q");
         const Eigen::VectorXd v = wire::get(request.init().v(), n, "Init.v");
         integrator.init(q, v, wire::get(request.init().a(), n, "Init.a"));
         reply.mutable_ack();
-        return reply;
+        return;
       }
       case wire::Request::kPredict: {
         auto& integrator = require_integrator("Predict");
@@ -82,19 +79,19 @@ class Session {
           const Eigen::VectorXd dv = wire::get_or_zero(p.dv(), n, "Predict.dv");
           commit(integrator, dq, dv, p.f().empty() ? Eigen::VectorXd() : wire::get(p.f(), n, "Predict.f"));
         }
-        put_point(integrator.predict(p.step(), p.predictor()), reply.mutable_point());
-        return reply;
+        put_point(integrator.predict(p.step(), p.predictor()), wire::fresh(reply.mutable_point()));
+        return;
       }
       case wire::Request::kEvaluate: {
         auto& integrator = require_integrator("Evaluate");
         const Eigen::VectorXd q = wire::get(request.evaluate().q(), n, "Evaluate.q");
         const Eigen::VectorXd v = wire::get(request.evaluate().v(), n, "Evaluate.v");
-        put_point(integrator.evaluate(q, v), reply.mutable_point());
-        return reply;
+        put_point(integrator.evaluate(q, v), wire::fresh(reply.mutable_point()));
+        return;
       }
       case wire::Request::kApply:
-        answer_apply(request.apply(), reply.mutable_point());
-        return reply;
+        answer_apply(request.apply(), wire::fresh(reply.mutable_point()));
+        return;
       case wire::Request::kCommit: {
         auto& integrator = require_integrator("Commit");
         const wire::Commit& c = request.commit();
@@ -102,19 +99,19 @@ class Session {
         const Eigen::VectorXd dv = wire::get_or_zero(c.dv(), n, "Commit.dv");
         commit(integrator, dq, dv, c.f().empty() ? Eigen::VectorXd() : wire::get(c.f(), n, "Commit.f"));
         reply.mutable_ack();
-        return reply;
+        return;
       }
       case wire::Request::kSnapshot: {
         auto& integrator = require_integrator("Snapshot");
         if (integrator.pending()) throw Error(ErrorCode::bad_message, "Snapshot with a step in progress: Commit first");
-        wire::ModuleState* state = reply.mutable_state();
+        wire::ModuleState* state = wire::fresh(reply.mutable_state());
         state->set_role("dynamics");
         state->set_step(integrator.committed_step());
         for (const Eigen::VectorXd* x : {&integrator.q(), &integrator.v(), &integrator.a()}) {
           for (double value : *x) state->add_values(value);
         }
         for (bool fired : events_.fired()) state->add_events_fired(fired);
-        return reply;
+        return;
       }
       case wire::Request::kRestore: {
         auto& integrator = require_integrator("Restore");
@@ -127,11 +124,11 @@ class Session {
                            Eigen::Map<const Eigen::VectorXd>(x + 2 * n, n));
         events_.restore(std::vector<bool>(state.events_fired().begin(), state.events_fired().end()), model_);
         reply.mutable_ack();
-        return reply;
+        return;
       }
       case wire::Request::kShutdown:
         reply.mutable_ack();
-        return reply;
+        return;
       default:
         throw Error(ErrorCode::bad_message, "dynamics module: unexpected request type (field " +
                                                 std::to_string(static_cast<int>(request.body_case())) + ")");
@@ -161,7 +158,6 @@ class Session {
     put_point(integrator.apply(f_), point);
   }
 
-  // Every field of DynPoint is written: a reused one keeps nothing of its last pass.
   static void put_point(const PassPoint& p, wire::DynPoint* out) {
     wire::put(p.q, out->mutable_q());
     wire::put(p.v, out->mutable_v());

@@ -29,6 +29,14 @@ using Handler = std::function<Reply(const Request&)>;
 /// of the same type reuses its storage, so a pass allocates no message.
 using InPlaceHandler = std::function<void(const Request&, Reply&)>;
 
+/// The body `m` of a reply that may hold an earlier answer, emptied with its storage kept: what an
+/// in-place handler writes into.
+template <class Message>
+Message* fresh(Message* m) {
+  m->Clear();
+  return m;
+}
+
 /// The coordinator's end of a link to one module: sends a Request, waits for its Reply.
 class Client {
  public:
