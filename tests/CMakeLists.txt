@@ -27,3 +27,10 @@ if(STAGGER_BUILD_EXAMPLES)
   target_compile_definitions(integration_tests PRIVATE STAGGER_HAVE_EXAMPLES=1)
 endif()
 gtest_discover_tests(integration_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS integration TIMEOUT 300)
+
+# Bit-for-bit trajectories against the hashes stored before the house was rebuilt (issue 9): the GCC
+# release build only (another compiler or sanitizer rounds differently).
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_BUILD_TYPE STREQUAL "Release")
+  add_test(NAME golden_trajectories COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/golden ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
+  set_tests_properties(golden_trajectories PROPERTIES LABELS integration TIMEOUT 600)
+endif()
