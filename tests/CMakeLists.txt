@@ -12,7 +12,7 @@ target_compile_definitions(stagger_test_support INTERFACE
 file(GLOB_RECURSE UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*_test.cpp)
 if(UNIT_TEST_SOURCES)
   add_executable(unit_tests ${UNIT_TEST_SOURCES})
-  target_link_libraries(unit_tests PRIVATE scene_model dynamics constraint coordinator stagger_test_support
+  target_link_libraries(unit_tests PRIVATE scene_model stagger_core dynamics constraint coordinator stagger_test_support
     GTest::gtest_main stagger_warnings)
   gtest_discover_tests(unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 endif()
@@ -34,3 +34,11 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_BUILD_TYPE STREQUAL "Release")
   add_test(NAME golden_trajectories COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/golden ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
   set_tests_properties(golden_trajectories PROPERTIES LABELS integration TIMEOUT 600)
 endif()
+
+# No function in the coordinator or the modules longer than 150 lines (issue 9); the check must
+# catch one of 151 lines.
+add_test(NAME function_size COMMAND python3 ${PROJECT_SOURCE_DIR}/scripts/check-function-size ${PROJECT_SOURCE_DIR}
+  coordinator dynamics_module constraint_module)
+add_test(NAME function_size_selftest COMMAND bash -c
+  "d=$(mktemp -d) && mkdir $d/x && { echo 'int f(int a) {'; for i in $(seq 149); do echo '  a += 1;'; done; echo '  return a; }'; } > $d/x/f.cpp && ! python3 ${PROJECT_SOURCE_DIR}/scripts/check-function-size $d x 2>/dev/null && rm -rf $d")
+set_tests_properties(function_size function_size_selftest PROPERTIES LABELS unit)

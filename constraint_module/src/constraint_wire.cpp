@@ -3,6 +3,7 @@
 #include <optional>
 
 #include "constraint_module/server.hpp"
+#include "pass_link.hpp"
 #include "constraint_module/solver.hpp"
 #include "scene_model/events.hpp"
 #include "scene_model/model.hpp"
@@ -11,6 +12,7 @@
 #include "stagger/error.hpp"
 #include "stagger/fault.hpp"
 #include "stagger/vectors.hpp"
+#include "stagger_core/stepper.hpp"
 
 namespace stagger::constraint {
 
@@ -65,8 +67,9 @@ class Session {
             throw Error(ErrorCode::handshake, "constraint module: Hello.peer_endpoint " + hello.peer_endpoint() +
                                                   " is off loopback: the pass link needs CURVE (Hello.peer_server_key)");
           }
-          dynamics_ = std::make_unique<wire::Client>(*ctx_, "dynamics module (pass link)", hello.peer_endpoint(), false,
-                                                     std::chrono::milliseconds(hello.peer_timeout_ms()), curve);
+          pass_link_ = std::make_unique<PassLinkDynamics>(*ctx_, n, hello.peer_endpoint(),
+                                                          std::chrono::milliseconds(hello.peer_timeout_ms()), curve);
+          stepper_.reset();
           reply.mutable_hello()->set_pass_link(true);
         }
         return;
@@ -86,7 +89,8 @@ class Session {
         const wire::ConCommit& c = request.con_commit();
         const Eigen::VectorXd q_in = wire::get(c.q(), n, "ConCommit.q");
         const Eigen::VectorXd v_in = wire::get(c.v(), n, "ConCommit.v");
-        commit_at(c.step(), c.t(), q_in, v_in, wire::fresh(reply.mutable_committed()));
+        commit_at(c.step(), c.t(), q_in, v_in, commit_);
+        put_commit(commit_, wire::fresh(reply.mutable_committed()));
         return;
       }
       case wire::Request::kStep:
@@ -149,109 +153,83 @@ class Session {
     return solver.pass(in);
   }
 
+  // The commit of ConCommit and of the pass link's steps: corrections, then the events at the
+  // committed state, computed as the coordinator and the dynamics module compute it.
   void commit_at(std::int64_t step, double t, const Eigen::VectorXd& q_in, const Eigen::VectorXd& v_in,
-                 wire::ConCommitted* done) {
+                 core::Commit& done) {
     auto& solver = require_solver("ConCommit");
-    const CommitOutput out = solver.commit(step, t, q_in, v_in);
+    CommitOutput out = solver.commit(step, t, q_in, v_in);
     committed_step_ = step;
-    // The committed state, computed as the coordinator and the dynamics module compute it.
     Eigen::VectorXd q = q_in, v = v_in;
     if (out.dq.size() != 0) q += out.dq;
     if (out.dv.size() != 0) v += out.dv;
+    done.events.clear();
     if (!events_.empty()) {
       const scene_model::Model before = model_;
-      for (const auto& name : events_.update(q_prev_, q, model_)) done->add_events(name);
-      if (done->events_size() > 0) solver.remap(scene_model::row_map(before, model_), q, v, t);
+      done.events = events_.update(q_prev_, q, model_);
+      if (!done.events.empty()) solver.remap(scene_model::row_map(before, model_), q, v, t);
     }
     q_prev_ = q;
-    if (out.dq.size() != 0) wire::put(out.dq, done->mutable_dq());
-    if (out.dv.size() != 0) wire::put(out.dv, done->mutable_dv());
-    if (out.f.size() != 0) wire::put(out.f, done->mutable_f());
-    done->set_projection_iterations(out.projection_iterations);
-    last_commit_ = *done;
+    done.dq = std::move(out.dq);
+    done.dv = std::move(out.dv);
+    done.f = std::move(out.f);
+    done.projection_iterations = out.projection_iterations;
   }
 
-  wire::Reply call_dynamics(wire::Request& request, wire::Reply::BodyCase expected, const char* what, std::int64_t step,
-                            double t) {
-    std::optional<wire::Reply> reply;
-    try {
-      reply = dynamics_->call(request);
-    } catch (const Error& e) {
-      // A reply that does not parse: "dynamics module (pass link): reply of N bytes ...".
-      const std::string msg = e.what();
-      const std::string prefix = "dynamics module (pass link): ";
-      throw Error(e.code(), (msg.rfind(prefix, 0) == 0 ? msg.substr(prefix.size()) : msg) + " on the pass link during " + what,
-                  step, t);
-    }
-    if (!reply) {
-      throw Error(ErrorCode::timeout, "did not answer " + std::string(what) + " within " +
-                                          std::to_string(dynamics_->timeout().count()) + " ms on the pass link", step, t);
-    }
-    if (reply->has_error()) {
-      throw Error(ErrorCode::peer_failed, "refused " + std::string(what) + " on the pass link: " + reply->error().message());
-    }
-    if (reply->body_case() != expected) {
-      throw Error(ErrorCode::bad_message, "dynamics module answered " + std::string(what) + " with the wrong type", step, t);
-    }
-    return *reply;
+  static void put_commit(const core::Commit& c, wire::ConCommitted* done) {
+    for (const auto& name : c.events) done->add_events(name);
+    if (c.dq.size() != 0) wire::put(c.dq, done->mutable_dq());
+    if (c.dv.size() != 0) wire::put(c.dv, done->mutable_dv());
+    if (c.f.size() != 0) wire::put(c.f, done->mutable_f());
+    done->set_projection_iterations(c.projection_iterations);
   }
 
-  // The pass loop of METHOD.md section 1 on the pass link: the same fixed point as the
-  // coordinator's loop (and the same arithmetic), one round trip per pass.
+  // The solver of this module as the stepper's constraint port (the pass link).
+  class LocalConstraint final : public core::ConstraintPort {
+   public:
+    explicit LocalConstraint(Session& session) : session_(session) {}
+    const core::PassForce& pass(std::int64_t k, double t, const core::PassPoint& at) override {
+      PassInput& in = session_.pass_input_;
+      in.step = k;
+      in.t = t;
+      in.q = at.q;
+      in.v = at.v;
+      in.w = at.w;
+      in.hq = at.hq;
+      in.a_free = at.a_free;
+      PassOutput out = session_.require_solver("Pass").pass(in);
+      force_.lambda = std::move(out.lambda);
+      force_.f = std::move(out.f);
+      force_.cond_s = out.cond_s;
+      return force_;
+    }
+    void commit(std::int64_t k, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v, core::Commit& out) override {
+      session_.commit_at(k, t, q, v, out);
+    }
+
+   private:
+    Session& session_;
+    core::PassForce force_;
+  };
+
+  // One pass of METHOD.md section 1 on the pass link: core::Stepper, with this module's solver as
+  // its constraint port and the dynamics module behind the pass-link socket as its dynamics port.
   void run_step(const wire::Step& st, wire::StepDone* done) {
-    if (!dynamics_) throw Error(ErrorCode::bad_message, "Step without a pass link (Hello.peer_endpoint)");
-    const int n = model_.n();
-    const std::int64_t k = st.step();
-    const double t = st.t();
-    const auto stats0 = dynamics_->stats();
-    wire::Request predict;
-    wire::Predict* p = predict.mutable_predict();
-    p->set_step(k);
-    p->set_t(t);
-    p->set_predictor(st.predictor());
-    if (st.commit_previous()) {
-      p->set_commit_previous(true);
-      *p->mutable_dq() = last_commit_.dq();
-      *p->mutable_dv() = last_commit_.dv();
-      *p->mutable_f() = last_commit_.f();
-    }
-    wire::Reply point = call_dynamics(predict, wire::Reply::kPoint, "Predict", k, t);
-    Eigen::VectorXd qk = wire::get(point.point().q(), n, "DynPoint.q"), vk = wire::get(point.point().v(), n, "DynPoint.v");
-    Eigen::VectorXd phi_prev = model_.phi(qk, vk, t), phi_k;
-    int passes = 0;
-    bool converged = st.max_passes() <= 1;
-    double cond_s = 0.0;
-    PassOutput out;
-    for (;;) {
-      ++passes;
-      out = pass_at(point.point(), k, t, "DynPoint");
-      cond_s = std::max(cond_s, out.cond_s);
-      wire::Request apply;
-      wire::put(out.f, apply.mutable_apply()->mutable_f());
-      point = call_dynamics(apply, wire::Reply::kPoint, "Apply", k, t);
-      qk = wire::get(point.point().q(), n, "DynPoint.q");
-      vk = wire::get(point.point().v(), n, "DynPoint.v");
-      phi_k = model_.phi(qk, vk, t);
-      const bool small = (phi_k - phi_prev).lpNorm<Eigen::Infinity>() <= st.tol();
-      if (passes >= st.max_passes()) {
-        if (passes > 1) converged = small;
-        break;
-      }
-      if (small) {
-        converged = true;
-        break;
-      }
-      phi_prev = phi_k;
-    }
-    wire::put(qk, done->mutable_q());
-    wire::put(vk, done->mutable_v());
-    wire::put(out.lambda, done->mutable_lambda());
-    done->set_passes(passes);
-    done->set_converged(converged);
-    done->set_cond_s(cond_s);
-    commit_at(k, t, qk, vk, done->mutable_committed());
-    done->set_messages(dynamics_->stats().messages - stats0.messages);
-    done->set_bytes(dynamics_->stats().bytes - stats0.bytes);
+    if (!pass_link_) throw Error(ErrorCode::bad_message, "Step without a pass link (Hello.peer_endpoint)");
+    const auto stats0 = pass_link_->stats();
+    if (!stepper_) stepper_ = std::make_unique<core::Stepper>(model_, *pass_link_, local_, core::StepperSettings{});
+    stepper_->configure(core::StepperSettings{st.predictor(), st.tol(), st.max_passes(), false});
+    if (!st.commit_previous()) stepper_->drop_pending();
+    stepper_->step(st.step(), st.t(), step_);
+    wire::put(step_.q, done->mutable_q());
+    wire::put(step_.v, done->mutable_v());
+    wire::put(step_.lambda, done->mutable_lambda());
+    done->set_passes(step_.passes);
+    done->set_converged(step_.converged);
+    done->set_cond_s(step_.cond_s);
+    put_commit(step_.commit, done->mutable_committed());
+    done->set_messages(pass_link_->stats().messages - stats0.messages);
+    done->set_bytes(pass_link_->stats().bytes - stats0.bytes);
   }
 
   Solver& require_solver(const char* what) {
@@ -265,9 +243,12 @@ class Session {
   std::unique_ptr<Solver> solver_;
   zmq::context_t* ctx_;
   std::shared_ptr<wire::ModuleSecurity> security_;
-  std::unique_ptr<wire::Client> dynamics_;  // the pass link, when the handshake set one up
+  std::unique_ptr<PassLinkDynamics> pass_link_;  // the dynamics module, when the handshake set one up
+  LocalConstraint local_{*this};
+  std::unique_ptr<core::Stepper> stepper_;       // the steps of the pass link
+  core::StepResult step_;
+  core::Commit commit_;
   PassInput pass_input_;
-  wire::ConCommitted last_commit_;          // what the next Predict commits in the dynamics module
   Eigen::VectorXd q_prev_;
   std::int64_t committed_step_ = 0;
 };

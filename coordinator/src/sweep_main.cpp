@@ -27,6 +27,7 @@
 
 namespace {
 
+using namespace stagger;
 namespace fs = std::filesystem;
 using stagger::coordinator::Summary;
 
@@ -58,228 +59,297 @@ std::string find_gnuplot() {
   return {};
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  using namespace stagger;
-  CLI::App app{"Stagger sweep: a grid of runs, one CSV row each, and work-precision diagrams (gnuplot).", "sweep"};
+// What the command line asks for.
+struct SweepOptions {
   std::vector<std::string> scenes{"scenes/pendulum.pbtxt"}, methods{"staggered"}, iterations{"fixed-point"},
       transports{"direct"};
   std::vector<double> steps{0.01}, eps_list{1e-8}, tols{1e-10}, ida_rtols;
-  std::vector<int> passes{30}, predictors{1};
+  std::vector<int> passes{30}, predictors{1}, extrapolations{0};
   std::optional<double> end_time;
   int repeat = 3;
   std::string out = "results/sweep", reference_dir = "tests/reference";
-  app.add_option("--scene", scenes, "scene files")->delimiter(',');
-  app.add_option("--constraint-solver", methods, "constraint solvers")->delimiter(',');
-  app.add_option("--step", steps, "time steps h (s)")->delimiter(',');
-  app.add_option("--eps", eps_list, "penalty parameters")->delimiter(',');
-  app.add_option("--tol", tols, "pass tolerances")->delimiter(',');
-  app.add_option("--max-passes", passes, "passes per step (1 = no iteration)")->delimiter(',');
-  app.add_option("--predictor", predictors, "predictors 0..3")->delimiter(',');
-  app.add_option("--iteration", iterations, "fixed-point, newton")->delimiter(',');
-  app.add_option("--transport", transports, "direct, inproc, ipc, tcp")->delimiter(',');
-  std::vector<int> extrapolations{0};
-  app.add_option("--extrapolate", extrapolations, "Richardson levels: 0 (off), 2, 3, 4 (runs at h, h/2, ...; h the coarsest)")
+};
+
+void add_options(CLI::App& app, SweepOptions& o) {
+  app.add_option("--scene", o.scenes, "scene files")->delimiter(',');
+  app.add_option("--constraint-solver", o.methods, "constraint solvers")->delimiter(',');
+  app.add_option("--step", o.steps, "time steps h (s)")->delimiter(',');
+  app.add_option("--eps", o.eps_list, "penalty parameters")->delimiter(',');
+  app.add_option("--tol", o.tols, "pass tolerances")->delimiter(',');
+  app.add_option("--max-passes", o.passes, "passes per step (1 = no iteration)")->delimiter(',');
+  app.add_option("--predictor", o.predictors, "predictors 0..3")->delimiter(',');
+  app.add_option("--iteration", o.iterations, "fixed-point, newton")->delimiter(',');
+  app.add_option("--transport", o.transports, "direct, inproc, ipc, tcp")->delimiter(',');
+  app.add_option("--extrapolate", o.extrapolations, "Richardson levels: 0 (off), 2, 3, 4 (runs at h, h/2, ...; h the coarsest)")
       ->delimiter(',');
-  app.add_option("--end-time", end_time, "end time T (s) for every scene");
-  app.add_option("--repeat", repeat, "repetitions of each run (medians in the diagrams)")->check(CLI::PositiveNumber);
-  app.add_option("--reference-dir", reference_dir, "where ref_<scene>.csv are");
-  app.add_option("--ida-rtol", ida_rtols, "add IDA-GGL runs at these rtol = atol")->delimiter(',');
-  app.add_option("--out", out, "output directory");
+  app.add_option("--end-time", o.end_time, "end time T (s) for every scene");
+  app.add_option("--repeat", o.repeat, "repetitions of each run (medians in the diagrams)")->check(CLI::PositiveNumber);
+  app.add_option("--reference-dir", o.reference_dir, "where ref_<scene>.csv are");
+  app.add_option("--ida-rtol", o.ida_rtols, "add IDA-GGL runs at these rtol = atol")->delimiter(',');
+  app.add_option("--out", o.out, "output directory");
+}
+
+// One configuration of the grid.
+struct Config {
+  std::string scene_file, method, transport, iteration;
+  double h, eps, tol;
+  int max_passes, predictor;
+  int extrapolate;
+};
+
+// The grid: every combination, for every scene.
+std::vector<Config> make_grid(const SweepOptions& o) {
+  std::vector<Config> grid;
+  for (const auto& sc : o.scenes)
+    for (const auto& m : o.methods)
+      for (double h : o.steps)
+        for (double e : o.eps_list)
+          for (double t : o.tols)
+            for (int p : o.passes)
+              for (int pr : o.predictors)
+                for (const auto& it : o.iterations)
+                  for (const auto& tr : o.transports)
+                    for (int x : o.extrapolations) grid.push_back({sc, m, tr, it, h, e, t, p, pr, x});
+  return grid;
+}
+
+// The curve label of each configuration: the method and the dimensions that vary (h is the
+// curve's parameter).
+class Labeller {
+ public:
+  explicit Labeller(const std::vector<Config>& grid) {
+    auto varies = [&](auto member) {
+      for (const auto& c : grid) {
+        if (!(c.*member == grid.front().*member)) return true;
+      }
+      return false;
+    };
+    eps_ = varies(&Config::eps);
+    tol_ = varies(&Config::tol);
+    pass_ = varies(&Config::max_passes);
+    pred_ = varies(&Config::predictor);
+    it_ = varies(&Config::iteration);
+    tr_ = varies(&Config::transport);
+  }
+  std::string operator()(const Config& c) const {
+    std::string label = c.method;
+    if (eps_) label += " eps=" + g(c.eps);
+    if (tol_) label += " tol=" + g(c.tol);
+    if (pass_) label += c.max_passes == 1 ? " 1-pass" : " passes<=" + std::to_string(c.max_passes);
+    if (pred_) label += " pred" + std::to_string(c.predictor);
+    if (it_) label += " " + c.iteration;
+    if (tr_) label += " " + c.transport;
+    if (c.extrapolate) label += " extrapolated x" + std::to_string(c.extrapolate);
+    return label;
+  }
+
+ private:
+  bool eps_ = false, tol_ = false, pass_ = false, pred_ = false, it_ = false, tr_ = false;
+};
+
+class SweepProgress {
+ public:
+  explicit SweepProgress(std::size_t total) : total_(total), start_(std::chrono::steady_clock::now()) {}
+  void tick() {
+    ++done_;
+    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    if (elapsed > 3.0 && ::isatty(STDERR_FILENO)) {
+      std::fprintf(stderr, "\r  sweep: %zu of %zu runs, %.0f s left   ", done_, total_,
+                   elapsed / static_cast<double>(done_) * static_cast<double>(total_ - done_));
+    }
+  }
+  void finish() const {
+    if (done_ && ::isatty(STDERR_FILENO)) std::fprintf(stderr, "\r%60s\r", "");
+  }
+
+ private:
+  std::size_t total_, done_ = 0;
+  std::chrono::steady_clock::time_point start_;
+};
+
+std::string reference_for(const SweepOptions& o, const std::string& name) {
+  const std::string path = o.reference_dir + "/ref_" + name + ".csv";
+  return fs::exists(path) ? path : std::string();
+}
+
+Row run_config(const SweepOptions& o, const Config& c, const scene_model::LoadedScene& scene, const std::string& label,
+               int repeat, std::size_t index) {
+  coordinator::RunOptions r;
+  r.scene = scene;
+  r.overrides.method = c.method;
+  r.overrides.h = c.h;
+  r.overrides.eps = c.eps;
+  r.overrides.tol = c.tol;
+  r.overrides.max_passes = c.max_passes;
+  r.overrides.predictor = c.predictor;
+  r.overrides.iteration = c.iteration;
+  r.overrides.end_time = o.end_time;
+  r.overrides.output_interval = std::max(c.h, 0.01);
+  r.transport = c.transport;
+  r.extrapolate = c.extrapolate;
+  r.reference = reference_for(o, scene.scene.name());
+  r.out_dir = o.out + "/runs/" + std::to_string(index);
+  r.plot = false;
+  r.progress = false;
+  coordinator::use_builtin_modules(r);
+  Row row{scene.scene.name(), c.method, c.transport, c.iteration, label, "", c.h, c.eps, c.tol, 0.0,
+          c.max_passes, c.predictor, repeat, {}};
+  try {
+    row.s = coordinator::run(r);
+  } catch (const Error& e) {
+    row.s.status = e.what();  // this configuration is refused (e.g. --extrapolate with events); the sweep goes on
+  }
+  row.status = row.s.status;
+  return row;
+}
+
+#ifdef STAGGER_HAVE_IDA
+Row run_ida(const SweepOptions& o, const scene_model::LoadedScene& scene, double rtol, int repeat) {
+  const auto result = ida_peer::run_ida_ggl(scene, rtol, o.end_time, reference_for(o, scene.scene.name()));
+  Row row{scene.scene.name(), "ida-ggl", "in-process", "", "IDA-GGL (dense)", result.status, 0.0, 0.0, 0.0,
+          rtol, 0, 0, repeat, {}};
+  row.s.status = result.status;
+  row.s.steps = result.steps;
+  row.s.wall_time_s = result.wall_time_s;
+  row.s.max_constraint_violation = result.max_constraint_violation;
+  row.s.max_energy_drift = result.max_energy_drift;
+  row.s.trajectory_error_max = result.trajectory_error_max;
+  row.s.trajectory_error_end = result.trajectory_error_end;
+  row.s.passes_mean = result.newton_iterations_per_step;
+  return row;
+}
+#endif
+
+// Every run of the grid, `repeat` times, and the IDA runs. Throws for a scene that does not load.
+std::vector<Row> run_all(const SweepOptions& o) {
+  const std::vector<Config> grid = make_grid(o);
+  const Labeller label(grid);
+  SweepProgress progress(static_cast<std::size_t>(o.repeat) * (grid.size() + o.scenes.size() * o.ida_rtols.size()));
+  std::map<std::string, scene_model::LoadedScene> loaded;
+  for (const auto& sc : o.scenes) loaded.emplace(sc, scene_model::load_scene_file(sc));
+  std::vector<Row> rows;
+  for (int r = 0; r < o.repeat; ++r) {
+    for (const Config& c : grid) {
+      rows.push_back(run_config(o, c, loaded.at(c.scene_file), label(c), r, rows.size()));
+      progress.tick();
+    }
+#ifdef STAGGER_HAVE_IDA
+    for (const auto& sc : o.scenes) {
+      for (double rtol : o.ida_rtols) {
+        rows.push_back(run_ida(o, loaded.at(sc), rtol, r));
+        progress.tick();
+      }
+    }
+#endif
+  }
+  progress.finish();
+  return rows;
+}
+
+void write_csv(const std::string& path, const std::vector<Row>& rows) {
+  std::ofstream csv(path);
+  csv << "scene,method,label,transport,iteration,h,rtol,eps,tol,max_passes,predictor,repeat,status,steps,passes_mean,"
+         "passes_max,nonconverged_steps,max_constraint_violation,max_energy_drift,trajectory_error_max,"
+         "trajectory_error_end,wall_time_s,us_per_step,messages,bytes,max_cond_s\n";
+  for (const Row& r : rows) {
+    const double us = r.s.steps ? 1e6 * r.s.wall_time_s / static_cast<double>(r.s.steps) : 0.0;
+    std::string status = r.status;
+    std::replace(status.begin(), status.end(), ',', ';');
+    csv << r.scene << ',' << r.method << ',' << r.label << ',' << r.transport << ',' << r.iteration << ',' << g(r.h)
+        << ',' << g(r.rtol) << ',' << g(r.eps) << ',' << g(r.tol) << ',' << r.max_passes << ',' << r.predictor << ','
+        << r.repeat << ',' << status << ',' << r.s.steps << ',' << g(r.s.passes_mean) << ',' << r.s.passes_max << ','
+        << r.s.nonconverged_steps << ',' << g(r.s.max_constraint_violation) << ',' << opt(r.s.max_energy_drift) << ','
+        << opt(r.s.trajectory_error_max) << ',' << opt(r.s.trajectory_error_end) << ',' << g(r.s.wall_time_s) << ','
+        << g(us) << ',' << r.s.messages << ',' << r.s.bytes << ',' << g(r.s.max_cond_s) << '\n';
+  }
+}
+
+// A point of a curve: the wall times of its repetitions (their median is plotted) and its first row.
+struct CurvePoint {
+  std::vector<double> wall;
+  Row first;
+};
+using Curves = std::map<std::string, std::map<std::string, std::map<double, CurvePoint>>>;  // scene -> label -> h or rtol
+
+Curves make_curves(const std::vector<Row>& rows) {
+  Curves curves;
+  for (const Row& r : rows) {
+    if (r.status != "ok") continue;
+    CurvePoint& p = curves[r.scene][r.label][r.method == "ida-ggl" ? r.rtol : r.h];
+    if (p.wall.empty()) p.first = r;
+    p.wall.push_back(r.s.wall_time_s);
+  }
+  return curves;
+}
+
+// One scene's diagrams: a .dat per curve, one gnuplot script, run.
+void draw_scene(const SweepOptions& o, const std::string& gnuplot, const std::string& scene,
+                const std::map<std::string, std::map<double, CurvePoint>>& labels) {
+  const std::string& out = o.out;
+  std::string gp_error, gp_phi, gp_passes;
+  int index = 0;
+  for (const auto& [label, points] : labels) {
+    const std::string dat = out + "/" + scene + "_" + std::to_string(index++) + ".dat";
+    std::ofstream d(dat);
+    d << "# " << label << "\n# wall_s traj_error_max max_abs_phi passes_mean h_or_rtol\n";
+    for (const auto& [param, p] : points) {
+      d << g(median(p.wall)) << ' ' << opt(p.first.s.trajectory_error_max) << ' ' << g(p.first.s.max_constraint_violation)
+        << ' ' << g(p.first.s.passes_mean) << ' ' << g(param) << '\n';
+    }
+    const std::string sep = gp_error.empty() ? "" : ", ";
+    gp_error += sep + "'" + dat + "' using 1:2 with linespoints lw 2 title '" + label + "'";
+    gp_phi += sep + "'" + dat + "' using 1:($3 > 0 ? $3 : 1e-16) with linespoints lw 2 title '" + label + "'";
+    if (points.begin()->second.first.method != "ida-ggl") {
+      gp_passes += (gp_passes.empty() ? "" : ", ") + std::string("'") + dat + "' using 5:4 with linespoints lw 2 title '" +
+                   label + "'";
+    }
+  }
+  if (gnuplot.empty()) return;
+  const std::string script = out + "/" + scene + ".gp";
+  std::ofstream gp(script);
+  gp << "set terminal pngcairo size 900,600 noenhanced\nset grid\nset key below\nset logscale xy\n"
+     << "set format x '%.0e'\nset format y '%.0e'\n"
+     << "set output '" << out << "/wp_error_" << scene << ".png'\n"
+     << "set title '" << scene << ": trajectory error against wall time (median of " << o.repeat << ")'\n"
+     << "set xlabel 'wall time (s)'\nset ylabel 'max abs q error against the reference'\nplot " << gp_error << "\n"
+     << "set output '" << out << "/wp_phi_" << scene << ".png'\n"
+     << "set title '" << scene << ": max abs Phi against wall time'\nset ylabel 'max abs Phi'\nplot " << gp_phi << "\n";
+  if (!gp_passes.empty()) {
+    gp << "set output '" << out << "/passes_" << scene << ".png'\nunset logscale y\nset format y '%g'\n"
+       << "set title '" << scene << ": passes per step against h'\nset xlabel 'h (s)'\nset ylabel 'mean passes per step'\n"
+       << "plot " << gp_passes << "\n";
+  }
+  gp.close();
+  coordinator::ChildProcess child("gnuplot", {gnuplot, script});
+  const std::string how = child.stop(std::chrono::milliseconds(60000));
+  if (how != "exited with status 0") std::fprintf(stderr, "sweep: gnuplot %s on %s\n", how.c_str(), script.c_str());
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Stagger sweep: a grid of runs, one CSV row each, and work-precision diagrams (gnuplot).", "sweep"};
+  SweepOptions o;
+  add_options(app, o);
   CLI11_PARSE(app, argc, argv);
 #ifndef STAGGER_HAVE_IDA
-  if (!ida_rtols.empty()) {
+  if (!o.ida_rtols.empty()) {
     std::fprintf(stderr, "sweep: this build has no IDA peer (install libsundials-dev: bash scripts/setup-peer.sh)\n");
     return 2;
   }
 #endif
-  fs::create_directories(out + "/runs");
-
-  // The grid: every combination, for every scene.
-  struct Config {
-    std::string scene_file, method, transport, iteration;
-    double h, eps, tol;
-    int max_passes, predictor;
-    int extrapolate;
-  };
-  std::vector<Config> grid;
-  for (const auto& sc : scenes)
-    for (const auto& m : methods)
-      for (double h : steps)
-        for (double e : eps_list)
-          for (double t : tols)
-            for (int p : passes)
-              for (int pr : predictors)
-                for (const auto& it : iterations)
-                  for (const auto& tr : transports)
-                    for (int x : extrapolations) grid.push_back({sc, m, tr, it, h, e, t, p, pr, x});
-  // Which dimensions vary (they go into the curve label; h is the curve's parameter).
-  auto varies = [&](auto member) {
-    for (const auto& c : grid) {
-      if (!(c.*member == grid.front().*member)) return true;
-    }
-    return false;
-  };
-  const bool v_eps = varies(&Config::eps), v_tol = varies(&Config::tol), v_pass = varies(&Config::max_passes),
-             v_pred = varies(&Config::predictor), v_it = varies(&Config::iteration), v_tr = varies(&Config::transport);
-
-  const std::size_t total = static_cast<std::size_t>(repeat) * (grid.size() + scenes.size() * ida_rtols.size());
+  fs::create_directories(o.out + "/runs");
   std::vector<Row> rows;
-  const auto start = std::chrono::steady_clock::now();
-  std::size_t done = 0;
-  auto progress = [&] {
-    ++done;
-    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    if (elapsed > 3.0 && ::isatty(STDERR_FILENO)) {
-      std::fprintf(stderr, "\r  sweep: %zu of %zu runs, %.0f s left   ", done, total,
-                   elapsed / static_cast<double>(done) * static_cast<double>(total - done));
-    }
-  };
-  std::map<std::string, scene_model::LoadedScene> loaded;
-  auto reference_for = [&](const std::string& name) {
-    const std::string path = reference_dir + "/ref_" + name + ".csv";
-    return fs::exists(path) ? path : std::string();
-  };
   try {
-    for (const auto& sc : scenes) loaded.emplace(sc, scene_model::load_scene_file(sc));
-    for (int r = 0; r < repeat; ++r) {
-      for (const Config& c : grid) {
-        coordinator::RunOptions o;
-        o.scene = loaded.at(c.scene_file);
-        o.overrides.method = c.method;
-        o.overrides.h = c.h;
-        o.overrides.eps = c.eps;
-        o.overrides.tol = c.tol;
-        o.overrides.max_passes = c.max_passes;
-        o.overrides.predictor = c.predictor;
-        o.overrides.iteration = c.iteration;
-        o.overrides.end_time = end_time;
-        o.overrides.output_interval = std::max(c.h, 0.01);
-        o.transport = c.transport;
-        o.extrapolate = c.extrapolate;
-        o.reference = reference_for(o.scene.scene.name());
-        o.out_dir = out + "/runs/" + std::to_string(rows.size());
-        o.plot = false;
-        o.progress = false;
-        coordinator::use_builtin_modules(o);
-        Row row{o.scene.scene.name(), c.method, c.transport, c.iteration, c.method, "", c.h, c.eps, c.tol, 0.0,
-                c.max_passes, c.predictor, r, {}};
-        if (v_eps) row.label += " eps=" + g(c.eps);
-        if (v_tol) row.label += " tol=" + g(c.tol);
-        if (v_pass) row.label += c.max_passes == 1 ? " 1-pass" : " passes<=" + std::to_string(c.max_passes);
-        if (v_pred) row.label += " pred" + std::to_string(c.predictor);
-        if (v_it) row.label += " " + c.iteration;
-        if (v_tr) row.label += " " + c.transport;
-        if (c.extrapolate) row.label += " extrapolated x" + std::to_string(c.extrapolate);
-        try {
-          row.s = coordinator::run(o);
-        } catch (const Error& e) {
-          row.s.status = e.what();  // this configuration is refused (e.g. --extrapolate with events); the sweep goes on
-        }
-        row.status = row.s.status;
-        rows.push_back(std::move(row));
-        progress();
-      }
-#ifdef STAGGER_HAVE_IDA
-      for (const auto& sc : scenes) {
-        for (double rtol : ida_rtols) {
-          const auto& scene = loaded.at(sc);
-          const auto result = ida_peer::run_ida_ggl(scene, rtol, end_time, reference_for(scene.scene.name()));
-          Row row{scene.scene.name(), "ida-ggl", "in-process", "", "IDA-GGL (dense)", result.status, 0.0, 0.0, 0.0,
-                  rtol, 0, 0, r, {}};
-          row.s.status = result.status;
-          row.s.steps = result.steps;
-          row.s.wall_time_s = result.wall_time_s;
-          row.s.max_constraint_violation = result.max_constraint_violation;
-          row.s.max_energy_drift = result.max_energy_drift;
-          row.s.trajectory_error_max = result.trajectory_error_max;
-          row.s.trajectory_error_end = result.trajectory_error_end;
-          row.s.passes_mean = result.newton_iterations_per_step;
-          rows.push_back(std::move(row));
-          progress();
-        }
-      }
-#endif
-    }
+    rows = run_all(o);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "\nsweep: %s\n", e.what());
     return 2;
   }
-  if (done && ::isatty(STDERR_FILENO)) std::fprintf(stderr, "\r%60s\r", "");
-
-  // ---- sweep.csv ----
-  {
-    std::ofstream csv(out + "/sweep.csv");
-    csv << "scene,method,label,transport,iteration,h,rtol,eps,tol,max_passes,predictor,repeat,status,steps,passes_mean,"
-           "passes_max,nonconverged_steps,max_constraint_violation,max_energy_drift,trajectory_error_max,"
-           "trajectory_error_end,wall_time_s,us_per_step,messages,bytes,max_cond_s\n";
-    for (const Row& r : rows) {
-      const double us = r.s.steps ? 1e6 * r.s.wall_time_s / static_cast<double>(r.s.steps) : 0.0;
-      std::string status = r.status;
-      std::replace(status.begin(), status.end(), ',', ';');
-      csv << r.scene << ',' << r.method << ',' << r.label << ',' << r.transport << ',' << r.iteration << ',' << g(r.h)
-          << ',' << g(r.rtol) << ',' << g(r.eps) << ',' << g(r.tol) << ',' << r.max_passes << ',' << r.predictor << ','
-          << r.repeat << ',' << status << ',' << r.s.steps << ',' << g(r.s.passes_mean) << ',' << r.s.passes_max << ','
-          << r.s.nonconverged_steps << ',' << g(r.s.max_constraint_violation) << ',' << opt(r.s.max_energy_drift) << ','
-          << opt(r.s.trajectory_error_max) << ',' << opt(r.s.trajectory_error_end) << ',' << g(r.s.wall_time_s) << ','
-          << g(us) << ',' << r.s.messages << ',' << r.s.bytes << ',' << g(r.s.max_cond_s) << '\n';
-    }
-  }
-
-  // ---- medians per (scene, label, h or rtol), then the diagrams ----
-  struct Point {
-    std::vector<double> wall;
-    Row first;
-  };
-  std::map<std::string, std::map<std::string, std::map<double, Point>>> curves;  // scene -> label -> parameter
-  for (const Row& r : rows) {
-    if (r.status != "ok") continue;
-    Point& p = curves[r.scene][r.label][r.method == "ida-ggl" ? r.rtol : r.h];
-    if (p.wall.empty()) p.first = r;
-    p.wall.push_back(r.s.wall_time_s);
-  }
+  write_csv(o.out + "/sweep.csv", rows);
   const std::string gnuplot = find_gnuplot();
-  for (const auto& [scene, labels] : curves) {
-    std::string gp_error, gp_phi, gp_passes;
-    int index = 0;
-    for (const auto& [label, points] : labels) {
-      const std::string dat = out + "/" + scene + "_" + std::to_string(index++) + ".dat";
-      std::ofstream d(dat);
-      d << "# " << label << "\n# wall_s traj_error_max max_abs_phi passes_mean h_or_rtol\n";
-      for (const auto& [param, p] : points) {
-        d << g(median(p.wall)) << ' ' << opt(p.first.s.trajectory_error_max) << ' '
-          << g(p.first.s.max_constraint_violation) << ' ' << g(p.first.s.passes_mean) << ' ' << g(param) << '\n';
-      }
-      const std::string sep = gp_error.empty() ? "" : ", ";
-      gp_error += sep + "'" + dat + "' using 1:2 with linespoints lw 2 title '" + label + "'";
-      gp_phi += sep + "'" + dat + "' using 1:($3 > 0 ? $3 : 1e-16) with linespoints lw 2 title '" + label + "'";
-      if (points.begin()->second.first.method != "ida-ggl") {
-        gp_passes += (gp_passes.empty() ? "" : ", ") + std::string("'") + dat +
-                     "' using 5:4 with linespoints lw 2 title '" + label + "'";
-      }
-    }
-    if (gnuplot.empty()) continue;
-    const std::string script = out + "/" + scene + ".gp";
-    std::ofstream gp(script);
-    gp << "set terminal pngcairo size 900,600 noenhanced\nset grid\nset key below\nset logscale xy\n"
-       << "set format x '%.0e'\nset format y '%.0e'\n"
-       << "set output '" << out << "/wp_error_" << scene << ".png'\n"
-       << "set title '" << scene << ": trajectory error against wall time (median of " << repeat << ")'\n"
-       << "set xlabel 'wall time (s)'\nset ylabel 'max abs q error against the reference'\nplot " << gp_error << "\n"
-       << "set output '" << out << "/wp_phi_" << scene << ".png'\n"
-       << "set title '" << scene << ": max abs Phi against wall time'\nset ylabel 'max abs Phi'\nplot " << gp_phi << "\n";
-    if (!gp_passes.empty()) {
-      gp << "set output '" << out << "/passes_" << scene << ".png'\nunset logscale y\nset format y '%g'\n"
-         << "set title '" << scene << ": passes per step against h'\nset xlabel 'h (s)'\nset ylabel 'mean passes per step'\n"
-         << "plot " << gp_passes << "\n";
-    }
-    gp.close();
-    coordinator::ChildProcess child("gnuplot", {gnuplot, script});
-    const std::string how = child.stop(std::chrono::milliseconds(60000));
-    if (how != "exited with status 0") std::fprintf(stderr, "sweep: gnuplot %s on %s\n", how.c_str(), script.c_str());
-  }
-  std::fprintf(stderr, "sweep: %zu runs -> %s/sweep.csv%s\n", rows.size(), out.c_str(),
+  for (const auto& [scene, labels] : make_curves(rows)) draw_scene(o, gnuplot, scene, labels);
+  std::fprintf(stderr, "sweep: %zu runs -> %s/sweep.csv%s\n", rows.size(), o.out.c_str(),
                gnuplot.empty() ? " (no gnuplot: no diagrams)" : " and the diagrams wp_*.png, passes_*.png");
   return 0;
 }

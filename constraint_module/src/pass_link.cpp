@@ -1,0 +1,73 @@
+#include "pass_link.hpp"
+
+#include "stagger/error.hpp"
+#include "stagger/vectors.hpp"
+
+namespace stagger::constraint {
+
+PassLinkDynamics::PassLinkDynamics(zmq::context_t& ctx, int n, const std::string& endpoint, std::chrono::milliseconds timeout,
+                                   const std::optional<wire::CurveClient>& curve)
+    : client_(ctx, "dynamics module (pass link)", endpoint, false, timeout, curve), n_(n) {}
+
+const core::PassPoint& PassLinkDynamics::predict(std::int64_t k, double t, int predictor, const core::Commit* previous) {
+  k_ = k;
+  t_ = t;
+  wire::Predict* p = request_.mutable_predict();
+  p->Clear();
+  p->set_step(k);
+  p->set_t(t);
+  p->set_predictor(predictor);
+  if (previous) {
+    p->set_commit_previous(true);
+    if (previous->dq.size() != 0) wire::put(previous->dq, p->mutable_dq());
+    if (previous->dv.size() != 0) wire::put(previous->dv, p->mutable_dv());
+    if (previous->f.size() != 0) wire::put(previous->f, p->mutable_f());
+  }
+  return call_point("Predict");
+}
+
+const core::PassPoint& PassLinkDynamics::evaluate(const Eigen::VectorXd&, const Eigen::VectorXd&) {
+  throw Error(ErrorCode::bad_message, "the pass link runs fixed-point steps only (Newton goes through the coordinator)",
+              k_, t_);
+}
+
+const core::PassPoint& PassLinkDynamics::apply(const Eigen::VectorXd& f) {
+  wire::put(f, request_.mutable_apply()->mutable_f());
+  return call_point("Apply");
+}
+
+void PassLinkDynamics::commit(const core::Commit&) {
+  throw Error(ErrorCode::bad_message, "the pass link does not commit between steps (the coordinator does)", k_, t_);
+}
+
+const core::PassPoint& PassLinkDynamics::call_point(const char* what) {
+  bool answered = false;
+  try {
+    answered = client_.call_into(request_, reply_);
+  } catch (const Error& e) {
+    // A reply that does not parse: "dynamics module (pass link): reply of N bytes ...".
+    const std::string msg = e.what();
+    const std::string prefix = client_.name() + ": ";
+    throw Error(e.code(), (msg.rfind(prefix, 0) == 0 ? msg.substr(prefix.size()) : msg) + " on the pass link during " + what,
+                k_, t_);
+  }
+  if (!answered) {
+    throw Error(ErrorCode::timeout, "did not answer " + std::string(what) + " within " +
+                                        std::to_string(client_.timeout().count()) + " ms on the pass link", k_, t_);
+  }
+  if (reply_.has_error()) {
+    throw Error(ErrorCode::peer_failed, "refused " + std::string(what) + " on the pass link: " + reply_.error().message());
+  }
+  if (reply_.body_case() != wire::Reply::kPoint) {
+    throw Error(ErrorCode::bad_message, "dynamics module answered " + std::string(what) + " with the wrong type", k_, t_);
+  }
+  const wire::DynPoint& pt = reply_.point();
+  wire::get_into(pt.q(), n_, "DynPoint.q", point_.q);
+  wire::get_into(pt.v(), n_, "DynPoint.v", point_.v);
+  wire::get_into(pt.w(), n_, "DynPoint.w", point_.w);
+  wire::get_into(pt.hq(), n_, "DynPoint.hq", point_.hq);
+  wire::get_into(pt.a_free(), n_, "DynPoint.a_free", point_.a_free);
+  return point_;
+}
+
+}  // namespace stagger::constraint

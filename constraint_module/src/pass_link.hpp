@@ -1,0 +1,42 @@
+// The pass link from the constraint module's side: the dynamics module, reached over the socket it
+// bound in the handshake, as the stepper's dynamics port (Predict, Apply; one round trip each).
+#pragma once
+
+#include <chrono>
+#include <optional>
+#include <string>
+
+#include <zmq.hpp>
+
+#include "stagger/channel.hpp"
+#include "stagger_core/stepper.hpp"
+
+namespace stagger::constraint {
+
+class PassLinkDynamics final : public core::DynamicsPort {
+ public:
+  PassLinkDynamics(zmq::context_t& ctx, int n, const std::string& endpoint, std::chrono::milliseconds timeout,
+                   const std::optional<wire::CurveClient>& curve);
+
+  const core::PassPoint& predict(std::int64_t k, double t, int predictor, const core::Commit* previous) override;
+  const core::PassPoint& evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) override;
+  const core::PassPoint& apply(const Eigen::VectorXd& f) override;
+  void commit(const core::Commit& commit) override;
+
+  const wire::ChannelStats& stats() const { return client_.stats(); }
+
+ private:
+  // Sends `request_`, expects a DynPoint, unpacks it into point_. Failures name the pass link and
+  // the request ("did not answer Apply within 10000 ms on the pass link").
+  const core::PassPoint& call_point(const char* what);
+
+  wire::Client client_;
+  int n_;
+  std::int64_t k_ = 0;
+  double t_ = 0.0;
+  wire::Request request_;
+  wire::Reply reply_;
+  core::PassPoint point_;
+};
+
+}  // namespace stagger::constraint

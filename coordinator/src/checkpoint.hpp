@@ -1,0 +1,32 @@
+// Internal: checkpoint.pb (--checkpoint-every, --resume): the coordinator's state, the two modules'
+// states (Snapshot) and the summary's running figures, written atomically.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "coordinator/run.hpp"
+#include "stagger_proto/messages.pb.h"
+
+namespace stagger::coordinator {
+
+/// The running figures behind the summary's means (passes and projections over the steps so far)
+/// and the energy's origin.
+struct Totals {
+  std::int64_t passes = 0;
+  std::int64_t projections = 0;
+  double energy0 = 0.0;
+};
+
+/// out_dir/checkpoint.pb for --resume. Error(bad_scene) when it is missing, unreadable, or written
+/// for another scene (digest).
+wire::Checkpoint read_checkpoint(const std::string& out_dir, std::uint64_t digest);
+
+/// The summary's running figures into and out of a checkpoint.
+void put_totals(const Summary& summary, const Totals& totals, wire::RunTotals* out);
+void get_totals(const wire::RunTotals& in, Summary& summary, Totals& totals);
+
+/// Writes out_dir/checkpoint.pb.tmp, then renames it over checkpoint.pb. Error(io) if it cannot.
+void write_checkpoint(const std::string& out_dir, const wire::Checkpoint& checkpoint);
+
+}  // namespace stagger::coordinator

@@ -1,0 +1,121 @@
+// The coordinator's module links: CURVE setup, the pass-link endpoint, and the calls.
+#include "module_link.hpp"
+
+#include <filesystem>
+#include <string_view>
+
+#include "stagger/error.hpp"
+#include "stagger/security.hpp"
+
+namespace stagger::coordinator {
+
+namespace fs = std::filesystem;
+
+std::string self_dir() {
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? std::string(".") : exe.parent_path().string();
+}
+
+CurveSetup resolve_curve(const RunOptions& options) {
+  const bool connect = !options.dynamics_endpoint.empty() || !options.constraint_endpoint.empty();
+  const bool keys = !options.curve_key.empty() || !options.dynamics_public_key.empty() ||
+                    !options.constraint_public_key.empty();
+  if (keys && !connect) {
+    throw Error(ErrorCode::bad_scene,
+                "--curve-key, --dynamics-public-key and --constraint-public-key are for modules the coordinator "
+                "connects to (--dynamics-endpoint, --constraint-endpoint); the modules it starts use private endpoints");
+  }
+  CurveSetup setup;
+  if (keys) {
+    if (options.curve_key.empty() || options.dynamics_public_key.empty() || options.constraint_public_key.empty()) {
+      throw Error(ErrorCode::bad_scene, "CURVE needs all three of --curve-key, --dynamics-public-key and --constraint-public-key");
+    }
+    const wire::CurveKeyPair own = wire::read_key_pair(options.curve_key);
+    setup.dynamics = wire::CurveClient{own, wire::read_public_key(options.dynamics_public_key)};
+    setup.constraint = wire::CurveClient{own, wire::read_public_key(options.constraint_public_key)};
+    return setup;
+  }
+  for (const std::string* endpoint : {&options.dynamics_endpoint, &options.constraint_endpoint}) {
+    if (!endpoint->empty() && !wire::is_private_endpoint(*endpoint)) {
+      throw Error(ErrorCode::handshake, "refusing to connect in the clear to " + *endpoint +
+                                            ": off loopback the coordinator talks to modules only with CURVE "
+                                            "(--curve-key, --dynamics-public-key, --constraint-public-key)");
+    }
+  }
+  return setup;
+}
+
+std::string pass_endpoint_beside(const std::string& endpoint) {
+  if (endpoint.rfind("ipc://", 0) == 0) return endpoint + "-pass";
+  if (endpoint.rfind("tcp://", 0) == 0) {
+    const auto colon = endpoint.rfind(':');
+    if (colon <= 6) return {};
+    std::string host = endpoint.substr(6, colon - 6);
+    if (const auto semicolon = host.rfind(';'); semicolon != std::string::npos) host = host.substr(semicolon + 1);
+    if (host == "localhost") host = "127.0.0.1";  // libzmq binds addresses and interfaces, not names
+    return "tcp://" + host + ":*";
+  }
+  return {};
+}
+
+void ModuleLink::call_into(wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
+               std::int64_t step, double t) {
+  bool answered = false;
+  try {
+    answered = client_->call_into(request, reply);
+  } catch (const Error& e) {
+    // A dead process (from the liveness check) or a reply that does not parse: say where.
+    std::string msg = e.what();
+    const std::string own = role_ + " module: ";  // the socket's name, without the pid
+    if (msg.rfind(own, 0) == 0) msg = msg.substr(own.size());
+    const bool named = msg.rfind("dynamics module (pid", 0) == 0 || msg.rfind("constraint module (pid", 0) == 0;
+    throw Error(e.code(), (named ? msg : describe() + ": " + msg) + " during " + what, step, t);
+  }
+  if (recorder_ && answered) recorder_->write(role_, request, reply);
+  if (trace_ && answered) {
+    wire::Request req = request;
+    wire::Reply rep = reply;
+    req.clear_seq();
+    rep.clear_seq();
+    const auto* req_field = wire::Request::descriptor()->FindFieldByNumber(static_cast<int>(request.body_case()));
+    const auto* rep_field = wire::Reply::descriptor()->FindFieldByNumber(static_cast<int>(reply.body_case()));
+    std::fprintf(trace_, "%s,%lld,%s,%zu,%s,%zu\n", role_.c_str(), static_cast<long long>(step),
+                 req_field ? req_field->name().c_str() : "?", req.ByteSizeLong(),
+                 rep_field ? rep_field->name().c_str() : "?", rep.ByteSizeLong());
+  }
+  if (!answered) {
+    if (child_) child_->require_alive();
+    throw Error(ErrorCode::timeout, describe() + " did not answer " + what + " within " +
+                                        std::to_string(timeout_.count()) + " ms", step, t);
+  }
+  if (reply.has_error()) {
+    // The module's message already says the step and t where it knows them.
+    const std::string& code = reply.error().code();
+    const ErrorCode c = std::string_view(what) == "Hello" ? ErrorCode::handshake
+                        : code == "solver_failed"         ? ErrorCode::solver_failed
+                        : code == "bad_message"           ? ErrorCode::bad_message
+                        : code == "timeout"               ? ErrorCode::timeout
+                                                          : ErrorCode::peer_failed;
+    throw Error(c, describe() + " refused " + what + ": " + reply.error().message());
+  }
+  if (reply.body_case() != expected) {
+    throw Error(ErrorCode::bad_message, describe() + " answered " + what + " with the wrong message type (field " +
+                                            std::to_string(static_cast<int>(reply.body_case())) + ")", step, t);
+  }
+}
+
+void ModuleLink::shutdown() {
+  if (client_) {
+    wire::Request request;
+    request.mutable_shutdown();
+    try {
+      (void)client_->call(request);
+    } catch (const std::exception&) {
+      // the module is gone already: nothing to shut down
+    }
+  }
+  if (child_) child_->stop(std::chrono::milliseconds(2000));
+}
+
+}  // namespace stagger::coordinator

@@ -1,0 +1,134 @@
+// Internal: the coordinator's link to one module (its process or thread and the socket to it),
+// the CURVE setup for modules it connects to, and the private ipc directory of a run.
+#pragma once
+
+#include <chrono>
+#include <cstdio>
+#include <memory>
+#include <optional>
+#include <string>
+#include <thread>
+
+#include <zmq.hpp>
+
+#include "coordinator/process.hpp"
+#include "coordinator/run.hpp"
+#include "stagger/channel.hpp"
+#include "stagger/record.hpp"
+
+namespace stagger::coordinator {
+
+// CURVE for the modules the coordinator connects to; none for the ones it starts (private
+// endpoints only). Off loopback there is no connection in the clear.
+struct CurveSetup {
+  std::optional<wire::CurveClient> dynamics, constraint;
+};
+
+/// The CURVE clients for the modules the coordinator connects to; refuses endpoints off loopback
+/// without keys, and keys without such endpoints (Error(bad_scene) / Error(handshake)).
+CurveSetup resolve_curve(const RunOptions& options);
+
+/// The pass link of a dynamics module the coordinator connects to: beside its endpoint (the same
+/// host on an OS-chosen port, or the same ipc directory); "" if there is no such place.
+std::string pass_endpoint_beside(const std::string& endpoint);
+
+/// The directory of this executable (the modules are found beside it).
+std::string self_dir();
+
+// One module: its process or thread, and the coordinator's socket to it.
+class ModuleLink {
+ public:
+  explicit ModuleLink(std::string role) : role_(std::move(role)) {}
+  ~ModuleLink() { join(); }
+
+  void launch_process(const std::string& exe, const std::string& endpoint, const std::string& scene_path) {
+    child_ = std::make_unique<ChildProcess>(role_ + " module",
+                                            std::vector<std::string>{exe, "--scene", scene_path, "--endpoint", endpoint});
+    client_->set_liveness_check([this] { child_->require_alive(); });
+  }
+
+  /// While waiting on this link, also watch `other`'s process (on the pass link this module waits
+  /// for the other one).
+  void watch_also(ModuleLink& other) {
+    if (!child_ || !other.child_) return;
+    client_->set_liveness_check([this, &other] {
+      child_->require_alive();
+      other.child_->require_alive();
+    });
+  }
+
+  void launch_thread(const InprocServer& server, zmq::context_t& ctx, const std::string& endpoint,
+                     const std::string& scene_path) {
+    thread_ = std::thread([this, server, &ctx, endpoint, scene_path] {
+      try {
+        wire::ServeOptions serve;
+        serve.endpoint = endpoint;
+        serve.scene_path = scene_path;
+        (void)server(ctx, serve);
+      } catch (const std::exception& e) {
+        thread_error_ = e.what();
+      }
+    });
+  }
+
+  void open_direct(wire::InPlaceHandler handler) { client_ = std::make_unique<wire::Client>(role_ + " module", std::move(handler)); }
+
+  void open(zmq::context_t& ctx, const std::string& endpoint, bool bind, std::chrono::milliseconds timeout,
+            const std::optional<wire::CurveClient>& curve = std::nullopt) {
+    client_ = std::make_unique<wire::Client>(ctx, role_ + " module", endpoint, bind, timeout, curve);
+    timeout_ = timeout;
+  }
+
+  const std::string& endpoint() const { return client_->endpoint(); }
+  void set_timeout(std::chrono::milliseconds timeout) {
+    client_->set_timeout(timeout);
+    timeout_ = timeout;
+  }
+  std::int64_t pid() const { return child_ ? child_->pid() : static_cast<std::int64_t>(::getpid()); }
+  wire::ChannelStats stats() const { return client_ ? client_->stats() : wire::ChannelStats{}; }
+
+  /// Writes a line per call to `trace` (may be null): module, step, request and reply types and
+  /// the sizes of their bodies (the envelope's seq excluded).
+  void set_trace(std::FILE* trace) { trace_ = trace; }
+  void set_recorder(wire::Recorder* recorder) { recorder_ = recorder; }
+
+  /// Sends a request and returns its reply, which must have body `expected`.
+  wire::Reply call(wire::Request& request, wire::Reply::BodyCase expected, const char* what, std::int64_t step, double t) {
+    wire::Reply reply;
+    call_into(request, reply, expected, what, step, t);
+    return reply;
+  }
+
+  /// The same into `reply`, whose storage a reply of the same type reuses (transport direct).
+  void call_into(wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
+                 std::int64_t step, double t);
+
+  std::string describe() const {
+    return child_ ? role_ + " module (pid " + std::to_string(child_->pid()) + ")" : role_ + " module";
+  }
+
+  /// Orderly end: Shutdown, then wait for the process (or thread) to go.
+  void shutdown();
+
+  /// Abort: kill the process.
+  void kill() {
+    if (child_) child_->stop(std::chrono::milliseconds(0));
+  }
+
+  void close_socket() { client_.reset(); }
+  void join() {
+    if (thread_.joinable()) thread_.join();
+  }
+
+ private:
+  std::string role_;
+  std::unique_ptr<wire::Client> client_;
+  std::unique_ptr<ChildProcess> child_;
+  std::thread thread_;
+  std::string thread_error_;
+  std::chrono::milliseconds timeout_{0};
+  std::FILE* trace_ = nullptr;
+  wire::Recorder* recorder_ = nullptr;
+};
+
+}  // namespace stagger::coordinator

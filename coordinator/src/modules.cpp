@@ -1,0 +1,162 @@
+#include "modules.hpp"
+
+#include <stdlib.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <filesystem>
+#include <fstream>
+
+#include "stagger/error.hpp"
+#include "stagger/vectors.hpp"
+
+namespace stagger::coordinator {
+
+TempDir::~TempDir() {
+  if (!path.empty()) {
+    std::error_code ec;
+    std::filesystem::remove_all(path, ec);
+  }
+}
+
+namespace {
+
+void launch(const RunOptions& options, const CurveSetup& curve, const std::string& scene_path, ModuleSet& s) {
+  ModuleLink& dyn = s.dyn;
+  ModuleLink& con = s.con;
+  if (!options.dynamics_endpoint.empty() || !options.constraint_endpoint.empty()) {
+    if (options.dynamics_endpoint.empty() || options.constraint_endpoint.empty()) {
+      throw Error(ErrorCode::bad_scene, "--dynamics-endpoint and --constraint-endpoint go together");
+    }
+    dyn.open(s.ctx, options.dynamics_endpoint, false, options.timeout, curve.dynamics);
+    con.open(s.ctx, options.constraint_endpoint, false, options.timeout, curve.constraint);
+  } else if (options.transport == "direct") {
+    if (!options.direct_dynamics || !options.direct_constraint) {
+      throw Error(ErrorCode::bad_scene, "transport direct is not available in this program");
+    }
+    dyn.open_direct(options.direct_dynamics(scene_path));
+    con.open_direct(options.direct_constraint(scene_path));
+  } else if (options.transport == "inproc") {
+    if (!options.inproc_dynamics || !options.inproc_constraint) {
+      throw Error(ErrorCode::bad_scene, "transport inproc is not available in this program");
+    }
+    static std::atomic<int> counter{0};
+    const std::string id = std::to_string(::getpid()) + "-" + std::to_string(counter++);
+    dyn.open(s.ctx, "inproc://stagger-dynamics-" + id, true, options.timeout);
+    con.open(s.ctx, "inproc://stagger-constraint-" + id, true, options.timeout);
+    dyn.launch_thread(options.inproc_dynamics, s.ctx, dyn.endpoint(), scene_path);
+    con.launch_thread(options.inproc_constraint, s.ctx, con.endpoint(), scene_path);
+  } else if (options.transport == "ipc" || options.transport == "tcp") {
+    std::string dyn_ep = "tcp://127.0.0.1:*", con_ep = "tcp://127.0.0.1:*";
+    if (options.transport == "ipc") {
+      char tmpl[] = "/tmp/stagger-XXXXXX";  // mkdtemp: mode 0700, private to this user
+      if (!::mkdtemp(tmpl)) throw Error(ErrorCode::io, "cannot create a private ipc directory in /tmp");
+      s.ipc_dir.path = tmpl;
+      dyn_ep = "ipc://" + s.ipc_dir.path + "/dynamics";
+      con_ep = "ipc://" + s.ipc_dir.path + "/constraint";
+    }
+    dyn.open(s.ctx, dyn_ep, true, options.timeout);
+    con.open(s.ctx, con_ep, true, options.timeout);
+    const std::string dir = self_dir();
+    dyn.launch_process(options.dynamics_exe.empty() ? dir + "/dynamics_module" : options.dynamics_exe, dyn.endpoint(), scene_path);
+    con.launch_process(options.constraint_exe.empty() ? dir + "/constraint_module" : options.constraint_exe, con.endpoint(),
+                       scene_path);
+  } else {
+    throw Error(ErrorCode::bad_scene, "--transport: '" + options.transport + "' is not one of ipc, tcp, inproc, direct");
+  }
+}
+
+}  // namespace
+
+void start_modules(const RunOptions& options, const CurveSetup& curve, const std::string& scene_path, bool& pass_link,
+                   ModuleSet& s) {
+  launch(options, curve, scene_path, s);
+  // The pass link: the dynamics module binds it, the constraint module connects to it.
+  if (pass_link) {
+    if (!options.dynamics_endpoint.empty()) s.peer_endpoint = pass_endpoint_beside(options.dynamics_endpoint);
+    else if (options.transport == "ipc") s.peer_endpoint = "ipc://" + s.ipc_dir.path + "/pass";
+    else if (options.transport == "tcp") s.peer_endpoint = "tcp://127.0.0.1:*";
+    else s.peer_endpoint = "inproc://" + s.dyn.endpoint().substr(std::string("inproc://").size()) + "-pass";
+    if (s.peer_endpoint.empty()) pass_link = false;
+    s.con.watch_also(s.dyn);
+  }
+}
+
+bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
+  const Settings& settings = *d.settings;
+  for (ModuleLink* link : {&s.dyn, &s.con}) {
+    const bool dynamics = link == &s.dyn;
+    wire::Request request;
+    wire::Hello* hello = request.mutable_hello();
+    hello->set_protocol_version(wire::kProtocolVersion);
+    hello->set_expected_role(dynamics ? "dynamics" : "constraint");
+    hello->set_scene_digest(d.digest);
+    hello->set_n(d.n);
+    hello->set_m(d.m);
+    hello->set_h(d.h);
+    hello->set_t0(d.t0);
+    hello->set_method(settings.method);
+    hello->set_eps(settings.eps);
+    if (!s.peer_endpoint.empty()) {
+      hello->set_peer_endpoint(s.peer_endpoint);
+      hello->set_peer_timeout_ms(static_cast<std::uint32_t>(d.timeout.count()));
+      // With CURVE the pass link is CURVE too: the dynamics module admits the constraint
+      // module's key, which connects with its own key pair to the dynamics module's.
+      if (d.curve->dynamics && dynamics) hello->set_peer_client_key(d.curve->constraint->server_public_key);
+      if (d.curve->dynamics && !dynamics) hello->set_peer_server_key(d.curve->dynamics->server_public_key);
+    }
+    if (!dynamics) {
+      (*hello->mutable_parameters())["gamma"] = settings.gamma;
+      (*hello->mutable_parameters())["alpha"] = settings.alpha;
+      (*hello->mutable_parameters())["beta"] = settings.beta;
+    }
+    const wire::Reply reply = link->call(request, wire::Reply::kHello, "Hello", -1, d.t0);
+    const wire::HelloReply& r = reply.hello();
+    if (dynamics && !s.peer_endpoint.empty()) {
+      // A dynamics module that does not offer the pass link: every pass goes through here.
+      s.peer_endpoint = r.peer_endpoint();  // with the OS-chosen port
+      if (s.peer_endpoint.empty()) pass_link = false;
+    }
+    // A constraint module of the user's own that does not speak Step: the same.
+    if (!dynamics && !r.pass_link()) pass_link = false;
+    if (r.protocol_version() != wire::kProtocolVersion || r.role() != hello->expected_role() ||
+        r.scene_digest() != d.digest || r.n() != d.n || r.m() != d.m) {
+      throw Error(ErrorCode::handshake, link->describe() + ": HelloReply does not match (role '" + r.role() +
+                                            "', protocol " + std::to_string(r.protocol_version()) + ", n " +
+                                            std::to_string(r.n()) + ", m " + std::to_string(r.m()) + ")");
+    }
+    wire::Request init_request;
+    wire::Init* in = init_request.mutable_init();
+    wire::put(d.q, in->mutable_q());
+    wire::put(d.v, in->mutable_v());
+    wire::put(d.a, in->mutable_a());
+    wire::put(d.lambda, in->mutable_lambda());
+    link->call(init_request, wire::Reply::kAck, "Init", 0, d.t0);
+    if (d.checkpoint) {
+      wire::Request restore;
+      *restore.mutable_restore()->mutable_state() = dynamics ? d.checkpoint->dynamics() : d.checkpoint->constraint();
+      link->call(restore, wire::Reply::kAck, "Restore", d.checkpoint->step(), d.t0);
+    }
+  }
+  return pass_link;
+}
+
+wire::ChannelStats stop_modules(ModuleSet& s, bool failed) {
+  for (ModuleLink* link : {&s.dyn, &s.con}) {
+    if (failed) link->kill();
+    else link->shutdown();
+  }
+  wire::ChannelStats stats;
+  for (ModuleLink* link : {&s.dyn, &s.con}) {
+    stats.messages += link->stats().messages;
+    stats.bytes += link->stats().bytes;
+  }
+  s.dyn.close_socket();
+  s.con.close_socket();
+  s.ctx.shutdown();
+  s.dyn.join();
+  s.con.join();
+  return stats;
+}
+
+}  // namespace stagger::coordinator

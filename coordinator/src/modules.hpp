@@ -1,0 +1,58 @@
+// Internal: the two modules of a run: launched (processes over ipc or tcp, threads over inproc,
+// calls over direct) or connected to, the handshake (Hello, Init, Restore) and the teardown.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include <Eigen/Core>
+#include <zmq.hpp>
+
+#include "coordinator/run.hpp"
+#include "module_link.hpp"
+#include "stagger_proto/messages.pb.h"
+
+namespace stagger::coordinator {
+
+// Removes the private ipc directory at the end of the run.
+struct TempDir {
+  std::string path;
+  TempDir() = default;
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+  ~TempDir();
+};
+
+struct ModuleSet {
+  zmq::context_t ctx{1};
+  ModuleLink dyn{"dynamics"}, con{"constraint"};
+  TempDir ipc_dir;
+  std::string peer_endpoint;  // where the dynamics module binds the pass link ("" none)
+};
+
+/// Launches the modules or connects to them, as `options` say; with `pass_link`, chooses the pass
+/// link's endpoint (cleared when there is no place for one). Throws stagger::Error.
+void start_modules(const RunOptions& options, const CurveSetup& curve, const std::string& scene_path, bool& pass_link,
+                   ModuleSet& modules);
+
+/// What the handshake tells the modules.
+struct HandshakeData {
+  std::uint64_t digest = 0;
+  int n = 0, m = 0;
+  double h = 0.0, t0 = 0.0;
+  const Settings* settings = nullptr;
+  std::chrono::milliseconds timeout{0};
+  const CurveSetup* curve = nullptr;
+  Eigen::VectorXd q, v, a, lambda;          // the initial state (Init)
+  const wire::Checkpoint* checkpoint = nullptr;  // Restore from it, if not null
+};
+
+/// Hello, Init and (resuming) Restore with each module. Returns whether the pass link is agreed:
+/// `pass_link` and both modules offer it. Throws Error(handshake) naming the first mismatch.
+bool handshake(ModuleSet& modules, const HandshakeData& data, bool pass_link);
+
+/// Orderly end (Shutdown, then wait) or, after a failure, kill; then closes the sockets and joins
+/// the threads. Returns the messages and bytes the coordinator exchanged.
+wire::ChannelStats stop_modules(ModuleSet& modules, bool failed);
+
+}  // namespace stagger::coordinator

@@ -1,0 +1,156 @@
+// The modules as the stepper's ports: Predict, Evaluate, Apply, Commit (dynamics); Pass, ConCommit
+// (constraint); Step (the pass link). Each call names its request, step and t when it fails.
+#include "ports.hpp"
+
+#include "stagger/error.hpp"
+#include "stagger/vectors.hpp"
+
+namespace stagger::coordinator {
+
+namespace {
+
+void put_point(const core::PassPoint& p, wire::DynPoint* out) {
+  wire::put(p.q, out->mutable_q());
+  wire::put(p.v, out->mutable_v());
+  wire::put(p.w, out->mutable_w());
+  wire::put(p.hq, out->mutable_hq());
+  wire::put(p.a_free, out->mutable_a_free());
+}
+
+void put_corrections(const core::Commit& c, wire::Doubles* dq, wire::Doubles* dv, wire::Doubles* f) {
+  if (c.dq.size() != 0) wire::put(c.dq, dq);
+  if (c.dv.size() != 0) wire::put(c.dv, dv);
+  if (c.f.size() != 0) wire::put(c.f, f);
+}
+
+void get_optional(const wire::Doubles& in, int n, const char* field, Eigen::VectorXd& out) {
+  if (in.empty()) out.resize(0);
+  else wire::get_into(in, n, field, out);
+}
+
+}  // namespace
+
+const core::PassPoint& WireDynamics::predict(std::int64_t k, double t, int predictor, const core::Commit* previous) {
+  k_ = k;
+  t_ = t;
+  wire::Predict* p = wire::fresh(request_.mutable_predict());
+  p->set_step(k);
+  p->set_t(t);
+  p->set_predictor(predictor);
+  if (previous) {
+    p->set_commit_previous(true);
+    put_corrections(*previous, p->mutable_dq(), p->mutable_dv(), p->mutable_f());
+  }
+  return call_point("Predict");
+}
+
+const core::PassPoint& WireDynamics::evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) {
+  wire::Evaluate* e = request_.mutable_evaluate();
+  wire::put(q, e->mutable_q());
+  wire::put(v, e->mutable_v());
+  return call_point("Evaluate");
+}
+
+const core::PassPoint& WireDynamics::apply(const Eigen::VectorXd& f) {
+  wire::put(f, request_.mutable_apply()->mutable_f());
+  return call_point("Apply");
+}
+
+void WireDynamics::commit(const core::Commit& commit) { commit_at(k_, t_, commit); }
+
+void WireDynamics::commit_at(std::int64_t k, double t, const core::Commit& commit) {
+  wire::Request request;
+  wire::Commit* c = request.mutable_commit();
+  put_corrections(commit, c->mutable_dq(), c->mutable_dv(), c->mutable_f());
+  link_.call(request, wire::Reply::kAck, "Commit", k, t);
+}
+
+const core::PassPoint& WireDynamics::call_point(const char* what) {
+  link_.call_into(request_, reply_, wire::Reply::kPoint, what, k_, t_);
+  const wire::DynPoint& pt = reply_.point();
+  wire::get_into(pt.q(), n_, "DynPoint.q", point_.q);
+  wire::get_into(pt.v(), n_, "DynPoint.v", point_.v);
+  wire::get_into(pt.w(), n_, "DynPoint.w", point_.w);
+  wire::get_into(pt.hq(), n_, "DynPoint.hq", point_.hq);
+  wire::get_into(pt.a_free(), n_, "DynPoint.a_free", point_.a_free);
+  return point_;
+}
+
+const core::PassForce& WireConstraint::pass(std::int64_t k, double t, const core::PassPoint& at) {
+  wire::Pass* pass = pass_request_.mutable_pass();
+  pass->set_step(k);
+  pass->set_t(t);
+  put_point(at, pass->mutable_point());
+  link_.call_into(pass_request_, force_reply_, wire::Reply::kForce, "Pass", k, t);
+  const wire::ConForce& force = force_reply_.force();
+  wire::get_into(force.lambda(), model_.m(), "ConForce.lambda", force_.lambda);
+  wire::get_into(force.f(), model_.n(), "ConForce.f", force_.f);
+  force_.cond_s = force.cond_s();
+  return force_;
+}
+
+void get_commit(const wire::ConCommitted& in, int n, core::Commit& out) {
+  get_optional(in.dq(), n, "ConCommitted.dq", out.dq);
+  get_optional(in.dv(), n, "ConCommitted.dv", out.dv);
+  get_optional(in.f(), n, "ConCommitted.f", out.f);
+  out.events.assign(in.events().begin(), in.events().end());
+  out.projection_iterations = in.projection_iterations();
+}
+
+void WireConstraint::commit(std::int64_t k, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
+                            core::Commit& out) {
+  wire::ConCommit* c = commit_request_.mutable_con_commit();
+  c->set_step(k);
+  c->set_t(t);
+  wire::put(q, c->mutable_q());
+  wire::put(v, c->mutable_v());
+  link_.call_into(commit_request_, committed_reply_, wire::Reply::kCommitted, "ConCommit", k, t);
+  get_commit(committed_reply_.committed(), model_.n(), out);
+}
+
+void PassLinkRunner::step(std::int64_t k, double t, core::StepResult& out) {
+  wire::Request request;
+  wire::Step* st = request.mutable_step();
+  st->set_step(k);
+  st->set_t(t);
+  st->set_predictor(settings_.predictor);
+  st->set_tol(settings_.tol);
+  st->set_max_passes(settings_.max_passes);
+  st->set_commit_previous(has_pending_);
+  wire::Reply reply;
+  try {
+    reply = con_.call(request, wire::Reply::kStepDone, "Step", k, t);
+  } catch (const Error& e) {
+    // A failure on the pass link is the dynamics module's: name it, with its pid.
+    const std::string what = e.what();
+    const std::string refused = con_.describe() + " refused Step: ";
+    if (what.find("pass link") != std::string::npos && what.rfind(refused, 0) == 0) {
+      throw Error(e.code(), dyn_.describe() + " " + what.substr(refused.size()) + " (reported by the " + con_.describe() + ")");
+    }
+    throw;
+  }
+  const wire::StepDone& done = reply.step_done();
+  const int n = model_.n();
+  wire::get_into(done.q(), n, "StepDone.q", out.q);
+  wire::get_into(done.v(), n, "StepDone.v", out.v);
+  wire::get_into(done.lambda(), model_.m(), "StepDone.lambda", out.lambda);
+  out.phi = model_.phi(out.q, out.v, t);
+  out.passes = done.passes();
+  out.converged = done.converged();
+  out.cond_s = done.cond_s();
+  get_commit(done.committed(), n, out.commit);
+  stats_.messages += done.messages();
+  stats_.bytes += done.bytes();
+  pending_ = out.commit;
+  has_pending_ = true;
+  k_ = k;
+  t_ = t;
+}
+
+void PassLinkRunner::flush() {
+  if (!has_pending_) return;
+  dynamics_port_.commit_at(k_, t_, pending_);
+  has_pending_ = false;
+}
+
+}  // namespace stagger::coordinator

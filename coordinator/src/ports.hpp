@@ -1,0 +1,81 @@
+// Internal: the two modules as the stepper's ports (core::DynamicsPort, core::ConstraintPort) over
+// the coordinator's module links, and the pass link's step runner (one Step request per step, the
+// constraint module runs core::Stepper itself).
+#pragma once
+
+#include <cstdint>
+
+#include "module_link.hpp"
+#include "scene_model/model.hpp"
+#include "stagger_core/stepper.hpp"
+
+namespace stagger::coordinator {
+
+class WireDynamics final : public core::DynamicsPort {
+ public:
+  WireDynamics(ModuleLink& link, int n) : link_(link), n_(n) {}
+  const core::PassPoint& predict(std::int64_t k, double t, int predictor, const core::Commit* previous) override;
+  const core::PassPoint& evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) override;
+  const core::PassPoint& apply(const Eigen::VectorXd& f) override;
+  /// A Commit request for the step last predicted (the end of the run, a checkpoint).
+  void commit(const core::Commit& commit) override;
+  /// The same at step k (after a resume, nothing has been predicted yet).
+  void commit_at(std::int64_t k, double t, const core::Commit& commit);
+
+ private:
+  const core::PassPoint& call_point(const char* what);
+
+  ModuleLink& link_;
+  int n_;
+  std::int64_t k_ = 0;
+  double t_ = 0.0;
+  wire::Request request_;  // its storage kept from call to call (transport direct)
+  wire::Reply reply_;
+  core::PassPoint point_;
+};
+
+class WireConstraint final : public core::ConstraintPort {
+ public:
+  /// `model` gives the number of active rows (events change it between steps).
+  WireConstraint(ModuleLink& link, const scene_model::Model& model) : link_(link), model_(model) {}
+  const core::PassForce& pass(std::int64_t k, double t, const core::PassPoint& at) override;
+  void commit(std::int64_t k, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v, core::Commit& out) override;
+
+ private:
+  ModuleLink& link_;
+  const scene_model::Model& model_;
+  wire::Request pass_request_, commit_request_;
+  wire::Reply force_reply_, committed_reply_;
+  core::PassForce force_;
+};
+
+/// ConCommitted -> core::Commit (empty fields stay empty; others must have n entries).
+void get_commit(const wire::ConCommitted& in, int n, core::Commit& out);
+
+/// The pass link: the constraint module runs the step with the dynamics module directly (one round
+/// trip per pass); the coordinator sends one Step and reads StepDone.
+class PassLinkRunner final : public core::StepRunner {
+ public:
+  PassLinkRunner(ModuleLink& constraint, ModuleLink& dynamics, WireDynamics& dynamics_port,
+                 const scene_model::Model& model, const core::StepperSettings& settings)
+      : con_(constraint), dyn_(dynamics), dynamics_port_(dynamics_port), model_(model), settings_(settings) {}
+  void step(std::int64_t k, double t, core::StepResult& out) override;
+  const core::Commit* pending() const override { return has_pending_ ? &pending_ : nullptr; }
+  void flush() override;
+  /// Counted by the constraint module on the pass link.
+  const wire::ChannelStats& pass_link_stats() const { return stats_; }
+
+ private:
+  ModuleLink& con_;
+  ModuleLink& dyn_;
+  WireDynamics& dynamics_port_;
+  const scene_model::Model& model_;
+  core::StepperSettings settings_;
+  core::Commit pending_;
+  bool has_pending_ = false;
+  std::int64_t k_ = 0;  // the last step
+  double t_ = 0.0;
+  wire::ChannelStats stats_;
+};
+
+}  // namespace stagger::coordinator
