@@ -39,6 +39,11 @@ Client::Client(zmq::context_t& ctx, std::string name, const std::string& endpoin
     : socket_(ctx, zmq::socket_type::req), name_(std::move(name)), timeout_(timeout) {
   socket_.set(zmq::sockopt::linger, 0);
   socket_.set(zmq::sockopt::sndtimeo, static_cast<int>(timeout.count()));
+  // After a timeout the request is abandoned and the socket can send the next one: ZeroMQ's own
+  // form of the zguide's Lazy Pirate (ZMQ_REQ_RELAXED), and a late reply to the abandoned request
+  // is dropped, not taken for the next one's (ZMQ_REQ_CORRELATE; the seq check below too).
+  socket_.set(zmq::sockopt::req_relaxed, 1);
+  socket_.set(zmq::sockopt::req_correlate, 1);
   if (bind) {
     socket_.bind(endpoint);
     endpoint_ = socket_.get(zmq::sockopt::last_endpoint);

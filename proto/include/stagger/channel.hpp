@@ -58,7 +58,9 @@ class Client {
   /// Called about every 50 ms while waiting; may throw to abort the wait (a dead child).
   void set_liveness_check(std::function<void()> check) { liveness_ = std::move(check); }
 
-  /// Sends `request` (its seq is set here) and returns the reply, or nullopt on timeout.
+  /// Sends `request` (its seq is set here) and returns the reply, or nullopt on timeout. After a
+  /// timeout the call may be retried: the next request goes out, and a late reply to the one that
+  /// timed out is dropped.
   /// Throws stagger::Error(bad_message) if the reply does not parse or echoes another seq.
   [[nodiscard]] std::optional<Reply> call(Request& request);
 

@@ -1,0 +1,56 @@
+// The REQ client after a timeout: the call can be retried (the socket is not left mid-cycle), and
+// the late reply to the request that timed out is not taken for the next one's.
+#include "stagger/channel.hpp"
+
+#include <chrono>
+#include <string>
+#include <thread>
+
+#include <gtest/gtest.h>
+
+namespace stagger::wire {
+namespace {
+
+using namespace std::chrono_literals;
+
+// A REP peer that answers its first request only after `delay`, the others at once; each reply
+// echoes the request's seq in an Ack.
+void slow_first_peer(zmq::context_t& ctx, const std::string& endpoint, std::chrono::milliseconds delay, int requests) {
+  zmq::socket_t rep(ctx, zmq::socket_type::rep);
+  rep.set(zmq::sockopt::linger, 0);
+  rep.set(zmq::sockopt::rcvtimeo, 5000);
+  rep.connect(endpoint);
+  for (int i = 0; i < requests; ++i) {
+    zmq::message_t in;
+    if (!rep.recv(in)) return;
+    Request request;
+    ASSERT_TRUE(request.ParseFromArray(in.data(), static_cast<int>(in.size())));
+    if (i == 0) std::this_thread::sleep_for(delay);
+    Reply reply;
+    reply.set_seq(request.seq());
+    reply.mutable_ack();
+    rep.send(zmq::buffer(reply.SerializeAsString()), zmq::send_flags::none);
+  }
+}
+
+TEST(Client, RetryAfterTimeoutGetsItsOwnReply) {
+  zmq::context_t ctx(1);
+  Client client(ctx, "test peer", "tcp://127.0.0.1:*", true, 200ms);
+  std::thread peer(slow_first_peer, std::ref(ctx), client.endpoint(), 600ms, 2);
+  Request first;
+  first.mutable_shutdown();
+  EXPECT_FALSE(client.call(first).has_value());  // timed out after 200 ms
+  Request second;
+  second.mutable_snapshot();
+  client.set_timeout(3000ms);
+  // Without ZMQ_REQ_RELAXED the send throws (EFSM: the socket still waits for the first reply);
+  // without ZMQ_REQ_CORRELATE the late reply of the first (seq 1) would arrive here.
+  const std::optional<Reply> reply = client.call(second);
+  peer.join();
+  ASSERT_TRUE(reply.has_value());
+  EXPECT_EQ(reply->seq(), second.seq());
+  EXPECT_EQ(second.seq(), 2u);
+}
+
+}  // namespace
+}  // namespace stagger::wire
