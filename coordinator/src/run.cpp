@@ -173,8 +173,26 @@ class Run {
   bool failed_ = false;
 };
 
+// Module programs and endpoints need sockets: refused where the transport has none, instead of ignored.
+const RunOptions& checked_transport(const RunOptions& options) {
+  const bool in_process = options.transport == "inproc" || options.transport == "direct";
+  if (!in_process) return options;
+  const char* flag = !options.constraint_exe.empty()        ? "--constraint-module"
+                     : !options.dynamics_exe.empty()        ? "--dynamics-module"
+                     : !options.constraint_endpoint.empty() ? "--constraint-endpoint"
+                     : !options.dynamics_endpoint.empty()   ? "--dynamics-endpoint"
+                                                            : nullptr;
+  if (flag) {
+    throw Error(ErrorCode::bad_scene, std::string(flag) + " needs a module process and a socket, but --transport " +
+                                          options.transport + " runs the built-in modules " +
+                                          (options.transport == "inproc" ? "as threads" : "as calls") +
+                                          ": use --transport ipc or tcp");
+  }
+  return options;
+}
+
 Run::Run(const RunOptions& options, Clock::time_point setup_start)
-    : options_(options),
+    : options_(checked_transport(options)),
       loaded_(options.scene),
       setup_start_(setup_start),
       settings_(resolve_settings(options.scene, options.overrides)),

@@ -36,6 +36,20 @@ TEST(Cli, DefaultRunWritesAllOutputs) {
   EXPECT_EQ(std::string(magic + 1, 3), "PNG") << s.text("plot");
 }
 
+// A module program or endpoint with a transport that runs the built-in modules is refused, not
+// silently ignored.
+TEST(Cli, ModuleProgramNeedsASocketTransport) {
+  const std::string out = fresh_dir("module_inproc");
+  for (const std::string& args : {std::string("--transport inproc --constraint-module /bin/true"),
+                                  std::string("--transport direct --dynamics-module /bin/true"),
+                                  std::string("--transport inproc --dynamics-endpoint ipc:///tmp/none --constraint-endpoint ipc:///tmp/none2")}) {
+    const CommandResult r = run_command(bin_path("coordinator") + " --end-time 0.1 --no-plot --out " + out + " " + args);
+    EXPECT_NE(r.exit_code, 0) << args;
+    EXPECT_NE(r.output.find("needs a module process and a socket, but --transport"), std::string::npos) << r.output;
+    EXPECT_NE(r.output.find("use --transport ipc or tcp"), std::string::npos) << r.output;
+  }
+}
+
 std::string write_scene(const std::string& dir, const std::string& text) {
   const std::string path = dir + "/bad.pbtxt";
   std::ofstream(path) << text;
