@@ -3,6 +3,7 @@
 #include "ports.hpp"
 
 #include "stagger/error.hpp"
+#include "stagger/fault.hpp"
 #include "stagger/vectors.hpp"
 
 namespace stagger::coordinator {
@@ -151,6 +152,11 @@ void PassLinkRunner::flush() {
   if (!has_pending_) return;
   dynamics_port_.commit_at(k_, t_, pending_);
   has_pending_ = false;
+}
+
+void FaultyRunner::step(std::int64_t k, double t, core::StepResult& out) {
+  fault::at_step("coordinator", k);
+  inner_->step(k, t, out);
 }
 
 }  // namespace stagger::coordinator

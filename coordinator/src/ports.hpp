@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 
 #include "module_link.hpp"
 #include "scene_model/model.hpp"
@@ -76,6 +77,19 @@ class PassLinkRunner final : public core::StepRunner {
   std::int64_t k_ = 0;  // the last step
   double t_ = 0.0;
   wire::ChannelStats stats_;
+};
+
+/// The coordinator's fault injection for the fault tests (STAGGER_FAULT_INJECT=coordinator:ACTION:STEP):
+/// acts at the start of that step, then runs it. Installed only when the fault is armed.
+class FaultyRunner final : public core::StepRunner {
+ public:
+  explicit FaultyRunner(std::unique_ptr<core::StepRunner> inner) : inner_(std::move(inner)) {}
+  void step(std::int64_t k, double t, core::StepResult& out) override;
+  const core::Commit* pending() const override { return inner_->pending(); }
+  void flush() override { inner_->flush(); }
+
+ private:
+  std::unique_ptr<core::StepRunner> inner_;
 };
 
 }  // namespace stagger::coordinator

@@ -308,6 +308,7 @@ void Run::start() {
     constraint_port_ = std::make_unique<WireConstraint>(modules_.con, model_);
     runner_ = std::make_unique<core::Stepper>(model_, *dynamics_port_, *constraint_port_, stepping);
   }
+  if (fault::armed("coordinator")) runner_ = std::make_unique<FaultyRunner>(std::move(runner_));
 }
 
 // Step 0 (its row), or the checkpoint's step.
@@ -340,7 +341,6 @@ void Run::step_loop() {
   core::StepResult step;
   for (std::int64_t k = summary_.steps + 1; k <= settings_.steps; ++k) {
     const double t = kT0 + static_cast<double>(k) * settings_.h;
-    fault::at_step("coordinator", k);
     runner_->step(k, t, step);
     accept(k, t, step);
     progress_.update(k, settings_.steps, t);

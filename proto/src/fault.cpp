@@ -37,6 +37,8 @@ void act(const std::string& action) {
 
 }  // namespace
 
+bool armed(const std::string& role) { return configured() && configured()->role == role; }
+
 void at_step(const std::string& role, std::int64_t step) {
   const auto& f = configured();
   if (f && f->role == role && f->step == step) act(f->action);

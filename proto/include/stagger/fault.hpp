@@ -14,7 +14,10 @@ namespace stagger::fault {
 /// Wraps a module's handler: the fault fires on the first Predict or Pass of the step.
 wire::Handler wrap(const std::string& role, wire::Handler handler);
 
-/// For the coordinator's loop: acts if the fault is the coordinator's and `step` is its step.
+/// True when STAGGER_FAULT_INJECT names `role` (only then is a wrapper worth installing).
+bool armed(const std::string& role);
+
+/// Acts if the fault is `role`'s and `step` is its step.
 void at_step(const std::string& role, std::int64_t step);
 
 /// True when the fault for `role` is "garbage" at `step` (the serve loop then sends junk).
