@@ -29,6 +29,7 @@ endif()
 
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
+add_subdirectory(core)
 add_subdirectory(proto)
 add_subdirectory(scene_model)
 add_subdirectory(dynamics_module)

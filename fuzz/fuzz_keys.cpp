@@ -4,7 +4,7 @@
 #include <cstdint>
 #include <string>
 
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 #include "stagger/security.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {

@@ -10,7 +10,7 @@
 #include "scene_model/events.hpp"
 #include "scene_model/model.hpp"
 #include "scene_model/scene.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string text(reinterpret_cast<const char*>(data), size);

@@ -14,4 +14,4 @@ protobuf_generate(TARGET stagger_proto LANGUAGE cpp
 target_include_directories(stagger_proto PUBLIC
   ${CMAKE_CURRENT_BINARY_DIR}/gen
   ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(stagger_proto PUBLIC protobuf::libprotobuf cppzmq Eigen3::Eigen CLI11::CLI11)
+target_link_libraries(stagger_proto PUBLIC stagger_core protobuf::libprotobuf cppzmq Eigen3::Eigen CLI11::CLI11)

@@ -8,7 +8,7 @@
 #include "scene_model/model.hpp"
 #include "scene_model/module_session.hpp"
 #include "stagger/channel.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 #include "stagger/fault.hpp"
 #include "stagger/vectors.hpp"
 

@@ -6,7 +6,7 @@
 
 #include <Eigen/Eigenvalues>
 
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::constraint {
 

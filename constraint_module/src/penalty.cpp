@@ -8,7 +8,7 @@
 
 #include "linalg.hpp"
 #include "solvers.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::constraint {
 

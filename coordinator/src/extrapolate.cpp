@@ -16,7 +16,7 @@
 #include "coordinator/run.hpp"
 #include "output.hpp"
 #include "scene_model/model.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::coordinator {
 

@@ -7,7 +7,7 @@
 
 #include "coordinator/builtin_modules.hpp"
 #include "coordinator/run.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace {
 

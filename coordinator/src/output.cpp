@@ -9,7 +9,7 @@
 #include <sstream>
 
 #include "coordinator/process.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::coordinator {
 

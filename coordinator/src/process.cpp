@@ -9,7 +9,7 @@
 #include <cstring>
 #include <thread>
 
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::coordinator {
 

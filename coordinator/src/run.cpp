@@ -22,7 +22,7 @@
 #include "scene_model/events.hpp"
 #include "scene_model/model.hpp"
 #include "stagger/channel.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 #include "stagger/fault.hpp"
 #include "stagger/record.hpp"
 #include "stagger/vectors.hpp"

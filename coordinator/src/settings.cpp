@@ -2,7 +2,7 @@
 #include <sstream>
 
 #include "coordinator/run.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::coordinator {
 

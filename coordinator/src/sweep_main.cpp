@@ -20,7 +20,7 @@
 #include "coordinator/builtin_modules.hpp"
 #include "coordinator/process.hpp"
 #include "coordinator/run.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 #ifdef STAGGER_HAVE_IDA
 #include "ida_peer/ida_ggl.hpp"
 #endif

@@ -3,7 +3,7 @@
 #include <stdexcept>
 #include <string>
 
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::dynamics {
 

@@ -6,7 +6,7 @@
 #include <cstdlib>
 #include <optional>
 
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::fault {
 

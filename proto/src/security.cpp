@@ -19,7 +19,7 @@
 #include <sstream>
 #include <thread>
 
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::wire {
 

@@ -3,7 +3,7 @@
 #include <exception>
 
 #include "stagger/channel.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::wire {
 

@@ -7,7 +7,7 @@
 #include <Eigen/SparseCholesky>
 
 #include "elements.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::scene_model {
 

@@ -7,7 +7,7 @@
 #include <Eigen/Core>
 #include <google/protobuf/repeated_field.h>
 
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::wire {
 

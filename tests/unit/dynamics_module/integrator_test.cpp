@@ -13,7 +13,7 @@
 #include "dynamics_module/integrator.hpp"
 #include "scene_model/model.hpp"
 #include "scene_model/scene.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::dynamics {
 namespace {

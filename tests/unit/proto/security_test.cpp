@@ -11,7 +11,7 @@
 #include <gtest/gtest.h>
 
 #include "stagger/channel.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 #include "test_support.hpp"
 
 namespace stagger::wire {

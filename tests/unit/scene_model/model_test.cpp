@@ -19,7 +19,7 @@
 
 #include "scene_model/model.hpp"
 #include "scene_model/scene.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 #include "test_support.hpp"
 
 namespace stagger::scene_model {
