@@ -18,8 +18,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     try {
       const auto loaded = stagger::scene_model::parse_scene(text, "fuzz", format);
       if (loaded.scene.bodies_size() > 200 || loaded.scene.constraints_size() > 200) continue;  // keep runs short
-      stagger::scene_model::Model model(loaded.scene);
-      stagger::scene_model::EventMonitor events(loaded.scene, model);
+      stagger::scene_model::Model model(loaded.description());
+      stagger::scene_model::EventMonitor events(loaded.description(), model);
       const auto q = model.initial_q();
       const auto v = model.initial_v();
       (void)model.Q(q, v, 0.0);

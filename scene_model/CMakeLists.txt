@@ -10,6 +10,7 @@ add_library(scene_model
   src/constraints.cpp
   src/forces.cpp
   src/events.cpp
+  src/describe.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/embedded_scene.cpp)
 target_include_directories(scene_model PUBLIC include)
 target_link_libraries(scene_model PUBLIC stagger_proto Eigen3::Eigen PRIVATE stagger_warnings)

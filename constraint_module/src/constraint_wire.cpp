@@ -20,7 +20,7 @@ class Session {
  public:
   Session(const scene::Scene& scene, std::uint64_t digest, zmq::context_t* ctx,
           std::shared_ptr<wire::ModuleSecurity> security)
-      : model_(scene), events_(scene, model_), digest_(digest), ctx_(ctx), security_(std::move(security)) {}
+      : model_(scene_model::describe(scene)), events_(scene_model::describe(scene), model_), digest_(digest), ctx_(ctx), security_(std::move(security)) {}
 
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;

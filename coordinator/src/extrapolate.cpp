@@ -83,7 +83,7 @@ Summary run_extrapolated(const RunOptions& options) {
   }
 
   // Combine row by row, as far as every run got.
-  const scene_model::Model model(loaded.scene);
+  const scene_model::Model model(loaded.description());
   const int n = model.n(), m_all = static_cast<int>(model.all_row_names().size());
   const bool energy = model.conservative();
   const int events_column = 1 + 2 * n + 2 * m_all + 4;  // t, q, v, lambda, phi, max_abs_phi, passes, active_rows, cond_s

@@ -320,8 +320,8 @@ Summary run(const RunOptions& options) {
   std::unique_ptr<scene_model::Model> model_ptr;
   std::unique_ptr<scene_model::EventMonitor> events_ptr;
   try {
-    model_ptr = std::make_unique<scene_model::Model>(loaded.scene);
-    events_ptr = std::make_unique<scene_model::EventMonitor>(loaded.scene, *model_ptr);
+    model_ptr = std::make_unique<scene_model::Model>(loaded.description());
+    events_ptr = std::make_unique<scene_model::EventMonitor>(loaded.description(), *model_ptr);
   } catch (const scene_model::SceneError& e) {
     throw Error(ErrorCode::bad_scene, loaded.where(e.path()) + ": " + e.what());
   }

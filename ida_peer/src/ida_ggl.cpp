@@ -56,7 +56,7 @@ Result run_ida_ggl(const scene_model::LoadedScene& scene, double rtol, std::opti
     result.status = "refused: the IDA peer does not handle events";
     return result;
   }
-  const scene_model::Model model(scene.scene);
+  const scene_model::Model model(scene.description());
   Problem p{&model, {}, model.n(), model.m(), 0};
   for (int i = 0; i < p.m; ++i) {
     if (!model.nonholonomic_rows()[static_cast<std::size_t>(i)]) p.holonomic.push_back(i);

@@ -1,6 +1,7 @@
 // Constraint elements. Each states its Phi, B, dPhi/dt and g (Phi_dd = B a + g, or for
 // nonholonomic rows Phi_d = B a + g).
 #include <cmath>
+#include <variant>
 
 #include "elements.hpp"
 
@@ -178,72 +179,62 @@ void require_distinct(const PointSpec& a, const PointSpec& b, const FieldPath& p
 
 }  // namespace
 
-std::shared_ptr<const ConstraintElement> make_constraint(const Layout& layout, const scene::Constraint& c,
+std::shared_ptr<const ConstraintElement> make_constraint(const Layout& layout, const desc::Constraint& c,
                                                          const FieldPath& path) {
-  switch (c.kind_case()) {
-    case scene::Constraint::kRevolute: {
-      const FieldPath p = path.child("revolute");
-      const PointSpec a = layout.point(c.revolute().a(), p.child("a"));
-      const PointSpec b = layout.point(c.revolute().b(), p.child("b"));
-      require_distinct(a, b, p);
-      return std::make_shared<Revolute>(layout, a, b);
-    }
-    case scene::Constraint::kPointOnLine: {
-      const FieldPath p = path.child("point_on_line");
-      const auto& s = c.point_on_line();
-      const PointSpec pt = layout.point(s.point(), p.child("point"));
-      if (pt.body < 0) throw SceneError(p.child("point"), "the point must be on a body");
-      const Eigen::Vector2d dir(s.direction().x(), s.direction().y());
-      if (!(dir.norm() > 0.0) || !std::isfinite(dir.norm())) {
-        throw SceneError(p.child("direction"), "the line direction must be a non-zero finite vector");
-      }
-      const Eigen::Vector2d nrm = Eigen::Vector2d(-dir.y(), dir.x()) / dir.norm();
-      return std::make_shared<PointOnLine>(layout, pt, Eigen::Vector2d(s.line_point().x(), s.line_point().y()),
-                                           nrm);
-    }
-    case scene::Constraint::kDistance: {
-      const FieldPath p = path.child("distance");
-      const auto& s = c.distance();
-      const PointSpec a = layout.point(s.a(), p.child("a"));
-      const PointSpec b = layout.point(s.b(), p.child("b"));
-      require_distinct(a, b, p);
-      if (!(s.length() > 0.0) || !std::isfinite(s.length())) {
-        throw SceneError(p.child("length"), "length must be > 0 (m), got " + std::to_string(s.length()));
-      }
-      const double scale = s.form() == scene::Distance::SCALED ? 1.0 / (2.0 * s.length()) : 1.0;
-      return std::make_shared<Distance>(layout, a, b, s.length(), scale);
-    }
-    case scene::Constraint::kAngleLock: {
-      const FieldPath p = path.child("angle_lock");
-      const auto& s = c.angle_lock();
-      const int ia = layout.angle_index(s.body_a(), p.child("body_a"));
-      const int ib = layout.angle_index(s.body_b(), p.child("body_b"));
-      if (ia == ib) throw SceneError(p.child("body_b"), "body_a and body_b are the same");
-      return std::make_shared<RelativeAngle>(ia, ib, std::vector<double>{s.angle()}, 0.0, 0.0, 0.0);
-    }
-    case scene::Constraint::kDrivenAngle: {
-      const FieldPath p = path.child("driven_angle");
-      const auto& s = c.driven_angle();
-      const int ia = layout.angle_index(s.body_a(), p.child("body_a"));
-      const int ib = layout.angle_index(s.body_b(), p.child("body_b"));
-      if (ia == ib) throw SceneError(p.child("body_b"), "body_a and body_b are the same");
-      return std::make_shared<RelativeAngle>(ia, ib, std::vector<double>(s.poly().begin(), s.poly().end()),
-                                             s.amplitude(), s.omega(), s.phase());
-    }
-    case scene::Constraint::kKnifeEdge: {
-      const FieldPath p = path.child("knife_edge").child("body");
-      const int b = layout.find_body(c.knife_edge().body());
-      if (b < 0) throw SceneError(p, "unknown body '" + c.knife_edge().body() + "'");
-      if (layout.bodies[b].kind != BodyKind::planar) {
-        throw SceneError(p, "a knife edge needs a planar body (x, y, angle); '" + c.knife_edge().body() +
-                                "' is not one");
-      }
-      const BodyInfo& info = layout.bodies[b];
-      return std::make_shared<KnifeEdge>(info.ix, info.iy, info.ith);
-    }
-    case scene::Constraint::KIND_NOT_SET: break;
+  if (const auto* s = std::get_if<desc::Revolute>(&c.kind)) {
+    const FieldPath p = path.child("revolute");
+    const PointSpec a = layout.point(s->a, p.child("a"));
+    const PointSpec b = layout.point(s->b, p.child("b"));
+    require_distinct(a, b, p);
+    return std::make_shared<Revolute>(layout, a, b);
   }
-  throw SceneError(path, "constraint '" + c.name() +
+  if (const auto* s = std::get_if<desc::PointOnLine>(&c.kind)) {
+    const FieldPath p = path.child("point_on_line");
+    const PointSpec pt = layout.point(s->point, p.child("point"));
+    if (pt.body < 0) throw SceneError(p.child("point"), "the point must be on a body");
+    const Eigen::Vector2d dir(s->direction.x, s->direction.y);
+    if (!(dir.norm() > 0.0) || !std::isfinite(dir.norm())) {
+      throw SceneError(p.child("direction"), "the line direction must be a non-zero finite vector");
+    }
+    const Eigen::Vector2d nrm = Eigen::Vector2d(-dir.y(), dir.x()) / dir.norm();
+    return std::make_shared<PointOnLine>(layout, pt, Eigen::Vector2d(s->line_point.x, s->line_point.y), nrm);
+  }
+  if (const auto* s = std::get_if<desc::Distance>(&c.kind)) {
+    const FieldPath p = path.child("distance");
+    const PointSpec a = layout.point(s->a, p.child("a"));
+    const PointSpec b = layout.point(s->b, p.child("b"));
+    require_distinct(a, b, p);
+    if (!(s->length > 0.0) || !std::isfinite(s->length)) {
+      throw SceneError(p.child("length"), "length must be > 0 (m), got " + std::to_string(s->length));
+    }
+    const double scale = s->form == desc::Distance::Form::scaled ? 1.0 / (2.0 * s->length) : 1.0;
+    return std::make_shared<Distance>(layout, a, b, s->length, scale);
+  }
+  if (const auto* s = std::get_if<desc::AngleLock>(&c.kind)) {
+    const FieldPath p = path.child("angle_lock");
+    const int ia = layout.angle_index(s->body_a, p.child("body_a"));
+    const int ib = layout.angle_index(s->body_b, p.child("body_b"));
+    if (ia == ib) throw SceneError(p.child("body_b"), "body_a and body_b are the same");
+    return std::make_shared<RelativeAngle>(ia, ib, std::vector<double>{s->angle}, 0.0, 0.0, 0.0);
+  }
+  if (const auto* s = std::get_if<desc::DrivenAngle>(&c.kind)) {
+    const FieldPath p = path.child("driven_angle");
+    const int ia = layout.angle_index(s->body_a, p.child("body_a"));
+    const int ib = layout.angle_index(s->body_b, p.child("body_b"));
+    if (ia == ib) throw SceneError(p.child("body_b"), "body_a and body_b are the same");
+    return std::make_shared<RelativeAngle>(ia, ib, s->poly, s->amplitude, s->omega, s->phase);
+  }
+  if (const auto* s = std::get_if<desc::KnifeEdge>(&c.kind)) {
+    const FieldPath p = path.child("knife_edge").child("body");
+    const int b = layout.find_body(s->body);
+    if (b < 0) throw SceneError(p, "unknown body '" + s->body + "'");
+    if (layout.bodies[b].kind != BodyKind::planar) {
+      throw SceneError(p, "a knife edge needs a planar body (x, y, angle); '" + s->body + "' is not one");
+    }
+    const BodyInfo& info = layout.bodies[b];
+    return std::make_shared<KnifeEdge>(info.ix, info.iy, info.ith);
+  }
+  throw SceneError(path, "constraint '" + c.name +
                              "' has no kind (revolute, point_on_line, distance, angle_lock, driven_angle, knife_edge)");
 }
 

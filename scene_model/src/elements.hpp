@@ -9,7 +9,7 @@
 
 #include <Eigen/Core>
 
-#include "scene_model/scene.hpp"
+#include "stagger_core/description.hpp"
 
 namespace stagger::scene_model {
 
@@ -51,7 +51,7 @@ struct Layout {
   int find_body(const std::string& name) const;  // -1 if absent
 
   /// Resolves a PointRef; throws SceneError at `path`.
-  PointSpec point(const scene::PointRef& ref, const FieldPath& path) const;
+  PointSpec point(const desc::PointRef& ref, const FieldPath& path) const;
   /// Index of a body's angle in q, -1 for "" or "ground"; throws SceneError for a particle.
   int angle_index(const std::string& body, const FieldPath& path) const;
 
@@ -98,9 +98,9 @@ class ForceElement {
 };
 
 std::shared_ptr<const ConstraintElement> make_constraint(const Layout& layout,
-                                                         const scene::Constraint& c,
+                                                         const desc::Constraint& c,
                                                          const FieldPath& path);
-std::shared_ptr<const ForceElement> make_force(const Layout& layout, const scene::Force& f,
+std::shared_ptr<const ForceElement> make_force(const Layout& layout, const desc::Force& f,
                                                const FieldPath& path);
 
 }  // namespace stagger::scene_model

@@ -2,34 +2,35 @@
 
 namespace stagger::scene_model {
 
-EventMonitor::EventMonitor(const scene::Scene& scene, const Model& model) {
-  for (int i = 0; i < scene.events_size(); ++i) {
-    const scene::Event& e = scene.events(i);
+EventMonitor::EventMonitor(const SceneDescription& scene, const Model& model) {
+  for (int i = 0; i < static_cast<int>(scene.events.size()); ++i) {
+    const desc::Event& e = scene.events[static_cast<std::size_t>(i)];
     const FieldPath path = FieldPath{}.child("events", i);
-    if (!e.has_when_angle_crosses()) throw SceneError(path, "event '" + e.name() + "' has no trigger (when_angle_crosses)");
+    if (!e.when_angle_crosses) throw SceneError(path, "event '" + e.name + "' has no trigger (when_angle_crosses)");
     Entry entry;
-    entry.name = e.name().empty() ? "event" + std::to_string(i) : e.name();
+    entry.name = e.name.empty() ? "event" + std::to_string(i) : e.name;
     const FieldPath trig = path.child("when_angle_crosses");
-    entry.ia = model.angle_coordinate(e.when_angle_crosses().body_a(), trig.child("body_a"));
-    entry.ib = model.angle_coordinate(e.when_angle_crosses().body_b(), trig.child("body_b"));
+    entry.ia = model.angle_coordinate(e.when_angle_crosses->body_a, trig.child("body_a"));
+    entry.ib = model.angle_coordinate(e.when_angle_crosses->body_b, trig.child("body_b"));
     if (entry.ia == entry.ib) throw SceneError(trig.child("body_b"), "body_a and body_b are the same");
-    entry.value = e.when_angle_crosses().value();
-    auto names = [&](const google::protobuf::RepeatedPtrField<std::string>& list, const char* field, bool constraint) {
+    entry.value = e.when_angle_crosses->value;
+    auto names = [&](const std::vector<std::string>& list, const char* field, bool constraint) {
       std::vector<std::string> out;
-      for (int k = 0; k < list.size(); ++k) {
-        const bool known = constraint ? model.has_constraint(list[k]) : model.has_force(list[k]);
+      for (int k = 0; k < static_cast<int>(list.size()); ++k) {
+        const std::string& name = list[static_cast<std::size_t>(k)];
+        const bool known = constraint ? model.has_constraint(name) : model.has_force(name);
         if (!known) {
           throw SceneError(path.child(field, k), std::string("no ") + (constraint ? "constraint" : "force") +
-                                                     " named '" + list[k] + "'");
+                                                     " named '" + name + "'");
         }
-        out.push_back(list[k]);
+        out.push_back(name);
       }
       return out;
     };
-    entry.add_constraints = names(e.add_constraints(), "add_constraints", true);
-    entry.release_constraints = names(e.release_constraints(), "release_constraints", true);
-    entry.add_forces = names(e.add_forces(), "add_forces", false);
-    entry.remove_forces = names(e.remove_forces(), "remove_forces", false);
+    entry.add_constraints = names(e.add_constraints, "add_constraints", true);
+    entry.release_constraints = names(e.release_constraints, "release_constraints", true);
+    entry.add_forces = names(e.add_forces, "add_forces", false);
+    entry.remove_forces = names(e.remove_forces, "remove_forces", false);
     events_.push_back(std::move(entry));
   }
 }

@@ -1,6 +1,7 @@
 // Force elements: Q contributions and their potentials.
 #include <cmath>
 #include <string>
+#include <variant>
 
 #include "elements.hpp"
 
@@ -126,54 +127,50 @@ void require_nonnegative(double value, const FieldPath& path, const char* unit) 
   }
 }
 
-Eigen::Vector2d finite_vec(const scene::Vec2& v, const FieldPath& path) {
-  if (!std::isfinite(v.x()) || !std::isfinite(v.y())) throw SceneError(path, "must be finite");
-  return {v.x(), v.y()};
+Eigen::Vector2d finite_vec(const desc::Vec2& v, const FieldPath& path) {
+  if (!std::isfinite(v.x) || !std::isfinite(v.y)) throw SceneError(path, "must be finite");
+  return {v.x, v.y};
 }
 
 }  // namespace
 
-std::shared_ptr<const ForceElement> make_force(const Layout& layout, const scene::Force& f, const FieldPath& path) {
-  switch (f.kind_case()) {
-    case scene::Force::kGravity:
-      return std::make_shared<Gravity>(layout, finite_vec(f.gravity().g(), path.child("gravity").child("g")));
-    case scene::Force::kPointForce: {
-      const FieldPath p = path.child("point_force");
-      const PointSpec pt = layout.point(f.point_force().point(), p.child("point"));
-      if (pt.body < 0) throw SceneError(p.child("point"), "a point force must act on a body");
-      return std::make_shared<PointForce>(layout, pt, finite_vec(f.point_force().force(), p.child("force")));
-    }
-    case scene::Force::kTorque: {
-      const FieldPath p = path.child("torque");
-      const int i = layout.angle_index(f.torque().body(), p.child("body"));
-      if (i < 0) throw SceneError(p.child("body"), "a torque must act on a body, not the ground");
-      if (!std::isfinite(f.torque().torque())) throw SceneError(p.child("torque"), "must be finite");
-      return std::make_shared<Torque>(i, f.torque().torque());
-    }
-    case scene::Force::kSpring: {
-      const FieldPath p = path.child("spring");
-      const auto& s = f.spring();
-      const PointSpec a = layout.point(s.a(), p.child("a"));
-      const PointSpec b = layout.point(s.b(), p.child("b"));
-      require_nonnegative(s.stiffness(), p.child("stiffness"), "N/m");
-      require_nonnegative(s.damping(), p.child("damping"), "N s/m");
-      require_nonnegative(s.rest_length(), p.child("rest_length"), "m");
-      return std::make_shared<Spring>(layout, a, b, s.stiffness(), s.damping(), s.rest_length());
-    }
-    case scene::Force::kTorsionalSpring: {
-      const FieldPath p = path.child("torsional_spring");
-      const auto& s = f.torsional_spring();
-      const int ia = layout.angle_index(s.body_a(), p.child("body_a"));
-      const int ib = layout.angle_index(s.body_b(), p.child("body_b"));
-      if (ia == ib) throw SceneError(p.child("body_b"), "body_a and body_b are the same");
-      require_nonnegative(s.stiffness(), p.child("stiffness"), "N m/rad");
-      require_nonnegative(s.damping(), p.child("damping"), "N m s/rad");
-      if (!std::isfinite(s.rest_angle())) throw SceneError(p.child("rest_angle"), "must be finite");
-      return std::make_shared<TorsionalSpring>(ia, ib, s.stiffness(), s.damping(), s.rest_angle());
-    }
-    case scene::Force::KIND_NOT_SET: break;
+std::shared_ptr<const ForceElement> make_force(const Layout& layout, const desc::Force& f, const FieldPath& path) {
+  if (const auto* s = std::get_if<desc::Gravity>(&f.kind)) {
+    return std::make_shared<Gravity>(layout, finite_vec(s->g, path.child("gravity").child("g")));
   }
-  throw SceneError(path, "force '" + f.name() + "' has no kind (gravity, point_force, torque, spring, torsional_spring)");
+  if (const auto* s = std::get_if<desc::PointForce>(&f.kind)) {
+    const FieldPath p = path.child("point_force");
+    const PointSpec pt = layout.point(s->point, p.child("point"));
+    if (pt.body < 0) throw SceneError(p.child("point"), "a point force must act on a body");
+    return std::make_shared<PointForce>(layout, pt, finite_vec(s->force, p.child("force")));
+  }
+  if (const auto* s = std::get_if<desc::Torque>(&f.kind)) {
+    const FieldPath p = path.child("torque");
+    const int i = layout.angle_index(s->body, p.child("body"));
+    if (i < 0) throw SceneError(p.child("body"), "a torque must act on a body, not the ground");
+    if (!std::isfinite(s->torque)) throw SceneError(p.child("torque"), "must be finite");
+    return std::make_shared<Torque>(i, s->torque);
+  }
+  if (const auto* s = std::get_if<desc::Spring>(&f.kind)) {
+    const FieldPath p = path.child("spring");
+    const PointSpec a = layout.point(s->a, p.child("a"));
+    const PointSpec b = layout.point(s->b, p.child("b"));
+    require_nonnegative(s->stiffness, p.child("stiffness"), "N/m");
+    require_nonnegative(s->damping, p.child("damping"), "N s/m");
+    require_nonnegative(s->rest_length, p.child("rest_length"), "m");
+    return std::make_shared<Spring>(layout, a, b, s->stiffness, s->damping, s->rest_length);
+  }
+  if (const auto* s = std::get_if<desc::TorsionalSpring>(&f.kind)) {
+    const FieldPath p = path.child("torsional_spring");
+    const int ia = layout.angle_index(s->body_a, p.child("body_a"));
+    const int ib = layout.angle_index(s->body_b, p.child("body_b"));
+    if (ia == ib) throw SceneError(p.child("body_b"), "body_a and body_b are the same");
+    require_nonnegative(s->stiffness, p.child("stiffness"), "N m/rad");
+    require_nonnegative(s->damping, p.child("damping"), "N m s/rad");
+    if (!std::isfinite(s->rest_angle)) throw SceneError(p.child("rest_angle"), "must be finite");
+    return std::make_shared<TorsionalSpring>(ia, ib, s->stiffness, s->damping, s->rest_angle);
+  }
+  throw SceneError(path, "force '" + f.name + "' has no kind (gravity, point_force, torque, spring, torsional_spring)");
 }
 
 }  // namespace stagger::scene_model

@@ -23,26 +23,27 @@ int Layout::find_body(const std::string& name) const {
   return it == body_index.end() ? -1 : it->second;
 }
 
-PointSpec Layout::point(const scene::PointRef& ref, const FieldPath& path) const {
+PointSpec Layout::point(const desc::PointRef& ref, const FieldPath& path) const {
   PointSpec spec;
-  if (is_ground(ref.body())) {
-    if (!ref.point().empty()) {
+  if (is_ground(ref.body)) {
+    if (!ref.point.empty()) {
       throw SceneError(path.child("point"), "the ground has no named points; give its world point in 'at'");
     }
-    spec.local = {ref.at().x(), ref.at().y()};
+    const desc::Vec2 at = ref.at.value_or(desc::Vec2{});
+    spec.local = {at.x, at.y};
     return spec;
   }
-  spec.body = find_body(ref.body());
-  if (spec.body < 0) throw SceneError(path.child("body"), "unknown body '" + ref.body() + "'");
-  if (ref.has_at()) {
-    throw SceneError(path.child("at"), "'at' is for ground points; on body '" + ref.body() +
+  spec.body = find_body(ref.body);
+  if (spec.body < 0) throw SceneError(path.child("body"), "unknown body '" + ref.body + "'");
+  if (ref.at) {
+    throw SceneError(path.child("at"), "'at' is for ground points; on body '" + ref.body +
                                            "' name one of its points");
   }
-  if (ref.point().empty()) return spec;
+  if (ref.point.empty()) return spec;
   const auto& points = bodies[spec.body].points;
-  const auto it = points.find(ref.point());
+  const auto it = points.find(ref.point);
   if (it == points.end()) {
-    throw SceneError(path.child("point"), "body '" + ref.body() + "' has no point '" + ref.point() + "'");
+    throw SceneError(path.child("point"), "body '" + ref.body + "' has no point '" + ref.point + "'");
   }
   spec.local = it->second;
   return spec;

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <set>
+#include <variant>
 
 #include <Eigen/Dense>
 #include <Eigen/SparseCholesky>
@@ -19,68 +20,64 @@ void require_positive(double value, const FieldPath& path, const char* unit) {
   }
 }
 
-std::shared_ptr<Layout> build_layout(const scene::Scene& scene) {
+std::shared_ptr<Layout> build_layout(const SceneDescription& scene) {
   auto layout = std::make_shared<Layout>();
   std::set<std::string> names;
-  for (int i = 0; i < scene.bodies_size(); ++i) {
-    const scene::Body& b = scene.bodies(i);
+  for (int i = 0; i < static_cast<int>(scene.bodies.size()); ++i) {
+    const desc::Body& b = scene.bodies[static_cast<std::size_t>(i)];
     const FieldPath path = FieldPath{}.child("bodies", i);
-    if (b.name().empty()) throw SceneError(path.child("name"), "a body needs a name");
-    if (b.name() == "ground") throw SceneError(path.child("name"), "'ground' is reserved for the fixed frame");
-    if (!names.insert(b.name()).second) throw SceneError(path.child("name"), "duplicate body name '" + b.name() + "'");
+    if (b.name.empty()) throw SceneError(path.child("name"), "a body needs a name");
+    if (b.name == "ground") throw SceneError(path.child("name"), "'ground' is reserved for the fixed frame");
+    if (!names.insert(b.name).second) throw SceneError(path.child("name"), "duplicate body name '" + b.name + "'");
     BodyInfo info;
-    info.name = b.name();
+    info.name = b.name;
     info.offset = layout->n;
-    switch (b.kind_case()) {
-      case scene::Body::kParticle:
-        info.kind = BodyKind::particle;
-        info.ndof = 2;
-        info.ix = info.offset;
-        info.iy = info.offset + 1;
-        require_positive(b.particle().mass(), path.child("particle").child("mass"), "kg");
-        info.mass = b.particle().mass();
-        break;
-      case scene::Body::kRotor:
-        info.kind = BodyKind::rotor;
-        info.ndof = 1;
-        info.ith = info.offset;
-        require_positive(b.rotor().inertia(), path.child("rotor").child("inertia"), "kg m^2");
-        info.inertia = b.rotor().inertia();
-        info.pivot = {b.rotor().pivot().x(), b.rotor().pivot().y()};
-        if (!(b.rotor().mass() >= 0.0) || !std::isfinite(b.rotor().mass())) {
-          throw SceneError(path.child("rotor").child("mass"), "must be a finite value >= 0 (kg)");
-        }
-        if (!info.pivot.allFinite()) throw SceneError(path.child("rotor").child("pivot"), "must be finite");
-        info.mass = b.rotor().mass();
-        info.com = {b.rotor().com().x(), b.rotor().com().y()};
-        if (!info.com.allFinite()) throw SceneError(path.child("rotor").child("com"), "must be finite");
-        break;
-      case scene::Body::kPlanar:
-        info.kind = BodyKind::planar;
-        info.ndof = 3;
-        // Coordinates (x, y, angle), or (angle, x, y) with angle_first (the paper's crank order).
-        info.ith = b.planar().angle_first() ? info.offset : info.offset + 2;
-        info.ix = b.planar().angle_first() ? info.offset + 1 : info.offset;
-        info.iy = info.ix + 1;
-        require_positive(b.planar().mass(), path.child("planar").child("mass"), "kg");
-        require_positive(b.planar().inertia(), path.child("planar").child("inertia"), "kg m^2");
-        info.mass = b.planar().mass();
-        info.inertia = b.planar().inertia();
-        break;
-      case scene::Body::KIND_NOT_SET:
-        throw SceneError(path, "body '" + b.name() + "' has no kind (particle, rotor or planar)");
+    if (const auto* particle = std::get_if<desc::Particle>(&b.kind)) {
+      info.kind = BodyKind::particle;
+      info.ndof = 2;
+      info.ix = info.offset;
+      info.iy = info.offset + 1;
+      require_positive(particle->mass, path.child("particle").child("mass"), "kg");
+      info.mass = particle->mass;
+    } else if (const auto* rotor = std::get_if<desc::Rotor>(&b.kind)) {
+      info.kind = BodyKind::rotor;
+      info.ndof = 1;
+      info.ith = info.offset;
+      require_positive(rotor->inertia, path.child("rotor").child("inertia"), "kg m^2");
+      info.inertia = rotor->inertia;
+      info.pivot = {rotor->pivot.x, rotor->pivot.y};
+      if (!(rotor->mass >= 0.0) || !std::isfinite(rotor->mass)) {
+        throw SceneError(path.child("rotor").child("mass"), "must be a finite value >= 0 (kg)");
+      }
+      if (!info.pivot.allFinite()) throw SceneError(path.child("rotor").child("pivot"), "must be finite");
+      info.mass = rotor->mass;
+      info.com = {rotor->com.x, rotor->com.y};
+      if (!info.com.allFinite()) throw SceneError(path.child("rotor").child("com"), "must be finite");
+    } else if (const auto* planar = std::get_if<desc::PlanarBody>(&b.kind)) {
+      info.kind = BodyKind::planar;
+      info.ndof = 3;
+      // Coordinates (x, y, angle), or (angle, x, y) with angle_first (the paper's crank order).
+      info.ith = planar->angle_first ? info.offset : info.offset + 2;
+      info.ix = planar->angle_first ? info.offset + 1 : info.offset;
+      info.iy = info.ix + 1;
+      require_positive(planar->mass, path.child("planar").child("mass"), "kg");
+      require_positive(planar->inertia, path.child("planar").child("inertia"), "kg m^2");
+      info.mass = planar->mass;
+      info.inertia = planar->inertia;
+    } else {
+      throw SceneError(path, "body '" + b.name + "' has no kind (particle, rotor or planar)");
     }
-    for (int k = 0; k < b.points_size(); ++k) {
-      const scene::Point& p = b.points(k);
+    for (int k = 0; k < static_cast<int>(b.points.size()); ++k) {
+      const desc::Point& p = b.points[static_cast<std::size_t>(k)];
       const FieldPath pp = path.child("points", k);
-      if (p.name().empty()) throw SceneError(pp.child("name"), "a point needs a name");
-      const Eigen::Vector2d local(p.local().x(), p.local().y());
+      if (p.name.empty()) throw SceneError(pp.child("name"), "a point needs a name");
+      const Eigen::Vector2d local(p.local.x, p.local.y);
       if (!local.allFinite()) throw SceneError(pp.child("local"), "must be finite");
       if (info.kind == BodyKind::particle && local.norm() != 0.0) {
         throw SceneError(pp.child("local"), "a particle has no extent: its points must be at local (0, 0)");
       }
-      if (!info.points.emplace(p.name(), local).second) {
-        throw SceneError(pp.child("name"), "duplicate point '" + p.name() + "' on body '" + b.name() + "'");
+      if (!info.points.emplace(p.name, local).second) {
+        throw SceneError(pp.child("name"), "duplicate point '" + p.name + "' on body '" + b.name + "'");
       }
     }
     layout->n += info.ndof;
@@ -93,24 +90,29 @@ std::shared_ptr<Layout> build_layout(const scene::Scene& scene) {
 
 }  // namespace
 
-Model::Model(const scene::Scene& scene) {
+Model::Model(const SceneDescription& scene) {
   auto layout = build_layout(scene);
   layout_ = layout;
   n_ = layout->n;
   mass_.resize(n_);
   initial_q_ = Eigen::VectorXd::Zero(n_);
   initial_v_ = Eigen::VectorXd::Zero(n_);
-  for (int i = 0; i < scene.bodies_size(); ++i) {
-    const scene::Body& b = scene.bodies(i);
-    const BodyInfo& info = layout->bodies[i];
+  for (int i = 0; i < static_cast<int>(scene.bodies.size()); ++i) {
+    const desc::Body& b = scene.bodies[static_cast<std::size_t>(i)];
+    const BodyInfo& info = layout->bodies[static_cast<std::size_t>(i)];
     const FieldPath path = FieldPath{}.child("bodies", i);
+    const int coordinate_names = static_cast<int>(b.coordinate_names.size());
+    const int velocity_names = static_cast<int>(b.velocity_names.size());
+    const int initial_position = static_cast<int>(b.initial_position.size());
+    const int initial_velocity = static_cast<int>(b.initial_velocity.size());
     for (int k = 0; k < info.ndof; ++k) {
       const int j = info.offset + k;
       const bool angle = j == info.ith;
       mass_[j] = angle ? info.inertia : info.mass;
       const std::string base = angle ? "theta" : (j == info.ix ? "x" : "y");
-      coordinate_names_.push_back(b.coordinate_names_size() > k ? b.coordinate_names(k) : info.name + "." + base);
-      velocity_names_.push_back(b.velocity_names_size() > k ? b.velocity_names(k) : "d" + coordinate_names_.back());
+      const auto at = static_cast<std::size_t>(k);
+      coordinate_names_.push_back(coordinate_names > k ? b.coordinate_names[at] : info.name + "." + base);
+      velocity_names_.push_back(velocity_names > k ? b.velocity_names[at] : "d" + coordinate_names_.back());
     }
     auto check_count = [&](int count, const char* field) {
       if (count != 0 && count != info.ndof) {
@@ -118,12 +120,12 @@ Model::Model(const scene::Scene& scene) {
                                                 " coordinates, got " + std::to_string(count) + " entries");
       }
     };
-    check_count(b.coordinate_names_size(), "coordinate_names");
-    check_count(b.velocity_names_size(), "velocity_names");
-    check_count(b.initial_position_size(), "initial_position");
-    check_count(b.initial_velocity_size(), "initial_velocity");
-    for (int k = 0; k < b.initial_position_size(); ++k) initial_q_[info.offset + k] = b.initial_position(k);
-    for (int k = 0; k < b.initial_velocity_size(); ++k) initial_v_[info.offset + k] = b.initial_velocity(k);
+    check_count(coordinate_names, "coordinate_names");
+    check_count(velocity_names, "velocity_names");
+    check_count(initial_position, "initial_position");
+    check_count(initial_velocity, "initial_velocity");
+    for (int k = 0; k < initial_position; ++k) initial_q_[info.offset + k] = b.initial_position[static_cast<std::size_t>(k)];
+    for (int k = 0; k < initial_velocity; ++k) initial_v_[info.offset + k] = b.initial_velocity[static_cast<std::size_t>(k)];
     if (!initial_q_.allFinite()) throw SceneError(path.child("initial_position"), "must be finite");
     if (!initial_v_.allFinite()) throw SceneError(path.child("initial_velocity"), "must be finite");
   }
@@ -131,29 +133,29 @@ Model::Model(const scene::Scene& scene) {
 
   std::set<std::string> names;
   int all_rows = 0;
-  for (int i = 0; i < scene.constraints_size(); ++i) {
-    const scene::Constraint& c = scene.constraints(i);
+  for (int i = 0; i < static_cast<int>(scene.constraints.size()); ++i) {
+    const desc::Constraint& c = scene.constraints[static_cast<std::size_t>(i)];
     const FieldPath path = FieldPath{}.child("constraints", i);
-    if (c.name().empty()) throw SceneError(path.child("name"), "a constraint needs a name");
-    if (!names.insert(c.name()).second) throw SceneError(path.child("name"), "duplicate constraint name '" + c.name() + "'");
-    ConstraintEntry entry{c.name(), make_constraint(*layout_, c, path), !c.inactive(), all_rows};
+    if (c.name.empty()) throw SceneError(path.child("name"), "a constraint needs a name");
+    if (!names.insert(c.name).second) throw SceneError(path.child("name"), "duplicate constraint name '" + c.name + "'");
+    ConstraintEntry entry{c.name, make_constraint(*layout_, c, path), !c.inactive, all_rows};
     for (int r = 0; r < entry.element->rows(); ++r) {
-      all_row_names_.push_back(entry.element->rows() == 1 ? c.name() : c.name() + "." + std::to_string(r + 1));
+      all_row_names_.push_back(entry.element->rows() == 1 ? c.name : c.name + "." + std::to_string(r + 1));
     }
     all_rows += entry.element->rows();
     all_constraints_.push_back(std::move(entry));
   }
   std::set<std::string> force_names;
-  for (int i = 0; i < scene.forces_size(); ++i) {
-    const scene::Force& f = scene.forces(i);
+  for (int i = 0; i < static_cast<int>(scene.forces.size()); ++i) {
+    const desc::Force& f = scene.forces[static_cast<std::size_t>(i)];
     const FieldPath path = FieldPath{}.child("forces", i);
-    if (!f.name().empty() && !force_names.insert(f.name()).second) {
-      throw SceneError(path.child("name"), "duplicate force name '" + f.name() + "'");
+    if (!f.name.empty() && !force_names.insert(f.name).second) {
+      throw SceneError(path.child("name"), "duplicate force name '" + f.name + "'");
     }
-    all_forces_.push_back(ForceEntry{f.name(), make_force(*layout_, f, path), !f.inactive()});
+    all_forces_.push_back(ForceEntry{f.name, make_force(*layout_, f, path), !f.inactive});
   }
   // A lock is a plastic impact, a release lets go: energy is not conserved across events.
-  has_events_ = scene.events_size() > 0;
+  has_events_ = !scene.events.empty();
   rebuild();
 }
 

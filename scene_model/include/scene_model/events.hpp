@@ -14,7 +14,7 @@ namespace stagger::scene_model {
 class EventMonitor {
  public:
   /// Validates the scene's events against the model (names, bodies); throws SceneError.
-  EventMonitor(const scene::Scene& scene, const Model& model);
+  EventMonitor(const SceneDescription& scene, const Model& model);
 
   bool empty() const { return events_.empty(); }
 

@@ -3,7 +3,7 @@
 //   M qdd + B^T lambda = Q                      (sign of Eqs. 23, 25; penalty lambda = +Phi/eps)
 //   holonomic rows:    Phi(q, t),   B = dPhi/dq, Phi_dd = B qdd + g,  g = Bdot qd + dPhi_t/dq qd + Phi_tt
 //   nonholonomic rows: Phi = A(q) qd, B = A,     Phi_d  = B qdd + g,  g = (d(A qd)/dq) qd
-// Built once from a scene and const afterwards; every function is thread-safe.
+// Built once from a scene description and const afterwards; every function is thread-safe.
 #pragma once
 
 #include <memory>
@@ -13,7 +13,7 @@
 #include <Eigen/Core>
 #include <Eigen/SparseCore>
 
-#include "scene_model/scene.hpp"
+#include "stagger_core/description.hpp"
 
 namespace stagger::scene_model {
 
@@ -24,7 +24,7 @@ struct Layout;
 class Model {
  public:
   /// Validates and builds. Throws SceneError naming the element and field.
-  explicit Model(const scene::Scene& scene);
+  explicit Model(const SceneDescription& scene);
 
   int n() const { return n_; }  ///< number of coordinates
   int m() const { return m_; }  ///< number of constraint rows

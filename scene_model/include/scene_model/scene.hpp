@@ -1,13 +1,14 @@
-// Reading scene files: Protocol Buffers text format (.pbtxt) or JSON (.json).
+// Reading scene files: Protocol Buffers text format (.pbtxt) or JSON (.json), and their conversion
+// to the numeric core's plain description (describe).
 #pragma once
 
 #include <cstdint>
 #include <memory>
-#include <stdexcept>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include "stagger_core/description.hpp"
 #include "stagger_proto/scene.pb.h"
 
 namespace google::protobuf {
@@ -15,25 +16,6 @@ class TextFormat;
 }
 
 namespace stagger::scene_model {
-
-/// A path to a field of the scene, e.g. constraints[2].revolute.a.body.
-struct FieldPath {
-  std::vector<std::pair<std::string, int>> parts;  // field name, index (-1: not repeated)
-  FieldPath child(std::string name, int index = -1) const;
-  std::string str() const;
-};
-
-/// A semantic error in a scene: which field, and what is wrong with it.
-class SceneError : public std::invalid_argument {
- public:
-  SceneError(FieldPath path, const std::string& what);
-  const FieldPath& path() const { return path_; }
-  const std::string& detail() const { return detail_; }
-
- private:
-  FieldPath path_;
-  std::string detail_;
-};
 
 struct ParseLocations;  // where each field was written (text format only)
 
@@ -44,7 +26,13 @@ struct LoadedScene {
 
   /// "source:line:col" for a field path (as far as the locations go), else "source".
   std::string where(const FieldPath& path) const;
+  /// describe(scene): what the core's Model and EventMonitor are built from.
+  SceneDescription description() const;
 };
+
+/// The scene as the core's plain description, field by field (an unset sub-message reads as its
+/// defaults, except where the description keeps an std::optional).
+SceneDescription describe(const scene::Scene& scene);
 
 /// Parses a scene. format "json" uses protobuf's JSON mapping, anything else text format.
 /// Throws stagger::Error(bad_scene) naming source, line and column of a syntax error.

@@ -7,13 +7,14 @@
 #include "constraint_module/solver.hpp"
 #include "dynamics_module/integrator.hpp"
 #include "scene_model/model.hpp"
+#include "scene_model/scene.hpp"
 
 namespace stagger::constraint {
 namespace {
 
 TEST(Sparse, ChainJacobianMatchesDense) {
   const auto loaded = scene_model::chain_scene(100);  // n = 200, m = 100 > kDenseMaxRows
-  const scene_model::Model model(loaded.scene);
+  const scene_model::Model model(loaded.description());
   ASSERT_GT(model.m(), scene_model::kDenseMaxRows);
   Eigen::VectorXd q = model.initial_q() + 1e-3 * Eigen::VectorXd::LinSpaced(model.n(), -1.0, 1.0);
   const Eigen::MatrixXd dense = model.B(q, 0.0);
@@ -32,7 +33,7 @@ TEST(Sparse, ChainJacobianMatchesDense) {
 
 TEST(Sparse, StaggeredPassMatchesDenseSolve) {
   const auto loaded = scene_model::chain_scene(100);
-  const scene_model::Model model(loaded.scene);
+  const scene_model::Model model(loaded.description());
   const double h = 1e-3, delta = h / 2, eps = 1e-8;
   const Eigen::VectorXd q0 = model.initial_q(), v0 = model.initial_v();
   const auto init = scene_model::consistent_initial_state(model, q0, v0, 0.0);
@@ -58,7 +59,7 @@ TEST(Sparse, StaggeredPassMatchesDenseSolve) {
 
 TEST(Sparse, InitialStateMatchesDense) {
   const auto loaded = scene_model::chain_scene(100);
-  const scene_model::Model model(loaded.scene);
+  const scene_model::Model model(loaded.description());
   const Eigen::VectorXd q = model.initial_q(), v = model.initial_v();
   const auto s = scene_model::consistent_initial_state(model, q, v, 0.0);
   const Eigen::MatrixXd B = model.B(q, 0.0);
@@ -80,7 +81,7 @@ namespace {
 // to rounding (positions on a half circle, equal chords), and the sparse initial state consistent.
 TEST(Sparse, LoopSceneIsConsistent) {
   const auto loaded = scene_model::loop_scene(200);
-  const scene_model::Model model(loaded.scene);
+  const scene_model::Model model(loaded.description());
   EXPECT_EQ(model.n(), 400);
   EXPECT_EQ(model.m(), 201);
   const Eigen::VectorXd q = model.initial_q(), v = model.initial_v();

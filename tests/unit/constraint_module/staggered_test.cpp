@@ -31,7 +31,7 @@ using Eigen::MatrixXd;
 using Eigen::VectorXd;
 
 scene_model::Model load_model(const std::string& file) {
-  return scene_model::Model(scene_model::load_scene_file(test::source_path(file)).scene);
+  return scene_model::Model(scene_model::load_scene_file(test::source_path(file)).description());
 }
 
 double relative_residual(const MatrixXd& A, const VectorXd& x, const VectorXd& rhs) {
@@ -261,7 +261,7 @@ TEST(DrivenRotorStep, BothVariantsCarryTheExplicitTimeDerivative) {
   //   (eps + delta^2 S) lambda = eps lambda^n - Phi(q^n, t^n) + Phi(qh, t^{n+1}) + B (hq + delta w - qh).
   // At eps = 0 the literal step enforces B v^{n+1} + dPhi/dt(t^{n+1}) = 0.
   const double h = 0.01, delta = h / 2;
-  const scene_model::Model model = scene_model::Model(scene_model::parse_scene(kDrivenRotor, "driven.pbtxt").scene);
+  const scene_model::Model model = scene_model::Model(scene_model::parse_scene(kDrivenRotor, "driven.pbtxt").description());
   ASSERT_EQ(model.m(), 1);
   for (const char* method : {"staggered", "staggered-position"}) {
     const bool position = std::string(method) == "staggered-position";
@@ -397,7 +397,7 @@ scene_model::Model duplicated_pendulum() {
   scene::Constraint copy = loaded.scene.constraints(0);
   copy.set_name("rod_copy");
   *loaded.scene.add_constraints() = copy;
-  return scene_model::Model(loaded.scene);
+  return scene_model::Model(loaded.description());
 }
 
 // One literal step of the pendulum from 0.5 rad off the bottom, moving at 0.3 m/s (tangent).

@@ -21,7 +21,7 @@ namespace {
 using Eigen::VectorXd;
 
 scene_model::Model model_from_text(const std::string& text) {
-  return scene_model::Model(scene_model::parse_scene(text, "inline.pbtxt").scene);
+  return scene_model::Model(scene_model::parse_scene(text, "inline.pbtxt").description());
 }
 
 // A free particle, m = 2 kg, under gravity g = (0.3, -9.81) m/s^2; no constraints.

@@ -35,7 +35,7 @@ constexpr double kExactRel = 1e-12;  // closed form vs model: the same arithmeti
 
 Model model_from_text(const std::string& text) {
   const LoadedScene loaded = parse_scene(text, "inline.pbtxt");
-  return Model(loaded.scene);
+  return Model(loaded.description());
 }
 
 VectorXd random_vector(std::mt19937& rng, int size, double scale) {
@@ -61,7 +61,7 @@ Vector2d line_normal(double dx, double dy) { return Vector2d(-dy, dx) / std::hyp
 TEST(SliderCrank, JacobianMatchesCentralDifferenceT1) {
   // scenes/slider_crank.pbtxt: q = (theta, phi, x, y), r = 0.1, l1 = 0.2, l - l1 = 0.2.
   const LoadedScene loaded = load_scene_file(test::source_path("scenes/slider_crank.pbtxt"));
-  const Model model(loaded.scene);
+  const Model model(loaded.description());
   ASSERT_EQ(model.n(), 4);
   ASSERT_EQ(model.m(), 3);
   std::mt19937 rng(1988);  // fixed seed: Park and Chiou's year
@@ -85,7 +85,7 @@ TEST(SliderCrank, JacobianMatchesCentralDifferenceT1) {
 TEST(SliderCrank, JacobianEntryIsMinusL1SinPhiNotThePapersTypo) {
   // METHOD.md section 2 item 1: dPhi_1/dphi = -l1 sin(phi) (l1 = 0.2), the paper prints -l1 sin(theta).
   const LoadedScene loaded = load_scene_file(test::source_path("scenes/slider_crank.pbtxt"));
-  const Model model(loaded.scene);
+  const Model model(loaded.description());
   const double l1 = 0.2;
   std::mt19937 rng(34);  // fixed seed (Eq. 34)
   double largest_typo_gap = 0.0;
@@ -110,7 +110,7 @@ TEST(SliderCrank, JacobianMatchesCorrectedEquation34) {
   // Eq. (34) with the corrected entry (METHOD.md section 2 item 1), from Phi of the scene header:
   // rows (r cos th - x + l1 cos phi, r sin th - y + l1 sin phi, (l - l1) sin phi + y).
   const LoadedScene loaded = load_scene_file(test::source_path("scenes/slider_crank.pbtxt"));
-  const Model model(loaded.scene);
+  const Model model(loaded.description());
   const double r = 0.1, l1 = 0.2, l_l1 = 0.2;
   std::mt19937 rng(33);
   for (int sample = 0; sample < 20; ++sample) {
@@ -620,7 +620,7 @@ bodies { name: "r" rotor { inertia: 0.03 } }
 
 TEST(ConsistentInitialState, PendulumHorizontalAtRest) {
   // At (1, 0) at rest: B = (2, 0) is orthogonal to gravity, so lambda = 0 and a = (0, -g).
-  const Model model(load_scene_file(test::source_path("scenes/pendulum.pbtxt")).scene);
+  const Model model(load_scene_file(test::source_path("scenes/pendulum.pbtxt")).description());
   const InitialState s = consistent_initial_state(model, Eigen::Vector2d(1.0, 0.0), Eigen::Vector2d::Zero(), 0.0);
   ASSERT_EQ(s.lambda.size(), 1);
   EXPECT_LE(s.lambda.norm(), 1e-12) << "lambda = " << s.lambda.transpose();
@@ -629,7 +629,7 @@ TEST(ConsistentInitialState, PendulumHorizontalAtRest) {
 
 TEST(ConsistentInitialState, PendulumHangingAtRest) {
   // At (0, -1) at rest: lambda = m g / (2 L) = 4.905 N/m, force -B^T lambda = (0, 9.81), a = 0.
-  const Model model(load_scene_file(test::source_path("scenes/pendulum.pbtxt")).scene);
+  const Model model(load_scene_file(test::source_path("scenes/pendulum.pbtxt")).description());
   const Eigen::Vector2d q(0.0, -1.0);
   const InitialState s = consistent_initial_state(model, q, Eigen::Vector2d::Zero(), 0.0);
   ASSERT_EQ(s.lambda.size(), 1);
@@ -642,7 +642,7 @@ TEST(ConsistentInitialState, PendulumHangingAtRest) {
 TEST(ConsistentInitialState, PendulumHangingMovingCarriesCentripetalLoad) {
   // At (0, -1) with v = (1, 0): g = 2 |v|^2 = 2, lambda = (19.62 + 2) / 4 = 5.405 N/m; the rod
   // tension 2 lambda = m (g + v^2 / L) = 10.81 N; a = (0, v^2 / L) = (0, 1) (centripetal).
-  const Model model(load_scene_file(test::source_path("scenes/pendulum.pbtxt")).scene);
+  const Model model(load_scene_file(test::source_path("scenes/pendulum.pbtxt")).description());
   const InitialState s = consistent_initial_state(model, Eigen::Vector2d(0.0, -1.0), Eigen::Vector2d(1.0, 0.0), 0.0);
   ASSERT_EQ(s.lambda.size(), 1);
   EXPECT_NEAR(s.lambda[0], 5.405, 1e-12 * 5.405);
@@ -656,7 +656,7 @@ TEST(ConsistentInitialState, DuplicatedRowSplitsLambdaEqually) {
   scene::Constraint copy = loaded.scene.constraints(0);
   copy.set_name("rod_copy");
   *loaded.scene.add_constraints() = copy;
-  const Model model(loaded.scene);
+  const Model model(loaded.description());
   ASSERT_EQ(model.m(), 2);
   const InitialState s = consistent_initial_state(model, Eigen::Vector2d(0.0, -1.0), Eigen::Vector2d::Zero(), 0.0);
   ASSERT_EQ(s.lambda.size(), 2);
@@ -669,7 +669,7 @@ TEST(ConsistentInitialState, DuplicatedRowSplitsLambdaEqually) {
 TEST(ConsistentInitialState, CrankSatisfiesTheIndexOneSystem) {
   // Reference: the definition [M B^T; B 0][a; lambda] = [Q; -g], checked as residuals at the
   // scene's initial state; the crank's B has full row rank, so both rows must hold to rounding.
-  const Model model(load_scene_file(test::source_path("scenes/slider_crank.pbtxt")).scene);
+  const Model model(load_scene_file(test::source_path("scenes/slider_crank.pbtxt")).description());
   const VectorXd q = model.initial_q(), v = model.initial_v();
   const InitialState s = consistent_initial_state(model, q, v, 0.0);
   const MatrixXd B = model.B(q, 0.0);
@@ -685,7 +685,7 @@ TEST(ConsistentInitialState, CrankSatisfiesTheIndexOneSystem) {
 
 TEST(ModelSizes, WrongSizeStateThrowsWithExpectedCount) {
   // Reference: the pendulum has n = 2; a q of 3 entries is a caller error naming "expected 2".
-  const Model model(load_scene_file(test::source_path("scenes/pendulum.pbtxt")).scene);
+  const Model model(load_scene_file(test::source_path("scenes/pendulum.pbtxt")).description());
   const VectorXd q3 = VectorXd::Zero(3), v2 = VectorXd::Zero(2);
   try {
     (void)model.phi(q3, v2, 0.0);
@@ -709,7 +709,7 @@ TEST(ModelSizes, WrongSizeStateThrowsWithExpectedCount) {
 
 TEST(ModelEnergy, KineticEnergyIsHalfVMv) {
   // Reference: the crank's M = diag(J1, J2, m, m) = diag(0.01, 0.01333, 1, 1) (scene header).
-  const Model model(load_scene_file(test::source_path("scenes/slider_crank.pbtxt")).scene);
+  const Model model(load_scene_file(test::source_path("scenes/slider_crank.pbtxt")).description());
   Eigen::Vector4d v(2.0, -1.0, 0.5, 0.25);
   const double ref = 0.5 * (0.01 * 4.0 + 0.013333333333333334 * 1.0 + 0.25 + 0.0625);
   EXPECT_NEAR(model.kinetic_energy(v), ref, 1e-15);

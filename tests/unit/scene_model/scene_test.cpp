@@ -61,7 +61,7 @@ TEST(ShippedScenes, LoadWithTheSizesTheirHeadersState) {
                         Case{"scenes/knife_edge.pbtxt", 3, 1, true}}) {
     const LoadedScene loaded = load_scene_file(test::source_path(c.file));
     EXPECT_EQ(loaded.source, test::source_path(c.file));
-    const Model model(loaded.scene);
+    const Model model(loaded.description());
     EXPECT_EQ(model.n(), c.n) << c.file;
     EXPECT_EQ(model.m(), c.m) << c.file;
     EXPECT_EQ(model.has_nonholonomic(), c.nonholonomic) << c.file;
@@ -70,7 +70,7 @@ TEST(ShippedScenes, LoadWithTheSizesTheirHeadersState) {
 
 TEST(ShippedScenes, CoordinateNamesComeFromTheScene) {
   // Reference: coordinate_names and velocity_names of scenes/slider_crank.pbtxt.
-  const Model model(load_scene_file(test::source_path("scenes/slider_crank.pbtxt")).scene);
+  const Model model(load_scene_file(test::source_path("scenes/slider_crank.pbtxt")).description());
   EXPECT_EQ(model.coordinate_names(), (std::vector<std::string>{"theta", "phi", "x", "y"}));
   EXPECT_EQ(model.velocity_names(), (std::vector<std::string>{"dtheta", "dphi", "dx", "dy"}));
   EXPECT_EQ(model.row_names(), (std::vector<std::string>{"crank_pin.1", "crank_pin.2", "slider"}));
@@ -283,7 +283,7 @@ TEST_P(BadScenes, ModelThrowsSceneErrorNamingTheField) {
   const BadScene& c = GetParam();
   const LoadedScene loaded = parse_scene(c.text, "src");
   try {
-    const Model model(loaded.scene);
+    const Model model(loaded.description());
     ADD_FAILURE() << "built a model with n = " << model.n() << " from\n" << c.text;
   } catch (const SceneError& e) {
     EXPECT_EQ(e.path().str(), c.path) << e.what();
@@ -322,7 +322,7 @@ TEST(SceneErrorLocation, WhereGivesLineOfTheOffendingField) {
       "}\n";                                         // 6
   const LoadedScene loaded = parse_scene(text, "src");
   try {
-    const Model model(loaded.scene);
+    const Model model(loaded.description());
     ADD_FAILURE() << "built a model";
   } catch (const SceneError& e) {
     EXPECT_EQ(loaded.where(e.path()), "src:5:18") << e.what();
@@ -337,7 +337,7 @@ TEST(SceneErrorLocation, WhereGivesLineOfTheOffendingField) {
       "}\n";
   const LoadedScene loaded2 = parse_scene(text2, "src");
   try {
-    const Model model(loaded2.scene);
+    const Model model(loaded2.description());
     ADD_FAILURE() << "built a model";
   } catch (const SceneError& e) {
     EXPECT_EQ(e.path().str(), "bodies[1].particle.mass");

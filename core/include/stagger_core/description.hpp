@@ -1,0 +1,209 @@
+// A plain C++ description of a scene: the numeric core's input. It mirrors proto/scene.proto field
+// by field (same names, same defaults: an unset field reads as 0, "" or empty), so SceneError paths
+// name the scene file's fields. Where the model tells an unset message from a default one
+// (PointRef.at, Event.when_angle_crosses) the field is a std::optional; the solver settings are
+// optional as in the .proto. scene_io's describe() fills it from a parsed scene.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <variant>
+#include <vector>
+
+#include "stagger_core/scene_error.hpp"
+
+namespace stagger::scene_model {
+
+namespace desc {
+
+struct Vec2 {
+  double x = 0.0;
+  double y = 0.0;
+};
+
+/// A point mass: coordinates (x, y).
+struct Particle {
+  double mass = 0.0;  // kg, > 0
+};
+
+/// A rigid body turning about a fixed pivot: one coordinate, its angle (rad, from +x).
+struct Rotor {
+  double inertia = 0.0;  // kg m^2 about the pivot, > 0
+  Vec2 pivot;            // m, world frame
+  double mass = 0.0;     // kg, only for gravity (0: balanced rotor)
+  Vec2 com;              // m, centre of mass in the rotor frame
+};
+
+/// A planar rigid body: coordinates (x, y, angle) of its centre of mass (or (angle, x, y)).
+struct PlanarBody {
+  double mass = 0.0;         // kg, > 0
+  double inertia = 0.0;      // kg m^2 about the centre of mass, > 0
+  bool angle_first = false;  // coordinates (angle, x, y) instead of (x, y, angle)
+};
+
+/// A named point fixed in a body, in the body frame (m).
+struct Point {
+  std::string name;
+  Vec2 local;
+};
+
+struct Body {
+  std::string name;
+  std::variant<std::monostate, Particle, Rotor, PlanarBody> kind;  // monostate: no kind set
+  std::vector<Point> points;
+  std::vector<std::string> coordinate_names;  // one per coordinate, or none (defaults)
+  std::vector<std::string> velocity_names;
+  std::vector<double> initial_position;       // one per coordinate, or none (0)
+  std::vector<double> initial_velocity;
+};
+
+/// A point on a body or fixed in the ground. body "" or "ground": the world point `at`.
+struct PointRef {
+  std::string body;
+  std::string point;
+  std::optional<Vec2> at;  // set or not, as in the scene file (a body point must not set it)
+};
+
+/// Pin joint: Phi = p_a - p_b (2 rows, m).
+struct Revolute {
+  PointRef a;
+  PointRef b;
+};
+
+/// Slider: the point stays on a ground line (1 row, m).
+struct PointOnLine {
+  PointRef point;
+  Vec2 line_point;
+  Vec2 direction;
+};
+
+/// Distance: squared Phi = |p_a - p_b|^2 - L^2 (m^2); scaled Phi = (|p_a - p_b|^2 - L^2)/(2L) (m).
+struct Distance {
+  enum class Form { squared = 0, scaled = 1 };
+  PointRef a;
+  PointRef b;
+  double length = 0.0;
+  Form form = Form::squared;
+};
+
+/// Angle lock: Phi = angle(body_b) - angle(body_a) - angle (rad).
+struct AngleLock {
+  std::string body_a;
+  std::string body_b;
+  double angle = 0.0;
+};
+
+/// Driven angle: Phi = angle(body_b) - angle(body_a) - f(t),
+/// f(t) = sum_i poly[i] t^i + amplitude sin(omega t + phase) (rad).
+struct DrivenAngle {
+  std::string body_a;
+  std::string body_b;
+  std::vector<double> poly;
+  double amplitude = 0.0;
+  double omega = 0.0;
+  double phase = 0.0;
+};
+
+/// Knife edge (nonholonomic), planar bodies only: Phi = -sin(theta) xd + cos(theta) yd (m/s).
+struct KnifeEdge {
+  std::string body;
+};
+
+struct Constraint {
+  std::string name;
+  std::variant<std::monostate, Revolute, PointOnLine, Distance, AngleLock, DrivenAngle, KnifeEdge> kind;
+  bool inactive = false;  // released at the start; an event can add it
+};
+
+/// Uniform gravity: acceleration g (m/s^2) on every body's mass.
+struct Gravity {
+  Vec2 g;
+};
+
+/// Constant force (N, world frame) at a point.
+struct PointForce {
+  PointRef point;
+  Vec2 force;
+};
+
+/// Constant torque (N m) on a body.
+struct Torque {
+  std::string body;
+  double torque = 0.0;
+};
+
+/// Linear spring-damper between two points.
+struct Spring {
+  PointRef a;
+  PointRef b;
+  double stiffness = 0.0;    // N/m
+  double damping = 0.0;      // N s/m
+  double rest_length = 0.0;  // m
+};
+
+/// Torsional spring-damper on the relative angle angle(body_b) - angle(body_a).
+struct TorsionalSpring {
+  std::string body_a;
+  std::string body_b;
+  double stiffness = 0.0;   // N m/rad
+  double damping = 0.0;     // N m s/rad
+  double rest_angle = 0.0;  // rad
+};
+
+struct Force {
+  std::string name;
+  std::variant<std::monostate, Gravity, PointForce, Torque, Spring, TorsionalSpring> kind;
+  bool inactive = false;  // off at the start; an event can add it
+};
+
+/// Fires once, after the first committed step across which angle(body_b) - angle(body_a) - value
+/// changes sign.
+struct AngleCrossing {
+  std::string body_a;
+  std::string body_b;
+  double value = 0.0;  // rad
+};
+
+/// A change of the constraint set (and of the forces) at run time.
+struct Event {
+  std::string name;
+  std::optional<AngleCrossing> when_angle_crosses;  // required: unset is a SceneError
+  std::vector<std::string> add_constraints;
+  std::vector<std::string> release_constraints;
+  std::vector<std::string> add_forces;
+  std::vector<std::string> remove_forces;
+};
+
+/// Solver settings, each optional as in the .proto (the coordinator resolves the defaults).
+struct Solver {
+  std::optional<double> step;               // h (s)
+  std::optional<double> end_time;           // s
+  std::optional<double> output_interval;    // s
+  std::optional<std::string> constraint_solver;
+  std::optional<double> eps;
+  std::optional<double> tol;
+  std::optional<int> max_passes;
+  std::optional<int> predictor;
+  std::optional<double> initial_tolerance;
+  std::optional<double> gamma;
+  std::optional<double> alpha;
+  std::optional<double> beta;
+  std::optional<double> max_violation;
+  std::optional<std::string> iteration;
+};
+
+struct Scene {
+  std::string name;
+  std::string description;
+  std::vector<Body> bodies;
+  std::vector<Constraint> constraints;
+  std::vector<Force> forces;
+  Solver solver;
+  std::vector<Event> events;
+};
+
+}  // namespace desc
+
+using SceneDescription = desc::Scene;
+
+}  // namespace stagger::scene_model
