@@ -1,6 +1,19 @@
-# The numeric core: the error base (stagger::Error, ErrorCode) for every part, the scene description.
+# The numeric core (stagger_core): the model (M, Q, Phi, B, dPhi/dt, g, events, the consistent
+# initial state) built from a plain C++ scene description, the integrator, the constraint solvers
+# and their linear algebra, and the error base every part uses. No protobuf, ZeroMQ or CLI11.
 add_library(stagger_core STATIC
   src/error.cpp
-  src/scene_error.cpp)
+  src/scene_error.cpp
+  src/model.cpp
+  src/layout.cpp
+  src/constraints.cpp
+  src/forces.cpp
+  src/events.cpp
+  src/integrator.cpp
+  src/solver.cpp
+  src/staggered.cpp
+  src/baumgarte.cpp
+  src/penalty.cpp
+  src/linalg.cpp)
 target_include_directories(stagger_core PUBLIC include)
 target_link_libraries(stagger_core PUBLIC Eigen3::Eigen PRIVATE stagger_warnings)

@@ -7,8 +7,8 @@
 #include <stdexcept>
 #include <string>
 
-#include "scene_model/events.hpp"
-#include "scene_model/model.hpp"
+#include "stagger_core/events.hpp"
+#include "stagger_core/model.hpp"
 #include "scene_model/scene.hpp"
 #include "stagger_core/error.hpp"
 

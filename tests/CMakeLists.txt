@@ -12,7 +12,7 @@ target_compile_definitions(stagger_test_support INTERFACE
 file(GLOB_RECURSE UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*_test.cpp)
 if(UNIT_TEST_SOURCES)
   add_executable(unit_tests ${UNIT_TEST_SOURCES})
-  target_link_libraries(unit_tests PRIVATE scene_model dynamics constraint coordinator stagger_test_support
+  target_link_libraries(unit_tests PRIVATE stagger_core scene_model dynamics constraint coordinator stagger_test_support
     GTest::gtest_main stagger_warnings)
   gtest_discover_tests(unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 endif()

@@ -3,9 +3,9 @@
 #include <optional>
 
 #include "constraint_module/server.hpp"
-#include "constraint_module/solver.hpp"
-#include "scene_model/events.hpp"
-#include "scene_model/model.hpp"
+#include "stagger_core/solver.hpp"
+#include "stagger_core/events.hpp"
+#include "stagger_core/model.hpp"
 #include "scene_model/module_session.hpp"
 #include "stagger/channel.hpp"
 #include "stagger_core/error.hpp"

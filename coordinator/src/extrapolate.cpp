@@ -15,7 +15,7 @@
 #include "coordinator/reference.hpp"
 #include "coordinator/run.hpp"
 #include "output.hpp"
-#include "scene_model/model.hpp"
+#include "stagger_core/model.hpp"
 #include "stagger_core/error.hpp"
 
 namespace stagger::coordinator {

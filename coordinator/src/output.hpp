@@ -11,7 +11,7 @@
 
 #include "coordinator/reference.hpp"
 #include "coordinator/run.hpp"
-#include "scene_model/model.hpp"
+#include "stagger_core/model.hpp"
 
 namespace stagger::coordinator {
 

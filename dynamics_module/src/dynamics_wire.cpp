@@ -3,10 +3,10 @@
 #include <memory>
 #include <optional>
 
-#include "dynamics_module/integrator.hpp"
+#include "stagger_core/integrator.hpp"
 #include "dynamics_module/server.hpp"
-#include "scene_model/events.hpp"
-#include "scene_model/model.hpp"
+#include "stagger_core/events.hpp"
+#include "stagger_core/model.hpp"
 #include "scene_model/module_session.hpp"
 #include "stagger/channel.hpp"
 #include "stagger_core/error.hpp"

@@ -11,7 +11,7 @@
 #include <sunmatrix/sunmatrix_dense.h>
 
 #include "coordinator/reference.hpp"
-#include "scene_model/model.hpp"
+#include "stagger_core/model.hpp"
 
 namespace stagger::ida_peer {
 

@@ -7,7 +7,7 @@
 #include <Eigen/Eigenvalues>
 #include <gtest/gtest.h>
 
-#include "../../../constraint_module/src/linalg.hpp"
+#include "../../../core/src/linalg.hpp"
 
 namespace stagger::constraint {
 namespace {

@@ -17,9 +17,9 @@
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
-#include "constraint_module/solver.hpp"
-#include "dynamics_module/integrator.hpp"
-#include "scene_model/model.hpp"
+#include "stagger_core/solver.hpp"
+#include "stagger_core/integrator.hpp"
+#include "stagger_core/model.hpp"
 #include "scene_model/scene.hpp"
 #include "stagger_core/error.hpp"
 #include "test_support.hpp"

@@ -10,8 +10,8 @@
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
-#include "dynamics_module/integrator.hpp"
-#include "scene_model/model.hpp"
+#include "stagger_core/integrator.hpp"
+#include "stagger_core/model.hpp"
 #include "scene_model/scene.hpp"
 #include "stagger_core/error.hpp"
 

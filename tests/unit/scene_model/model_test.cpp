@@ -17,7 +17,7 @@
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
-#include "scene_model/model.hpp"
+#include "stagger_core/model.hpp"
 #include "scene_model/scene.hpp"
 #include "stagger_core/error.hpp"
 #include "test_support.hpp"

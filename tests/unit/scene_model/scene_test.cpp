@@ -10,7 +10,7 @@
 #include <google/protobuf/util/json_util.h>
 #include <gtest/gtest.h>
 
-#include "scene_model/model.hpp"
+#include "stagger_core/model.hpp"
 #include "scene_model/scene.hpp"
 #include "stagger_core/error.hpp"
 #include "test_support.hpp"

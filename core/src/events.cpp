@@ -1,4 +1,4 @@
-#include "scene_model/events.hpp"
+#include "stagger_core/events.hpp"
 
 namespace stagger::scene_model {
 

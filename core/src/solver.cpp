@@ -1,4 +1,4 @@
-#include "constraint_module/solver.hpp"
+#include "stagger_core/solver.hpp"
 
 #include <cmath>
 #include <stdexcept>

@@ -1,4 +1,4 @@
-#include "dynamics_module/integrator.hpp"
+#include "stagger_core/integrator.hpp"
 
 #include <stdexcept>
 #include <string>

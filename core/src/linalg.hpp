@@ -8,7 +8,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
 
-#include "scene_model/model.hpp"
+#include "stagger_core/model.hpp"
 
 namespace stagger::constraint {
 

@@ -3,7 +3,7 @@
 
 #include <string>
 
-#include "constraint_module/solver.hpp"
+#include "stagger_core/solver.hpp"
 
 namespace stagger::constraint {
 

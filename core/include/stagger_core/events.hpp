@@ -7,7 +7,7 @@
 
 #include <Eigen/Core>
 
-#include "scene_model/model.hpp"
+#include "stagger_core/model.hpp"
 
 namespace stagger::scene_model {
 

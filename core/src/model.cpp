@@ -1,4 +1,4 @@
-#include "scene_model/model.hpp"
+#include "stagger_core/model.hpp"
 
 #include <cmath>
 #include <set>
