@@ -6,6 +6,7 @@
 #include "stagger_core/solver.hpp"
 #include "stagger_core/events.hpp"
 #include "stagger_core/model.hpp"
+#include "scene_model/scene.hpp"
 #include "stagger/module_session.hpp"
 #include "stagger/channel.hpp"
 #include "stagger_core/error.hpp"
@@ -18,9 +19,11 @@ namespace {
 
 class Session {
  public:
-  Session(const scene::Scene& scene, std::uint64_t digest, zmq::context_t* ctx,
-          std::shared_ptr<wire::ModuleSecurity> security)
-      : model_(scene_model::describe(scene)), events_(scene_model::describe(scene), model_), digest_(digest), ctx_(ctx), security_(std::move(security)) {}
+  Session(const std::string& scene_path, zmq::context_t* ctx, std::shared_ptr<wire::ModuleSecurity> security)
+      : Session(scene_model::load_scene_file(scene_path), ctx, std::move(security)) {}
+  Session(const scene_model::LoadedScene& loaded, zmq::context_t* ctx, std::shared_ptr<wire::ModuleSecurity> security)
+      : model_(loaded.description()), events_(loaded.description(), model_), digest_(scene_model::scene_digest(loaded.scene)),
+        ctx_(ctx), security_(std::move(security)) {}
 
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;

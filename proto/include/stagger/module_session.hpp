@@ -1,5 +1,5 @@
-// What both module executables do with their Session: load the scene, build the Session, wrap its
-// handler (fault injection for the tests), and serve it.
+// What both module executables do with their Session: build the Session (it loads its scene),
+// wrap its handler (fault injection for the tests), and serve it. Knows nothing of scenes.
 #pragma once
 
 #include <chrono>
@@ -10,42 +10,48 @@
 
 #include <zmq.hpp>
 
-#include "scene_model/scene.hpp"
 #include "stagger/channel.hpp"
 #include "stagger/fault.hpp"
 
-namespace stagger::scene_model {
+namespace stagger::wire {
 
-/// Session(scene, digest, ctx, security) and its handler; ctx null for transport direct,
+/// Session(scene_path, ctx, security) and its handler; ctx null for transport direct,
 /// security null without CURVE.
 template <class Session>
-std::pair<std::shared_ptr<Session>, wire::Handler> make_session(const std::string& role, const std::string& scene_path,
-                                                                 zmq::context_t* ctx,
-                                                                 std::shared_ptr<wire::ModuleSecurity> security = {}) {
-  const LoadedScene loaded = load_scene_file(scene_path);
-  auto session = std::make_shared<Session>(loaded.scene, scene_digest(loaded.scene), ctx, std::move(security));
-  wire::Handler handler = fault::wrap(role, [session](const wire::Request& r) { return session->handle(r); });
+std::pair<std::shared_ptr<Session>, Handler> make_session(const std::string& role, const std::string& scene_path,
+                                                          zmq::context_t* ctx,
+                                                          std::shared_ptr<ModuleSecurity> security = {}) {
+  auto session = std::make_shared<Session>(scene_path, ctx, std::move(security));
+  Handler handler = fault::wrap(role, [session](const Request& r) { return session->handle(r); });
   return {std::move(session), std::move(handler)};
 }
 
 /// The in-place handler of a Session for transport direct (Session::handle_into). No fault
 /// injection here: the faults of the tests are those of processes.
 template <class Session>
-wire::InPlaceHandler make_direct_handler(const std::string& role, const std::string& scene_path) {
+InPlaceHandler make_direct_handler(const std::string& role, const std::string& scene_path) {
   auto session = make_session<Session>(role, scene_path, nullptr).first;
-  return [session](const wire::Request& request, wire::Reply& reply) { session->handle_into(request, reply); };
+  return [session](const Request& request, Reply& reply) { session->handle_into(request, reply); };
 }
 
 /// Serves a Session on `endpoint` until Shutdown (0) or the idle timeout (3). `extra` returns a
 /// second socket of the session to serve too (the dynamics module's pass link), or null.
 template <class Session>
-int serve_session(const std::string& role, zmq::context_t& ctx, const wire::ServeOptions& options,
+int serve_session(const std::string& role, zmq::context_t& ctx, const ServeOptions& options,
                   const std::function<zmq::socket_t*(Session&)>& extra = {}) {
   auto [session, handler] = make_session<Session>(role, options.scene_path, &ctx, options.security);
-  zmq::socket_t socket = wire::open_server_socket(ctx, options.endpoint, options.bind, options.security.get());
+  zmq::socket_t socket = open_server_socket(ctx, options.endpoint, options.bind, options.security.get());
   std::function<zmq::socket_t*()> second;
   if (extra) second = [session = session, extra] { return extra(*session); };
-  return wire::serve(socket, handler, options.idle_timeout, second) == wire::ServeResult::shutdown ? 0 : 3;
+  return serve(socket, handler, options.idle_timeout, second) == ServeResult::shutdown ? 0 : 3;
 }
 
+}  // namespace stagger::wire
+
+namespace stagger::scene_model {
+// The modules' wire edges still call these by their old names (scene_model::make_session, ...).
+// To be removed once they say wire::.
+using wire::make_direct_handler;
+using wire::make_session;
+using wire::serve_session;
 }  // namespace stagger::scene_model
