@@ -31,7 +31,7 @@ set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 add_subdirectory(core)
 add_subdirectory(proto)
-add_subdirectory(scene_model)
+add_subdirectory(scene_io)
 add_subdirectory(dynamics_module)
 add_subdirectory(constraint_module)
 option(STAGGER_WITH_IDA "Build the SUNDIALS IDA peer when SUNDIALS is installed" ON)

@@ -8,7 +8,7 @@
 #include <sys/resource.h>
 
 #include "bench_run.hpp"
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 
 namespace {
 

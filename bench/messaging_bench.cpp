@@ -14,7 +14,7 @@
 #include <zmq.hpp>
 
 #include "bench_run.hpp"
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 
 namespace {
 

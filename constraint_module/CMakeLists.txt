@@ -1,7 +1,7 @@
 # The constraint module's wire edge (Request -> the core's Solver -> Reply).
 add_library(constraint src/constraint_wire.cpp)
 target_include_directories(constraint PUBLIC include)
-target_link_libraries(constraint PUBLIC stagger_core scene_model stagger_proto PRIVATE stagger_warnings)
+target_link_libraries(constraint PUBLIC stagger_core scene_io stagger_proto PRIVATE stagger_warnings)
 
 add_executable(constraint_module src/main.cpp)
 target_link_libraries(constraint_module PRIVATE constraint stagger_warnings)

@@ -1,6 +1,6 @@
 add_library(coordinator src/run.cpp src/extrapolate.cpp src/settings.cpp src/output.cpp src/process.cpp)
 target_include_directories(coordinator PUBLIC include)
-target_link_libraries(coordinator PUBLIC stagger_core scene_model stagger_proto PRIVATE stagger_warnings)
+target_link_libraries(coordinator PUBLIC stagger_core scene_io stagger_proto PRIVATE stagger_warnings)
 
 # The executable links the module libraries only to run them as threads (transport inproc).
 add_executable(coordinator_exe src/main.cpp)

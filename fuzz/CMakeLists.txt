@@ -2,7 +2,7 @@
 foreach(target fuzz_scene fuzz_dynamics fuzz_constraint fuzz_keys)
   if(target STREQUAL "fuzz_scene")
     add_executable(${target} fuzz_scene.cpp)
-    target_link_libraries(${target} PRIVATE scene_model)
+    target_link_libraries(${target} PRIVATE scene_io)
   elseif(target STREQUAL "fuzz_keys")
     add_executable(${target} fuzz_keys.cpp)
     target_link_libraries(${target} PRIVATE stagger_proto)

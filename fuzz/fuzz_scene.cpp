@@ -9,7 +9,7 @@
 
 #include "stagger_core/events.hpp"
 #include "stagger_core/model.hpp"
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 #include "stagger_core/error.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {

@@ -12,7 +12,7 @@ target_compile_definitions(stagger_test_support INTERFACE
 file(GLOB_RECURSE UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*_test.cpp)
 if(UNIT_TEST_SOURCES)
   add_executable(unit_tests ${UNIT_TEST_SOURCES})
-  target_link_libraries(unit_tests PRIVATE stagger_core scene_model dynamics constraint coordinator stagger_test_support
+  target_link_libraries(unit_tests PRIVATE stagger_core scene_io dynamics constraint coordinator stagger_test_support
     GTest::gtest_main stagger_warnings)
   gtest_discover_tests(unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 endif()
@@ -20,7 +20,7 @@ endif()
 # Integration tests: the coordinator and its two module processes over real local sockets.
 file(GLOB INTEGRATION_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cpp)
 add_executable(integration_tests ${INTEGRATION_TEST_SOURCES})
-target_link_libraries(integration_tests PRIVATE scene_model stagger_proto stagger_test_support GTest::gtest_main stagger_warnings)
+target_link_libraries(integration_tests PRIVATE scene_io stagger_proto stagger_test_support GTest::gtest_main stagger_warnings)
 add_dependencies(integration_tests coordinator_exe dynamics_module constraint_module)
 if(STAGGER_BUILD_EXAMPLES)
   add_dependencies(integration_tests penalty_solver_example)

@@ -7,7 +7,7 @@
 #include "dynamics_module/server.hpp"
 #include "stagger_core/events.hpp"
 #include "stagger_core/model.hpp"
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 #include "stagger/module_session.hpp"
 #include "stagger/channel.hpp"
 #include "stagger_core/error.hpp"

@@ -13,7 +13,7 @@
 
 #include <zmq.hpp>
 
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 #include "stagger_proto/messages.pb.h"
 #include "test_support.hpp"
 

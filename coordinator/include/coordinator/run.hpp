@@ -10,7 +10,7 @@
 
 #include <zmq.hpp>
 
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 #include "stagger/channel.hpp"
 #include "stagger_proto/messages.pb.h"
 

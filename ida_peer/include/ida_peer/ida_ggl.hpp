@@ -10,7 +10,7 @@
 #include <optional>
 #include <string>
 
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 
 namespace stagger::ida_peer {
 

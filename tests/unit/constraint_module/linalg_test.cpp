@@ -1,4 +1,4 @@
-// condition_estimate (constraint_module/src/linalg.cpp): the closed forms for m = 1 and 2 agree
+// condition_estimate (core/src/linalg.cpp): the closed forms for m = 1 and 2 agree
 // with the symmetric eigensolver used above.
 #include <cmath>
 #include <limits>

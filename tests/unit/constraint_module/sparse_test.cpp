@@ -7,7 +7,7 @@
 #include "stagger_core/solver.hpp"
 #include "stagger_core/integrator.hpp"
 #include "stagger_core/model.hpp"
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 
 namespace stagger::constraint {
 namespace {

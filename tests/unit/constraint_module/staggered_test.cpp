@@ -1,4 +1,4 @@
-// Unit tests of the staggered lambda equation (constraint_module/src/staggered.cpp, solver.cpp).
+// Unit tests of the staggered lambda equation (core/src/staggered.cpp, solver.cpp).
 // One step is driven by hand (dynamics::Integrator predict with predictor 1, Solver::pass,
 // Integrator::apply) and the multiplier is checked against the equations of METHOD.md section 1,
 // written out here independently: B, M, Q and Phi from the closed forms in the scene headers
@@ -20,7 +20,7 @@
 #include "stagger_core/solver.hpp"
 #include "stagger_core/integrator.hpp"
 #include "stagger_core/model.hpp"
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 #include "stagger_core/error.hpp"
 #include "test_support.hpp"
 

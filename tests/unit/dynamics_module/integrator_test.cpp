@@ -1,4 +1,4 @@
-// Unit tests of the displacement solver (dynamics_module/src/integrator.cpp): the trapezoidal
+// Unit tests of the displacement solver (core/src/integrator.cpp): the trapezoidal
 // rule M a = Q - f with delta = h/2 (METHOD.md section 1, integrator.hpp). References: closed-form
 // motions (constant acceleration; the harmonic oscillator) and the predictor, history and
 // correction formulas of METHOD.md section 1 written out here.
@@ -12,7 +12,7 @@
 
 #include "stagger_core/integrator.hpp"
 #include "stagger_core/model.hpp"
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 #include "stagger_core/error.hpp"
 
 namespace stagger::dynamics {

@@ -1,4 +1,4 @@
-// Unit tests of the shared model (scene_model/src/model.cpp, constraints.cpp, forces.cpp,
+// Unit tests of the shared model (core/src/model.cpp, constraints.cpp, forces.cpp,
 // layout.cpp). References: closed forms written out here from the scene texts and proto/scene.proto,
 // and independent central finite differences of Phi, phi_t, B and the potential energy.
 //
@@ -18,7 +18,7 @@
 #include <gtest/gtest.h>
 
 #include "stagger_core/model.hpp"
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 #include "stagger_core/error.hpp"
 #include "test_support.hpp"
 

@@ -1,4 +1,4 @@
-// Unit tests of reading scenes (scene_model/src/scene.cpp) and of the semantic checks the model
+// Unit tests of reading scenes (scene_io/src/scene.cpp) and of the semantic checks the model
 // makes while building (model.cpp, constraints.cpp, forces.cpp, layout.cpp). References: the
 // scene files' headers (n, m), the digest's documented contents (scene.hpp), and the field paths,
 // messages and positions written into the bad scenes below.
@@ -11,7 +11,7 @@
 #include <gtest/gtest.h>
 
 #include "stagger_core/model.hpp"
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 #include "stagger_core/error.hpp"
 #include "test_support.hpp"
 
@@ -91,7 +91,7 @@ TEST(ShippedScenes, MissingFileIsABadScene) {
 // Digest.
 
 TEST(SceneDigest, EmbeddedCrankEqualsTheFile) {
-  // Reference: scene_model/CMakeLists.txt compiles scenes/slider_crank.pbtxt into the binary.
+  // Reference: scene_io/CMakeLists.txt compiles scenes/slider_crank.pbtxt into the binary.
   const LoadedScene file = load_scene_file(test::source_path("scenes/slider_crank.pbtxt"));
   const LoadedScene embedded = embedded_slider_crank();
   EXPECT_EQ(embedded.source, "<embedded slider_crank>");

@@ -1,5 +1,5 @@
 // The conversion of a parsed scene (scene.proto) to the core's plain description, field by field.
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 
 namespace stagger::scene_model {
 

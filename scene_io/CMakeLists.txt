@@ -4,9 +4,9 @@ file(READ ${PROJECT_SOURCE_DIR}/scenes/slider_crank.pbtxt SCENE_TEXT)
 configure_file(src/embedded.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/embedded_scene.cpp @ONLY)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/scenes/slider_crank.pbtxt)
 
-add_library(scene_model
+add_library(scene_io
   src/scene.cpp
   src/describe.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/embedded_scene.cpp)
-target_include_directories(scene_model PUBLIC include)
-target_link_libraries(scene_model PUBLIC stagger_core stagger_proto PRIVATE stagger_warnings)
+target_include_directories(scene_io PUBLIC include)
+target_link_libraries(scene_io PUBLIC stagger_core stagger_proto PRIVATE stagger_warnings)

@@ -1,4 +1,4 @@
-#include "scene_model/scene.hpp"
+#include "scene_io/scene.hpp"
 
 #include <cmath>
 #include <cstdlib>
