@@ -17,3 +17,8 @@ add_library(stagger_core STATIC
   src/linalg.cpp)
 target_include_directories(stagger_core PUBLIC include)
 target_link_libraries(stagger_core PUBLIC Eigen3::Eigen PRIVATE stagger_warnings)
+# Enforcement: poison headers for protobuf, ZeroMQ and CLI11 come first on the core's own include
+# path (PRIVATE: consumers are unaffected), so including one fails with a clear #error instead of
+# finding /usr/include; the core links none of those libraries, so the generated stagger_proto/*.pb.h
+# are not on its path at all. scripts/check-architecture (ctest architecture) checks every arrow.
+target_include_directories(stagger_core BEFORE PRIVATE forbidden)

@@ -17,6 +17,12 @@ if(UNIT_TEST_SOURCES)
   gtest_discover_tests(unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 endif()
 
+# The include arrows between the parts (docs/architecture.md), and a self-test of that check: a copy of
+# the tree with one forbidden include must fail, naming file:line.
+add_test(NAME architecture COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/check-architecture ${PROJECT_SOURCE_DIR})
+add_test(NAME architecture_selftest COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/check-architecture --self-test)
+set_tests_properties(architecture architecture_selftest PROPERTIES LABELS unit)
+
 # Integration tests: the coordinator and its two module processes over real local sockets.
 file(GLOB INTEGRATION_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cpp)
 add_executable(integration_tests ${INTEGRATION_TEST_SOURCES})
