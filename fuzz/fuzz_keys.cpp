@@ -4,8 +4,8 @@
 #include <cstdint>
 #include <string>
 
-#include "stagger_core/error.hpp"
 #include "stagger/security.hpp"
+#include "stagger_core/error.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string text(reinterpret_cast<const char*>(data), size);

@@ -7,10 +7,10 @@
 #include <stdexcept>
 #include <string>
 
-#include "stagger_core/events.hpp"
-#include "stagger_core/model.hpp"
 #include "scene_io/scene.hpp"
 #include "stagger_core/error.hpp"
+#include "stagger_core/events.hpp"
+#include "stagger_core/model.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string text(reinterpret_cast<const char*>(data), size);

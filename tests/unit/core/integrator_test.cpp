@@ -10,10 +10,10 @@
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
-#include "stagger_core/integrator.hpp"
-#include "stagger_core/model.hpp"
 #include "scene_io/scene.hpp"
 #include "stagger_core/error.hpp"
+#include "stagger_core/integrator.hpp"
+#include "stagger_core/model.hpp"
 
 namespace stagger::dynamics {
 namespace {

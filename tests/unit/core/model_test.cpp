@@ -17,9 +17,9 @@
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
-#include "stagger_core/model.hpp"
 #include "scene_io/scene.hpp"
 #include "stagger_core/error.hpp"
+#include "stagger_core/model.hpp"
 #include "test_support.hpp"
 
 namespace stagger::scene_model {

@@ -4,10 +4,10 @@
 
 #include <Eigen/Dense>
 
-#include "stagger_core/solver.hpp"
+#include "scene_io/scene.hpp"
 #include "stagger_core/integrator.hpp"
 #include "stagger_core/model.hpp"
-#include "scene_io/scene.hpp"
+#include "stagger_core/solver.hpp"
 
 namespace stagger::constraint {
 namespace {

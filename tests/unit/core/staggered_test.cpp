@@ -17,11 +17,11 @@
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
-#include "stagger_core/solver.hpp"
-#include "stagger_core/integrator.hpp"
-#include "stagger_core/model.hpp"
 #include "scene_io/scene.hpp"
 #include "stagger_core/error.hpp"
+#include "stagger_core/integrator.hpp"
+#include "stagger_core/model.hpp"
+#include "stagger_core/solver.hpp"
 #include "test_support.hpp"
 
 namespace stagger::constraint {

@@ -10,9 +10,9 @@
 #include <google/protobuf/util/json_util.h>
 #include <gtest/gtest.h>
 
-#include "stagger_core/model.hpp"
 #include "scene_io/scene.hpp"
 #include "stagger_core/error.hpp"
+#include "stagger_core/model.hpp"
 #include "test_support.hpp"
 
 namespace stagger::scene_model {
