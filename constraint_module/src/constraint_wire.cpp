@@ -4,14 +4,15 @@
 
 #include "constraint_module/server.hpp"
 #include "pass_link.hpp"
-#include "constraint_module/solver.hpp"
-#include "scene_model/events.hpp"
-#include "scene_model/model.hpp"
-#include "scene_model/module_session.hpp"
+#include "scene_io/scene.hpp"
 #include "stagger/channel.hpp"
-#include "stagger/error.hpp"
 #include "stagger/fault.hpp"
+#include "stagger/module_session.hpp"
 #include "stagger/vectors.hpp"
+#include "stagger_core/error.hpp"
+#include "stagger_core/events.hpp"
+#include "stagger_core/model.hpp"
+#include "stagger_core/solver.hpp"
 #include "stagger_core/stepper.hpp"
 
 namespace stagger::constraint {
@@ -20,9 +21,11 @@ namespace {
 
 class Session {
  public:
-  Session(const scene::Scene& scene, std::uint64_t digest, zmq::context_t* ctx,
-          std::shared_ptr<wire::ModuleSecurity> security)
-      : model_(scene), events_(scene, model_), digest_(digest), ctx_(ctx), security_(std::move(security)) {}
+  Session(const std::string& scene_path, zmq::context_t* ctx, std::shared_ptr<wire::ModuleSecurity> security)
+      : Session(scene_model::load_scene_file(scene_path), ctx, std::move(security)) {}
+  Session(const scene_model::LoadedScene& loaded, zmq::context_t* ctx, std::shared_ptr<wire::ModuleSecurity> security)
+      : model_(loaded.description()), events_(loaded.description(), model_), digest_(scene_model::scene_digest(loaded.scene)),
+        ctx_(ctx), security_(std::move(security)) {}
 
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;
@@ -256,15 +259,15 @@ class Session {
 }  // namespace
 
 wire::Handler make_handler(const std::string& scene_path) {
-  return scene_model::make_session<Session>("constraint", scene_path, nullptr).second;
+  return wire::make_session<Session>("constraint", scene_path, nullptr).second;
 }
 
 wire::InPlaceHandler make_direct_handler(const std::string& scene_path) {
-  return scene_model::make_direct_handler<Session>("constraint", scene_path);
+  return wire::make_direct_handler<Session>("constraint", scene_path);
 }
 
 int run_server(zmq::context_t& ctx, const wire::ServeOptions& options) {
-  return scene_model::serve_session<Session>("constraint", ctx, options);
+  return wire::serve_session<Session>("constraint", ctx, options);
 }
 
 }  // namespace stagger::constraint

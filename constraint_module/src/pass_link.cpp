@@ -1,6 +1,6 @@
 #include "pass_link.hpp"
 
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 #include "stagger/vectors.hpp"
 
 namespace stagger::constraint {

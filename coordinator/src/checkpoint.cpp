@@ -3,7 +3,7 @@
 #include <filesystem>
 #include <fstream>
 
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 
 namespace stagger::coordinator {
 

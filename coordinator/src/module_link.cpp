@@ -4,7 +4,7 @@
 #include <filesystem>
 #include <string_view>
 
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 #include "stagger/security.hpp"
 
 namespace stagger::coordinator {

@@ -7,7 +7,7 @@
 #include <filesystem>
 #include <fstream>
 
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 #include "stagger/vectors.hpp"
 
 namespace stagger::coordinator {

@@ -2,7 +2,7 @@
 // (constraint); Step (the pass link). Each call names its request, step and t when it fails.
 #include "ports.hpp"
 
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
 #include "stagger/fault.hpp"
 #include "stagger/vectors.hpp"
 

@@ -7,7 +7,7 @@
 #include <memory>
 
 #include "module_link.hpp"
-#include "scene_model/model.hpp"
+#include "stagger_core/model.hpp"
 #include "stagger_core/stepper.hpp"
 
 namespace stagger::coordinator {

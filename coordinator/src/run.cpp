@@ -16,9 +16,9 @@
 #include "modules.hpp"
 #include "output.hpp"
 #include "ports.hpp"
-#include "scene_model/events.hpp"
-#include "scene_model/model.hpp"
-#include "stagger/error.hpp"
+#include "stagger_core/error.hpp"
+#include "stagger_core/events.hpp"
+#include "stagger_core/model.hpp"
 #include "stagger/fault.hpp"
 #include "stagger/record.hpp"
 #include "stagger/vectors.hpp"
@@ -85,7 +85,7 @@ void require_initial_state(const scene_model::LoadedScene& scene, const scene_mo
 // Builds the model and the event monitor; a semantic error names the scene's file and line.
 std::unique_ptr<scene_model::Model> make_model(const scene_model::LoadedScene& loaded) {
   try {
-    return std::make_unique<scene_model::Model>(loaded.scene);
+    return std::make_unique<scene_model::Model>(loaded.description());
   } catch (const scene_model::SceneError& e) {
     throw Error(ErrorCode::bad_scene, loaded.where(e.path()) + ": " + e.what());
   }
@@ -94,7 +94,7 @@ std::unique_ptr<scene_model::Model> make_model(const scene_model::LoadedScene& l
 std::unique_ptr<scene_model::EventMonitor> make_events(const scene_model::LoadedScene& loaded,
                                                        const scene_model::Model& model) {
   try {
-    return std::make_unique<scene_model::EventMonitor>(loaded.scene, model);
+    return std::make_unique<scene_model::EventMonitor>(loaded.description(), model);
   } catch (const scene_model::SceneError& e) {
     throw Error(ErrorCode::bad_scene, loaded.where(e.path()) + ": " + e.what());
   }

@@ -8,8 +8,8 @@
 
 #include <gtest/gtest.h>
 
-#include "scene_model/model.hpp"
-#include "scene_model/scene.hpp"
+#include "stagger_core/model.hpp"
+#include "scene_io/scene.hpp"
 #include "test_support.hpp"
 
 namespace stagger::core {
@@ -17,7 +17,7 @@ namespace {
 
 // The pendulum: n = 2 (x, y), m = 1, Phi = x^2 + y^2 - 1.
 scene_model::Model pendulum() {
-  return scene_model::Model(scene_model::load_scene_file(test::source_path("scenes/pendulum.pbtxt")).scene);
+  return scene_model::Model(scene_model::load_scene_file(test::source_path("scenes/pendulum.pbtxt")).description());
 }
 
 // The dynamics as a map on the pass point x = (q, v): apply() returns G(x) = A x + b (f ignored),

@@ -1,0 +1,128 @@
+// The shared model ("the common module that generates B"): from a scene it evaluates
+// M, Q(q, v, t), Phi(q, v, t), B(q, t), dPhi/dt and g, as Park and Chiou (1988) write them:
+//   M qdd + B^T lambda = Q                      (sign of Eqs. 23, 25; penalty lambda = +Phi/eps)
+//   holonomic rows:    Phi(q, t),   B = dPhi/dq, Phi_dd = B qdd + g,  g = Bdot qd + dPhi_t/dq qd + Phi_tt
+//   nonholonomic rows: Phi = A(q) qd, B = A,     Phi_d  = B qdd + g,  g = (d(A qd)/dq) qd
+// Built once from a scene description and const afterwards; every function is thread-safe.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/SparseCore>
+
+#include "stagger_core/description.hpp"
+
+namespace stagger::scene_model {
+
+class ConstraintElement;
+class ForceElement;
+struct Layout;
+
+class Model {
+ public:
+  /// Validates and builds. Throws SceneError naming the element and field.
+  explicit Model(const SceneDescription& scene);
+
+  int n() const { return n_; }  ///< number of coordinates
+  int m() const { return m_; }  ///< number of constraint rows
+
+  /// diag(M) (n) and diag(M^-1) (n): M is diagonal for particles, rotors and planar bodies.
+  const Eigen::VectorXd& mass() const { return mass_; }
+  const Eigen::VectorXd& inv_mass() const { return inv_mass_; }
+
+  /// Applied forces Q(q, v, t) (n), springs and dampers included.
+  Eigen::VectorXd Q(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const;
+  /// Phi (m): holonomic rows Phi(q, t); nonholonomic rows A(q) v.
+  Eigen::VectorXd phi(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const;
+  /// B (m x n): dPhi/dq for holonomic rows, dPhi/dv for nonholonomic rows.
+  Eigen::MatrixXd B(const Eigen::VectorXd& q, double t) const;
+  /// B as a sparse matrix (m x n), for large scenes.
+  Eigen::SparseMatrix<double> B_sparse(const Eigen::VectorXd& q, double t) const;
+  /// Explicit time derivative dPhi/dt (m); zero for scleronomic and nonholonomic rows.
+  Eigen::VectorXd phi_t(const Eigen::VectorXd& q, double t) const;
+  /// Convective term g (m): Phi_dd = B a + g (holonomic), Phi_d = B a + g (nonholonomic).
+  Eigen::VectorXd g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const;
+
+  /// Row kinds (m): true where the row is nonholonomic.
+  const std::vector<bool>& nonholonomic_rows() const { return nonholonomic_; }
+  bool has_nonholonomic() const;
+
+  /// Energy: 1/2 v^T M v, and the potential of gravity, constant loads and springs.
+  double kinetic_energy(const Eigen::VectorXd& v) const;
+  double potential_energy(const Eigen::VectorXd& q, double t) const;
+  /// True when no damper and no driven (rheonomic) constraint does work: energy is conserved.
+  bool conservative() const { return conservative_; }
+
+  const std::vector<std::string>& coordinate_names() const { return coordinate_names_; }
+  const std::vector<std::string>& velocity_names() const { return velocity_names_; }
+  const std::vector<std::string>& row_names() const { return row_names_; }
+
+  /// The scene's initial state (n each).
+  const Eigen::VectorXd& initial_q() const { return initial_q_; }
+  const Eigen::VectorXd& initial_v() const { return initial_v_; }
+
+  // ---- the active set: constraints and forces an event adds or releases ----
+  /// All rows of the scene, active or not (names for the outputs), and for each active row its
+  /// index among them (m).
+  const std::vector<std::string>& all_row_names() const { return all_row_names_; }
+  const std::vector<int>& active_row_ids() const { return row_ids_; }
+  /// A copy with constraints and forces (by name) switched on or off. Throws SceneError for an
+  /// unknown name.
+  Model changed(const std::vector<std::string>& add_constraints, const std::vector<std::string>& release_constraints,
+                const std::vector<std::string>& add_forces, const std::vector<std::string>& remove_forces) const;
+  bool has_constraint(const std::string& name) const;
+  bool has_force(const std::string& name) const;
+  /// Index of a body's angle in q; -1 for "" or "ground". Throws SceneError (at `path`) otherwise.
+  int angle_coordinate(const std::string& body, const FieldPath& path) const;
+
+ private:
+  struct ConstraintEntry {
+    std::string name;
+    std::shared_ptr<const ConstraintElement> element;
+    bool active = true;
+    int first_row = 0;  // among all rows
+  };
+  struct ForceEntry {
+    std::string name;
+    std::shared_ptr<const ForceElement> element;
+    bool active = true;
+  };
+  void require_state(const char* where, const Eigen::VectorXd& q) const;
+  void rebuild();  // the active lists and row bookkeeping from the entries
+
+  std::shared_ptr<const Layout> layout_;
+  std::vector<ConstraintEntry> all_constraints_;
+  std::vector<ForceEntry> all_forces_;
+  std::vector<std::shared_ptr<const ConstraintElement>> constraints_;  // active
+  std::vector<int> row_offset_;
+  std::vector<std::shared_ptr<const ForceElement>> forces_;  // active
+  int n_ = 0;
+  int m_ = 0;
+  Eigen::VectorXd mass_, inv_mass_, initial_q_, initial_v_;
+  std::vector<bool> nonholonomic_;
+  bool conservative_ = true;
+  bool has_events_ = false;
+  std::vector<std::string> coordinate_names_, velocity_names_, row_names_, all_row_names_;
+  std::vector<int> row_ids_;
+};
+
+/// Above this many rows the solvers and the initial state use sparse matrices (S = B M^-1 B^T is
+/// banded for a chain); at or below it, dense ones.
+inline constexpr int kDenseMaxRows = 64;
+
+/// Consistent initial accelerations and multipliers (METHOD.md section 1): the index-1 system
+/// [M B^T; B 0][a; lambda] = [Q; -g], min-norm lambda where B is rank deficient.
+struct InitialState {
+  Eigen::VectorXd a;       // n
+  Eigen::VectorXd lambda;  // m
+};
+InitialState consistent_initial_state(const Model& model, const Eigen::VectorXd& q,
+                                      const Eigen::VectorXd& v, double t);
+
+/// S = B M^-1 B^T (m x m).
+Eigen::MatrixXd schur(const Model& model, const Eigen::MatrixXd& B);
+
+}  // namespace stagger::scene_model

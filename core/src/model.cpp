@@ -1,0 +1,376 @@
+#include "stagger_core/model.hpp"
+
+#include <cmath>
+#include <set>
+#include <variant>
+
+#include <Eigen/Dense>
+#include <Eigen/SparseCholesky>
+
+#include "elements.hpp"
+#include "stagger_core/error.hpp"
+
+namespace stagger::scene_model {
+
+namespace {
+
+void require_positive(double value, const FieldPath& path, const char* unit) {
+  if (!(value > 0.0) || !std::isfinite(value)) {
+    throw SceneError(path, std::string("must be > 0 (") + unit + "), got " + std::to_string(value));
+  }
+}
+
+std::shared_ptr<Layout> build_layout(const SceneDescription& scene) {
+  auto layout = std::make_shared<Layout>();
+  std::set<std::string> names;
+  for (int i = 0; i < static_cast<int>(scene.bodies.size()); ++i) {
+    const desc::Body& b = scene.bodies[static_cast<std::size_t>(i)];
+    const FieldPath path = FieldPath{}.child("bodies", i);
+    if (b.name.empty()) throw SceneError(path.child("name"), "a body needs a name");
+    if (b.name == "ground") throw SceneError(path.child("name"), "'ground' is reserved for the fixed frame");
+    if (!names.insert(b.name).second) throw SceneError(path.child("name"), "duplicate body name '" + b.name + "'");
+    BodyInfo info;
+    info.name = b.name;
+    info.offset = layout->n;
+    if (const auto* particle = std::get_if<desc::Particle>(&b.kind)) {
+      info.kind = BodyKind::particle;
+      info.ndof = 2;
+      info.ix = info.offset;
+      info.iy = info.offset + 1;
+      require_positive(particle->mass, path.child("particle").child("mass"), "kg");
+      info.mass = particle->mass;
+    } else if (const auto* rotor = std::get_if<desc::Rotor>(&b.kind)) {
+      info.kind = BodyKind::rotor;
+      info.ndof = 1;
+      info.ith = info.offset;
+      require_positive(rotor->inertia, path.child("rotor").child("inertia"), "kg m^2");
+      info.inertia = rotor->inertia;
+      info.pivot = {rotor->pivot.x, rotor->pivot.y};
+      if (!(rotor->mass >= 0.0) || !std::isfinite(rotor->mass)) {
+        throw SceneError(path.child("rotor").child("mass"), "must be a finite value >= 0 (kg)");
+      }
+      if (!info.pivot.allFinite()) throw SceneError(path.child("rotor").child("pivot"), "must be finite");
+      info.mass = rotor->mass;
+      info.com = {rotor->com.x, rotor->com.y};
+      if (!info.com.allFinite()) throw SceneError(path.child("rotor").child("com"), "must be finite");
+    } else if (const auto* planar = std::get_if<desc::PlanarBody>(&b.kind)) {
+      info.kind = BodyKind::planar;
+      info.ndof = 3;
+      // Coordinates (x, y, angle), or (angle, x, y) with angle_first (the paper's crank order).
+      info.ith = planar->angle_first ? info.offset : info.offset + 2;
+      info.ix = planar->angle_first ? info.offset + 1 : info.offset;
+      info.iy = info.ix + 1;
+      require_positive(planar->mass, path.child("planar").child("mass"), "kg");
+      require_positive(planar->inertia, path.child("planar").child("inertia"), "kg m^2");
+      info.mass = planar->mass;
+      info.inertia = planar->inertia;
+    } else {
+      throw SceneError(path, "body '" + b.name + "' has no kind (particle, rotor or planar)");
+    }
+    for (int k = 0; k < static_cast<int>(b.points.size()); ++k) {
+      const desc::Point& p = b.points[static_cast<std::size_t>(k)];
+      const FieldPath pp = path.child("points", k);
+      if (p.name.empty()) throw SceneError(pp.child("name"), "a point needs a name");
+      const Eigen::Vector2d local(p.local.x, p.local.y);
+      if (!local.allFinite()) throw SceneError(pp.child("local"), "must be finite");
+      if (info.kind == BodyKind::particle && local.norm() != 0.0) {
+        throw SceneError(pp.child("local"), "a particle has no extent: its points must be at local (0, 0)");
+      }
+      if (!info.points.emplace(p.name, local).second) {
+        throw SceneError(pp.child("name"), "duplicate point '" + p.name + "' on body '" + b.name + "'");
+      }
+    }
+    layout->n += info.ndof;
+    layout->body_index.emplace(info.name, static_cast<int>(layout->bodies.size()));
+    layout->bodies.push_back(std::move(info));
+  }
+  if (layout->n == 0) throw SceneError(FieldPath{}.child("bodies"), "the scene has no bodies");
+  return layout;
+}
+
+}  // namespace
+
+Model::Model(const SceneDescription& scene) {
+  auto layout = build_layout(scene);
+  layout_ = layout;
+  n_ = layout->n;
+  mass_.resize(n_);
+  initial_q_ = Eigen::VectorXd::Zero(n_);
+  initial_v_ = Eigen::VectorXd::Zero(n_);
+  for (int i = 0; i < static_cast<int>(scene.bodies.size()); ++i) {
+    const desc::Body& b = scene.bodies[static_cast<std::size_t>(i)];
+    const BodyInfo& info = layout->bodies[static_cast<std::size_t>(i)];
+    const FieldPath path = FieldPath{}.child("bodies", i);
+    const int coordinate_names = static_cast<int>(b.coordinate_names.size());
+    const int velocity_names = static_cast<int>(b.velocity_names.size());
+    const int initial_position = static_cast<int>(b.initial_position.size());
+    const int initial_velocity = static_cast<int>(b.initial_velocity.size());
+    for (int k = 0; k < info.ndof; ++k) {
+      const int j = info.offset + k;
+      const bool angle = j == info.ith;
+      mass_[j] = angle ? info.inertia : info.mass;
+      const std::string base = angle ? "theta" : (j == info.ix ? "x" : "y");
+      const auto at = static_cast<std::size_t>(k);
+      coordinate_names_.push_back(coordinate_names > k ? b.coordinate_names[at] : info.name + "." + base);
+      velocity_names_.push_back(velocity_names > k ? b.velocity_names[at] : "d" + coordinate_names_.back());
+    }
+    auto check_count = [&](int count, const char* field) {
+      if (count != 0 && count != info.ndof) {
+        throw SceneError(path.child(field), "body '" + info.name + "' has " + std::to_string(info.ndof) +
+                                                " coordinates, got " + std::to_string(count) + " entries");
+      }
+    };
+    check_count(coordinate_names, "coordinate_names");
+    check_count(velocity_names, "velocity_names");
+    check_count(initial_position, "initial_position");
+    check_count(initial_velocity, "initial_velocity");
+    for (int k = 0; k < initial_position; ++k) initial_q_[info.offset + k] = b.initial_position[static_cast<std::size_t>(k)];
+    for (int k = 0; k < initial_velocity; ++k) initial_v_[info.offset + k] = b.initial_velocity[static_cast<std::size_t>(k)];
+    if (!initial_q_.allFinite()) throw SceneError(path.child("initial_position"), "must be finite");
+    if (!initial_v_.allFinite()) throw SceneError(path.child("initial_velocity"), "must be finite");
+  }
+  inv_mass_ = mass_.cwiseInverse();
+
+  std::set<std::string> names;
+  int all_rows = 0;
+  for (int i = 0; i < static_cast<int>(scene.constraints.size()); ++i) {
+    const desc::Constraint& c = scene.constraints[static_cast<std::size_t>(i)];
+    const FieldPath path = FieldPath{}.child("constraints", i);
+    if (c.name.empty()) throw SceneError(path.child("name"), "a constraint needs a name");
+    if (!names.insert(c.name).second) throw SceneError(path.child("name"), "duplicate constraint name '" + c.name + "'");
+    ConstraintEntry entry{c.name, make_constraint(*layout_, c, path), !c.inactive, all_rows};
+    for (int r = 0; r < entry.element->rows(); ++r) {
+      all_row_names_.push_back(entry.element->rows() == 1 ? c.name : c.name + "." + std::to_string(r + 1));
+    }
+    all_rows += entry.element->rows();
+    all_constraints_.push_back(std::move(entry));
+  }
+  std::set<std::string> force_names;
+  for (int i = 0; i < static_cast<int>(scene.forces.size()); ++i) {
+    const desc::Force& f = scene.forces[static_cast<std::size_t>(i)];
+    const FieldPath path = FieldPath{}.child("forces", i);
+    if (!f.name.empty() && !force_names.insert(f.name).second) {
+      throw SceneError(path.child("name"), "duplicate force name '" + f.name + "'");
+    }
+    all_forces_.push_back(ForceEntry{f.name, make_force(*layout_, f, path), !f.inactive});
+  }
+  // A lock is a plastic impact, a release lets go: energy is not conserved across events.
+  has_events_ = !scene.events.empty();
+  rebuild();
+}
+
+void Model::rebuild() {
+  constraints_.clear();
+  forces_.clear();
+  row_offset_.clear();
+  row_names_.clear();
+  nonholonomic_.clear();
+  row_ids_.clear();
+  m_ = 0;
+  conservative_ = !has_events_;
+  for (const auto& c : all_constraints_) {
+    if (!c.active) continue;
+    row_offset_.push_back(m_);
+    for (int r = 0; r < c.element->rows(); ++r) {
+      row_names_.push_back(all_row_names_[static_cast<std::size_t>(c.first_row + r)]);
+      row_ids_.push_back(c.first_row + r);
+      nonholonomic_.push_back(c.element->nonholonomic());
+    }
+    if (c.element->rheonomic()) conservative_ = false;
+    m_ += c.element->rows();
+    constraints_.push_back(c.element);
+  }
+  for (const auto& f : all_forces_) {
+    if (!f.active) continue;
+    if (!f.element->conservative()) conservative_ = false;
+    forces_.push_back(f.element);
+  }
+}
+
+bool Model::has_constraint(const std::string& name) const {
+  for (const auto& c : all_constraints_) {
+    if (c.name == name) return true;
+  }
+  return false;
+}
+
+bool Model::has_force(const std::string& name) const {
+  for (const auto& f : all_forces_) {
+    if (!f.name.empty() && f.name == name) return true;
+  }
+  return false;
+}
+
+Model Model::changed(const std::vector<std::string>& add_constraints, const std::vector<std::string>& release_constraints,
+                     const std::vector<std::string>& add_forces, const std::vector<std::string>& remove_forces) const {
+  Model copy = *this;
+  auto set_constraint = [&](const std::string& name, bool active) {
+    for (auto& c : copy.all_constraints_) {
+      if (c.name == name) {
+        c.active = active;
+        return;
+      }
+    }
+    throw SceneError(FieldPath{}.child("events"), "no constraint named '" + name + "'");
+  };
+  auto set_force = [&](const std::string& name, bool active) {
+    for (auto& f : copy.all_forces_) {
+      if (!f.name.empty() && f.name == name) {
+        f.active = active;
+        return;
+      }
+    }
+    throw SceneError(FieldPath{}.child("events"), "no force named '" + name + "'");
+  };
+  for (const auto& name : add_constraints) set_constraint(name, true);
+  for (const auto& name : release_constraints) set_constraint(name, false);
+  for (const auto& name : add_forces) set_force(name, true);
+  for (const auto& name : remove_forces) set_force(name, false);
+  copy.rebuild();
+  return copy;
+}
+
+int Model::angle_coordinate(const std::string& body, const FieldPath& path) const {
+  return layout_->angle_index(body, path);
+}
+
+void Model::require_state(const char* where, const Eigen::VectorXd& q) const {
+  require_size(where, "q", q.size(), n_);
+}
+
+bool Model::has_nonholonomic() const {
+  for (bool nh : nonholonomic_) {
+    if (nh) return true;
+  }
+  return false;
+}
+
+Eigen::VectorXd Model::Q(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const {
+  require_state("Model::Q", q);
+  require_size("Model::Q", "v", v.size(), n_);
+  Eigen::VectorXd out = Eigen::VectorXd::Zero(n_);
+  for (const auto& f : forces_) f->add(q, v, t, out);
+  return out;
+}
+
+Eigen::VectorXd Model::phi(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const {
+  require_state("Model::phi", q);
+  require_size("Model::phi", "v", v.size(), n_);
+  Eigen::VectorXd out(m_);
+  for (std::size_t i = 0; i < constraints_.size(); ++i) {
+    constraints_[i]->phi(q, v, t, out.segment(row_offset_[i], constraints_[i]->rows()));
+  }
+  return out;
+}
+
+namespace {
+class DenseSink final : public JacobianSink {
+ public:
+  explicit DenseSink(Eigen::MatrixXd& B) : B_(B) {}
+  void add(int row, int col, double value) override { B_(row0 + row, col) += value; }
+
+ private:
+  Eigen::MatrixXd& B_;
+};
+class TripletSink final : public JacobianSink {
+ public:
+  explicit TripletSink(std::vector<Eigen::Triplet<double>>& out) : out_(out) {}
+  void add(int row, int col, double value) override { out_.emplace_back(row0 + row, col, value); }
+
+ private:
+  std::vector<Eigen::Triplet<double>>& out_;
+};
+}  // namespace
+
+Eigen::MatrixXd Model::B(const Eigen::VectorXd& q, double t) const {
+  require_state("Model::B", q);
+  Eigen::MatrixXd out = Eigen::MatrixXd::Zero(m_, n_);
+  DenseSink sink(out);
+  for (std::size_t i = 0; i < constraints_.size(); ++i) {
+    sink.row0 = row_offset_[i];
+    constraints_[i]->jacobian(q, t, sink);
+  }
+  return out;
+}
+
+Eigen::SparseMatrix<double> Model::B_sparse(const Eigen::VectorXd& q, double t) const {
+  require_state("Model::B_sparse", q);
+  std::vector<Eigen::Triplet<double>> triplets;
+  triplets.reserve(static_cast<std::size_t>(m_) * 6);
+  TripletSink sink(triplets);
+  for (std::size_t i = 0; i < constraints_.size(); ++i) {
+    sink.row0 = row_offset_[i];
+    constraints_[i]->jacobian(q, t, sink);
+  }
+  Eigen::SparseMatrix<double> out(m_, n_);
+  out.setFromTriplets(triplets.begin(), triplets.end());  // duplicates are summed
+  return out;
+}
+
+Eigen::VectorXd Model::phi_t(const Eigen::VectorXd& q, double t) const {
+  require_state("Model::phi_t", q);
+  Eigen::VectorXd out = Eigen::VectorXd::Zero(m_);
+  for (std::size_t i = 0; i < constraints_.size(); ++i) {
+    constraints_[i]->phi_t(q, t, out.segment(row_offset_[i], constraints_[i]->rows()));
+  }
+  return out;
+}
+
+Eigen::VectorXd Model::g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const {
+  require_state("Model::g", q);
+  require_size("Model::g", "v", v.size(), n_);
+  Eigen::VectorXd out(m_);
+  for (std::size_t i = 0; i < constraints_.size(); ++i) {
+    constraints_[i]->g(q, v, t, out.segment(row_offset_[i], constraints_[i]->rows()));
+  }
+  return out;
+}
+
+double Model::kinetic_energy(const Eigen::VectorXd& v) const {
+  require_size("Model::kinetic_energy", "v", v.size(), n_);
+  return 0.5 * v.dot(mass_.cwiseProduct(v));
+}
+
+double Model::potential_energy(const Eigen::VectorXd& q, double) const {
+  require_state("Model::potential_energy", q);
+  double u = 0.0;
+  for (const auto& f : forces_) u += f->potential(q);
+  return u;
+}
+
+Eigen::MatrixXd schur(const Model& model, const Eigen::MatrixXd& B) {
+  return B * model.inv_mass().asDiagonal() * B.transpose();
+}
+
+InitialState consistent_initial_state(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
+                                      double t) {
+  const Eigen::VectorXd Q = model.Q(q, v, t);
+  InitialState s;
+  if (model.m() == 0) {
+    s.a = model.inv_mass().cwiseProduct(Q);
+    s.lambda.resize(0);
+    return s;
+  }
+  if (model.m() > kDenseMaxRows) {
+    // Large scenes: sparse S, sparse Cholesky (S must then be positive definite).
+    const Eigen::SparseMatrix<double> B = model.B_sparse(q, t);
+    const Eigen::SparseMatrix<double> S = B * model.inv_mass().asDiagonal() * B.transpose();
+    const Eigen::VectorXd rhs = B * model.inv_mass().cwiseProduct(Q) + model.g(q, v, t);
+    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(S);
+    if (ldlt.info() != Eigen::Success) {
+      throw Error(ErrorCode::solver_failed, "consistent_initial_state: sparse factorization of S failed (dependent rows?)");
+    }
+    s.lambda = ldlt.solve(rhs);
+    s.a = model.inv_mass().cwiseProduct(Q - B.transpose() * s.lambda);
+    return s;
+  }
+  const Eigen::MatrixXd B = model.B(q, t);
+  // Eliminating a: S lambda = B M^-1 Q + g; min-norm solution for rank-deficient S.
+  const Eigen::MatrixXd S = schur(model, B);
+  const Eigen::VectorXd rhs = B * model.inv_mass().cwiseProduct(Q) + model.g(q, v, t);
+  s.lambda = Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd>(S).solve(rhs);
+  s.a = model.inv_mass().cwiseProduct(Q - B.transpose() * s.lambda);
+  return s;
+}
+
+}  // namespace stagger::scene_model

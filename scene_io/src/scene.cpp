@@ -1,0 +1,212 @@
+#include "scene_io/scene.hpp"
+
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+#include <google/protobuf/io/tokenizer.h>
+#include <google/protobuf/text_format.h>
+#include <google/protobuf/util/json_util.h>
+
+#include "stagger_core/error.hpp"
+
+namespace stagger::scene_model {
+
+namespace pb = google::protobuf;
+
+struct ParseLocations {
+  pb::TextFormat::ParseInfoTree tree;
+};
+
+std::string LoadedScene::where(const FieldPath& path) const {
+  if (!locations) return source;
+  const pb::TextFormat::ParseInfoTree* tree = &locations->tree;
+  const pb::Descriptor* descriptor = scene::Scene::descriptor();
+  pb::TextFormat::ParseLocation best{-1, -1};
+  for (const auto& [name, index] : path.parts) {
+    if (tree == nullptr || descriptor == nullptr) break;
+    const pb::FieldDescriptor* field = descriptor->FindFieldByName(name);
+    if (field == nullptr) break;
+    const int at = field->is_repeated() ? std::max(index, 0) : -1;
+    const pb::TextFormat::ParseLocation loc = tree->GetLocation(field, at);
+    if (loc.line < 0) break;
+    best = loc;
+    if (field->type() != pb::FieldDescriptor::TYPE_MESSAGE) break;
+    tree = tree->GetTreeForNested(field, at);
+    descriptor = field->message_type();
+  }
+  if (best.line < 0) return source;
+  return source + ":" + std::to_string(best.line + 1) + ":" + std::to_string(best.column + 1);
+}
+
+namespace {
+
+class Collector final : public pb::io::ErrorCollector {
+ public:
+  explicit Collector(std::string source) : source_(std::move(source)) {}
+  void AddError(int line, pb::io::ColumnNumber column, const std::string& message) override {
+    if (!first_.empty()) return;
+    first_ = source_ + ":" + std::to_string(line + 1) + ":" + std::to_string(column + 1) + ": " + message;
+  }
+  void AddWarning(int, pb::io::ColumnNumber, const std::string&) override {}
+  const std::string& first() const { return first_; }
+
+ private:
+  std::string source_;
+  std::string first_;
+};
+
+}  // namespace
+
+LoadedScene parse_scene(const std::string& text, const std::string& source, const std::string& format) {
+  LoadedScene loaded;
+  loaded.source = source;
+  if (format == "json") {
+    pb::util::JsonParseOptions options;
+    options.ignore_unknown_fields = false;
+    const auto status = pb::util::JsonStringToMessage(text, &loaded.scene, options);
+    if (!status.ok()) {
+      throw Error(ErrorCode::bad_scene, source + ": JSON: " + std::string(status.message()));
+    }
+    return loaded;
+  }
+  auto locations = std::make_shared<ParseLocations>();
+  Collector collector(source);
+  pb::TextFormat::Parser parser;
+  parser.RecordErrorsTo(&collector);
+  parser.WriteLocationsTo(&locations->tree);
+  if (!parser.ParseFromString(text, &loaded.scene)) {
+    throw Error(ErrorCode::bad_scene, collector.first().empty() ? source + ": does not parse" : collector.first());
+  }
+  loaded.locations = std::move(locations);
+  return loaded;
+}
+
+namespace {
+
+// A squared-distance row of length L between body `a` and body `b`, or the ground point (bx, by)
+// when b is empty: the links of the generated chain and loop.
+void add_link(scene::Scene& s, int index, const std::string& a, const std::string& b, double bx, double by, double L) {
+  scene::Constraint* c = s.add_constraints();
+  c->set_name("link" + std::to_string(index));
+  scene::Distance* d = c->mutable_distance();
+  auto end = [&](scene::PointRef* ref, const std::string& body) {
+    ref->set_body(body.empty() ? "ground" : body);
+    if (body.empty()) {
+      ref->mutable_at()->set_x(bx);
+      ref->mutable_at()->set_y(by);
+    }
+  };
+  end(d->mutable_a(), a);
+  end(d->mutable_b(), b);
+  d->set_length(L);
+}
+
+scene::Body* add_particle(scene::Scene& s, int index, double mass, double x, double y) {
+  scene::Body* b = s.add_bodies();
+  b->set_name("p" + std::to_string(index));
+  b->mutable_particle()->set_mass(mass);
+  b->add_initial_position(x);
+  b->add_initial_position(y);
+  return b;
+}
+
+// Gravity and the solver settings of the generated scenes.
+void finish_generated(scene::Scene& s, double h, double end_time, double initial_tolerance) {
+  scene::Force* g = s.add_forces();
+  g->set_name("gravity");
+  g->mutable_gravity()->mutable_g()->set_y(-9.81);
+  scene::Solver* solver = s.mutable_solver();
+  solver->set_step(h);
+  solver->set_end_time(end_time);
+  solver->set_output_interval(end_time);
+  solver->set_constraint_solver("staggered");
+  solver->set_eps(1e-8);
+  solver->set_tol(1e-10);
+  solver->set_max_passes(30);
+  solver->set_initial_tolerance(initial_tolerance);
+}
+
+}  // namespace
+
+LoadedScene chain_scene(int links) {
+  if (links < 1) throw Error(ErrorCode::bad_scene, "chain:" + std::to_string(links) + ": a chain needs at least 1 link");
+  LoadedScene loaded;
+  loaded.source = "chain:" + std::to_string(links);
+  scene::Scene& s = loaded.scene;
+  s.set_name("chain_" + std::to_string(links));
+  s.set_description("generated N-link pendulum chain");
+  const double L = 1.0 / links;
+  for (int i = 1; i <= links; ++i) {
+    add_particle(s, i, 1.0 / links, i * L, 0.0);
+    add_link(s, i, "p" + std::to_string(i), i == 1 ? "" : "p" + std::to_string(i - 1), 0.0, 0.0, L);
+  }
+  finish_generated(s, 1e-3, 0.01, 1e-8);
+  return loaded;
+}
+
+LoadedScene loop_scene(int particles) {
+  if (particles < 2) throw Error(ErrorCode::bad_scene, "loop:" + std::to_string(particles) + ": a loop needs at least 2 particles");
+  LoadedScene loaded;
+  loaded.source = "loop:" + std::to_string(particles);
+  scene::Scene& s = loaded.scene;
+  s.set_name("loop_" + std::to_string(particles));
+  s.set_description("generated closed N-bar loop");
+  const double pi = std::acos(-1.0), R = 1.0 / pi;
+  const int links = particles + 1;
+  auto point = [&](int j) {  // on the lower half circle, from (-R, 0) to (R, 0)
+    const double phi = pi + pi * j / links;
+    return std::pair<double, double>{R * std::cos(phi), R * std::sin(phi)};
+  };
+  const double L = 2.0 * R * std::sin(pi / (2.0 * links));
+  for (int i = 1; i <= particles; ++i) add_particle(s, i, 1.0 / particles, point(i).first, point(i).second);
+  add_link(s, 1, "p1", "", point(0).first, point(0).second, L);
+  for (int i = 2; i <= particles; ++i) add_link(s, i, "p" + std::to_string(i), "p" + std::to_string(i - 1), 0, 0, L);
+  add_link(s, links, "", "p" + std::to_string(particles), point(links).first, point(links).second, L);
+  // Hanging under tension the fixed point needs a smaller step; the generated positions hold the
+  // rows to rounding of sin and cos.
+  finish_generated(s, 1e-4, 0.002, 1e-12 + 1e-14 * particles);
+  return loaded;
+}
+
+LoadedScene load_scene_file(const std::string& path) {
+  if (path.rfind("chain:", 0) == 0) return chain_scene(std::atoi(path.c_str() + 6));
+  if (path.rfind("loop:", 0) == 0) return loop_scene(std::atoi(path.c_str() + 5));
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(ErrorCode::bad_scene, path + ": cannot open the scene file");
+  std::ostringstream text;
+  text << in.rdbuf();
+  const bool json = path.size() >= 5 && path.compare(path.size() - 5, 5, ".json") == 0;
+  return parse_scene(text.str(), path, json ? "json" : "pbtxt");
+}
+
+std::uint64_t scene_digest(const scene::Scene& scene) {
+  scene::Scene model = scene;
+  model.clear_solver();
+  model.clear_name();
+  model.clear_description();
+  std::string bytes;
+  {
+    pb::io::StringOutputStream stream(&bytes);
+    pb::io::CodedOutputStream coded(&stream);
+    coded.SetSerializationDeterministic(true);
+    model.SerializeToCodedStream(&coded);
+  }
+  std::uint64_t h = 1469598103934665603ULL;
+  for (unsigned char c : bytes) {
+    h ^= c;
+    h *= 1099511628211ULL;
+  }
+  return h;
+}
+
+std::string to_text(const scene::Scene& scene) {
+  std::string out;
+  pb::TextFormat::Printer printer;
+  printer.SetUseShortRepeatedPrimitives(true);
+  printer.PrintToString(scene, &out);
+  return out;
+}
+
+}  // namespace stagger::scene_model
