@@ -8,6 +8,7 @@
 #include "stagger/channel.hpp"
 #include "stagger/fault.hpp"
 #include "stagger/module_session.hpp"
+#include "stagger/solver_config.hpp"
 #include "stagger/vectors.hpp"
 #include "stagger_core/error.hpp"
 #include "stagger_core/events.hpp"
@@ -42,21 +43,23 @@ class Session {
       case wire::Request::kHello: {
         const wire::Hello& hello = request.hello();
         *reply.mutable_hello() = wire::answer_hello(hello, "constraint", digest_, n, m);
-        Settings settings;
-        settings.method = hello.method();
-        settings.eps = hello.eps();
-        settings.h = hello.h();
-        settings.t0 = hello.t0();
-        for (const auto& [key, value] : hello.parameters()) {
-          if (key == "gamma") settings.gamma = value;
-          else if (key == "alpha") settings.alpha = value;
-          else if (key == "beta") settings.beta = value;
-          else throw Error(ErrorCode::handshake, "constraint module: Hello.parameters has unknown key '" + key + "'");
+        const core::SolverConfig config = wire::get(hello.solver());
+        if (config.max_passes < 1) {
+          throw Error(ErrorCode::handshake, "constraint module: Hello.solver.max_passes is " +
+                                                std::to_string(config.max_passes) + ", expected >= 1");
         }
+        if (config.predictor < 0 || config.predictor > 3) {
+          throw Error(ErrorCode::handshake, "constraint module: Hello.solver.predictor is " +
+                                                std::to_string(config.predictor) + ", expected 0..3");
+        }
+        if (!(config.tol >= 0.0)) {
+          throw Error(ErrorCode::handshake, "constraint module: Hello.solver.tol must be >= 0");
+        }
+        const Settings settings = Settings::of(config, hello.h(), hello.t0());
         try {
           solver_ = make_solver(model_, settings);
         } catch (const std::invalid_argument& e) {
-          throw Error(ErrorCode::handshake, std::string("constraint module: Hello.method/eps: ") + e.what());
+          throw Error(ErrorCode::handshake, std::string("constraint module: Hello.solver: ") + e.what());
         }
         if (!hello.peer_endpoint().empty()) {
           if (!ctx_) throw Error(ErrorCode::handshake, "constraint module: Hello.peer_endpoint needs a socket transport");
@@ -72,7 +75,7 @@ class Session {
           }
           pass_link_ = std::make_unique<PassLinkDynamics>(*ctx_, n, hello.peer_endpoint(),
                                                           std::chrono::milliseconds(hello.peer_timeout_ms()), curve);
-          stepper_.reset();
+          stepper_ = std::make_unique<core::Stepper>(model_, *pass_link_, local_, core::StepperSettings::of(config, false));
           reply.mutable_hello()->set_pass_link(true);
         }
         return;
@@ -220,8 +223,6 @@ class Session {
   void run_step(const wire::Step& st, wire::StepDone* done) {
     if (!pass_link_) throw Error(ErrorCode::bad_message, "Step without a pass link (Hello.peer_endpoint)");
     const auto stats0 = pass_link_->stats();
-    if (!stepper_) stepper_ = std::make_unique<core::Stepper>(model_, *pass_link_, local_, core::StepperSettings{});
-    stepper_->configure(core::StepperSettings{st.predictor(), st.tol(), st.max_passes(), false});
     if (!st.commit_previous()) stepper_->drop_pending();
     stepper_->step(st.step(), st.t(), step_);
     wire::put(step_.q, done->mutable_q());

@@ -49,24 +49,31 @@ const core::PassPoint& PassLinkDynamics::call_point(const char* what) {
     const std::string msg = e.what();
     const std::string prefix = client_.name() + ": ";
     throw Error(e.code(), (msg.rfind(prefix, 0) == 0 ? msg.substr(prefix.size()) : msg) + " on the pass link during " + what,
-                k_, t_);
+                k_, t_).from("dynamics");
   }
   if (!answered) {
     throw Error(ErrorCode::timeout, "did not answer " + std::string(what) + " within " +
-                                        std::to_string(client_.timeout().count()) + " ms on the pass link", k_, t_);
+                                        std::to_string(client_.timeout().count()) + " ms on the pass link", k_, t_)
+        .from("dynamics");
   }
   if (reply_.has_error()) {
-    throw Error(ErrorCode::peer_failed, "refused " + std::string(what) + " on the pass link: " + reply_.error().message());
+    throw Error(ErrorCode::peer_failed, "refused " + std::string(what) + " on the pass link: " + reply_.error().message())
+        .from("dynamics");
   }
   if (reply_.body_case() != wire::Reply::kPoint) {
-    throw Error(ErrorCode::bad_message, "dynamics module answered " + std::string(what) + " with the wrong type", k_, t_);
+    throw Error(ErrorCode::bad_message, "answered " + std::string(what) + " with the wrong type on the pass link", k_, t_)
+        .from("dynamics");
   }
   const wire::DynPoint& pt = reply_.point();
-  wire::get_into(pt.q(), n_, "DynPoint.q", point_.q);
-  wire::get_into(pt.v(), n_, "DynPoint.v", point_.v);
-  wire::get_into(pt.w(), n_, "DynPoint.w", point_.w);
-  wire::get_into(pt.hq(), n_, "DynPoint.hq", point_.hq);
-  wire::get_into(pt.a_free(), n_, "DynPoint.a_free", point_.a_free);
+  try {
+    wire::get_into(pt.q(), n_, "DynPoint.q", point_.q);
+    wire::get_into(pt.v(), n_, "DynPoint.v", point_.v);
+    wire::get_into(pt.w(), n_, "DynPoint.w", point_.w);
+    wire::get_into(pt.hq(), n_, "DynPoint.hq", point_.hq);
+    wire::get_into(pt.a_free(), n_, "DynPoint.a_free", point_.a_free);
+  } catch (const Error& e) {
+    throw Error(e.code(), std::string(e.what()) + " on the pass link, answering " + what, k_, t_).from("dynamics");
+  }
   return point_;
 }
 

@@ -65,12 +65,9 @@ void ModuleLink::call_into(wire::Request& request, wire::Reply& reply, wire::Rep
   try {
     answered = client_->call_into(request, reply);
   } catch (const Error& e) {
-    // A dead process (from the liveness check) or a reply that does not parse: say where.
-    std::string msg = e.what();
-    const std::string own = role_ + " module: ";  // the socket's name, without the pid
-    if (msg.rfind(own, 0) == 0) msg = msg.substr(own.size());
-    const bool named = msg.rfind("dynamics module (pid", 0) == 0 || msg.rfind("constraint module (pid", 0) == 0;
-    throw Error(e.code(), (named ? msg : describe() + ": " + msg) + " during " + what, step, t);
+    // A dead process (the liveness check names it) or a reply that does not parse (the client,
+    // named as this module): say during what.
+    throw Error(e.code(), std::string(e.what()) + " during " + what, step, t);
   }
   if (recorder_ && answered) recorder_->write(role_, request, reply);
   if (trace_ && answered) {
@@ -90,14 +87,17 @@ void ModuleLink::call_into(wire::Request& request, wire::Reply& reply, wire::Rep
                                         std::to_string(timeout_.count()) + " ms", step, t);
   }
   if (reply.has_error()) {
-    // The module's message already says the step and t where it knows them.
-    const std::string& code = reply.error().code();
-    const ErrorCode c = std::string_view(what) == "Hello" ? ErrorCode::handshake
-                        : code == "solver_failed"         ? ErrorCode::solver_failed
-                        : code == "bad_message"           ? ErrorCode::bad_message
-                        : code == "timeout"               ? ErrorCode::timeout
-                                                          : ErrorCode::peer_failed;
-    throw Error(c, describe() + " refused " + what + ": " + reply.error().message());
+    // The module's message already says the step and t where it knows them. Its own failures keep
+    // their kind; any other failure of a module is the peer's (peer_failed), at Hello a handshake.
+    const wire::ErrorReply& error = reply.error();
+    const ErrorCode reported = wire::code_of(error.code());
+    const bool kept = reported == ErrorCode::solver_failed || reported == ErrorCode::bad_message || reported == ErrorCode::timeout;
+    const ErrorCode c = std::string_view(what) == "Hello" ? ErrorCode::handshake : kept ? reported : ErrorCode::peer_failed;
+    if (error.origin() == "dynamics" && role_ != "dynamics" && peer_) {
+      // From the dynamics module behind the pass link: name it, with its pid.
+      throw Error(c, peer_->describe() + " " + error.message() + " (reported by the " + describe() + ")");
+    }
+    throw Error(c, describe() + " refused " + what + ": " + error.message());
   }
   if (reply.body_case() != expected) {
     throw Error(ErrorCode::bad_message, describe() + " answered " + what + " with the wrong message type (field " +

@@ -45,11 +45,13 @@ class ModuleLink {
     child_ = std::make_unique<ChildProcess>(role_ + " module",
                                             std::vector<std::string>{exe, "--scene", scene_path, "--endpoint", endpoint});
     client_->set_liveness_check([this] { child_->require_alive(); });
+    client_->set_name(describe());  // with the pid: every error of the socket names the process
   }
 
   /// While waiting on this link, also watch `other`'s process (on the pass link this module waits
   /// for the other one).
   void watch_also(ModuleLink& other) {
+    peer_ = &other;
     if (!child_ || !other.child_) return;
     client_->set_liveness_check([this, &other] {
       child_->require_alive();
@@ -129,6 +131,7 @@ class ModuleLink {
   std::chrono::milliseconds timeout_{0};
   std::FILE* trace_ = nullptr;
   wire::Recorder* recorder_ = nullptr;
+  ModuleLink* peer_ = nullptr;  // the other module, on the pass link (watch_also)
 };
 
 }  // namespace stagger::coordinator

@@ -8,6 +8,7 @@
 #include <fstream>
 
 #include "stagger_core/error.hpp"
+#include "stagger/solver_config.hpp"
 #include "stagger/vectors.hpp"
 
 namespace stagger::coordinator {
@@ -95,8 +96,7 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
     hello->set_m(d.m);
     hello->set_h(d.h);
     hello->set_t0(d.t0);
-    hello->set_method(settings.method);
-    hello->set_eps(settings.eps);
+    wire::put(static_cast<const core::SolverConfig&>(settings), hello->mutable_solver());
     if (!s.peer_endpoint.empty()) {
       hello->set_peer_endpoint(s.peer_endpoint);
       hello->set_peer_timeout_ms(static_cast<std::uint32_t>(d.timeout.count()));
@@ -104,11 +104,6 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
       // module's key, which connects with its own key pair to the dynamics module's.
       if (d.curve->dynamics && dynamics) hello->set_peer_client_key(d.curve->constraint->server_public_key);
       if (d.curve->dynamics && !dynamics) hello->set_peer_server_key(d.curve->dynamics->server_public_key);
-    }
-    if (!dynamics) {
-      (*hello->mutable_parameters())["gamma"] = settings.gamma;
-      (*hello->mutable_parameters())["alpha"] = settings.alpha;
-      (*hello->mutable_parameters())["beta"] = settings.beta;
     }
     const wire::Reply reply = link->call(request, wire::Reply::kHello, "Hello", -1, d.t0);
     const wire::HelloReply& r = reply.hello();
@@ -119,8 +114,13 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
     }
     // A constraint module of the user's own that does not speak Step: the same.
     if (!dynamics && !r.pass_link()) pass_link = false;
-    if (r.protocol_version() != wire::kProtocolVersion || r.role() != hello->expected_role() ||
-        r.scene_digest() != d.digest || r.n() != d.n || r.m() != d.m) {
+    if (r.scene_digest() != d.digest) {
+      throw Error(ErrorCode::handshake, link->describe() + ": scene digest differs: the module loaded a scene with digest " +
+                                            wire::hex_digest(r.scene_digest()) + ", the coordinator's is " +
+                                            wire::hex_digest(d.digest));
+    }
+    if (r.protocol_version() != wire::kProtocolVersion || r.role() != hello->expected_role() || r.n() != d.n ||
+        r.m() != d.m) {
       throw Error(ErrorCode::handshake, link->describe() + ": HelloReply does not match (role '" + r.role() +
                                             "', protocol " + std::to_string(r.protocol_version()) + ", n " +
                                             std::to_string(r.n()) + ", m " + std::to_string(r.m()) + ")");

@@ -114,22 +114,10 @@ void PassLinkRunner::step(std::int64_t k, double t, core::StepResult& out) {
   wire::Step* st = request.mutable_step();
   st->set_step(k);
   st->set_t(t);
-  st->set_predictor(settings_.predictor);
-  st->set_tol(settings_.tol);
-  st->set_max_passes(settings_.max_passes);
   st->set_commit_previous(has_pending_);
-  wire::Reply reply;
-  try {
-    reply = con_.call(request, wire::Reply::kStepDone, "Step", k, t);
-  } catch (const Error& e) {
-    // A failure on the pass link is the dynamics module's: name it, with its pid.
-    const std::string what = e.what();
-    const std::string refused = con_.describe() + " refused Step: ";
-    if (what.find("pass link") != std::string::npos && what.rfind(refused, 0) == 0) {
-      throw Error(e.code(), dyn_.describe() + " " + what.substr(refused.size()) + " (reported by the " + con_.describe() + ")");
-    }
-    throw;
-  }
+  // A failure of the dynamics module on the pass link comes back with ErrorReply.origin "dynamics":
+  // the link names that module (con_.watch_also(dyn_)).
+  const wire::Reply reply = con_.call(request, wire::Reply::kStepDone, "Step", k, t);
   const wire::StepDone& done = reply.step_done();
   const int n = model_.n();
   wire::get_into(done.q(), n, "StepDone.q", out.q);

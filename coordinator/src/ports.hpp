@@ -57,9 +57,9 @@ void get_commit(const wire::ConCommitted& in, int n, core::Commit& out);
 /// trip per pass); the coordinator sends one Step and reads StepDone.
 class PassLinkRunner final : public core::StepRunner {
  public:
-  PassLinkRunner(ModuleLink& constraint, ModuleLink& dynamics, WireDynamics& dynamics_port,
-                 const scene_model::Model& model, const core::StepperSettings& settings)
-      : con_(constraint), dyn_(dynamics), dynamics_port_(dynamics_port), model_(model), settings_(settings) {}
+  /// The stepper's settings went to the constraint module in the handshake (Hello.solver).
+  PassLinkRunner(ModuleLink& constraint, WireDynamics& dynamics_port, const scene_model::Model& model)
+      : con_(constraint), dynamics_port_(dynamics_port), model_(model) {}
   void step(std::int64_t k, double t, core::StepResult& out) override;
   const core::Commit* pending() const override { return has_pending_ ? &pending_ : nullptr; }
   void flush() override;
@@ -68,10 +68,8 @@ class PassLinkRunner final : public core::StepRunner {
 
  private:
   ModuleLink& con_;
-  ModuleLink& dyn_;
   WireDynamics& dynamics_port_;
   const scene_model::Model& model_;
-  core::StepperSettings settings_;
   core::Commit pending_;
   bool has_pending_ = false;
   std::int64_t k_ = 0;  // the last step

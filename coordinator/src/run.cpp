@@ -295,13 +295,13 @@ void Run::start() {
   summary_.pass_link = settings_.pass_link;  // as agreed in the handshake
 
   dynamics_port_ = std::make_unique<WireDynamics>(modules_.dyn, model_.n());
-  const core::StepperSettings stepping{settings_.predictor, settings_.tol, settings_.max_passes, settings_.newton};
+  const core::StepperSettings stepping = core::StepperSettings::of(settings_, settings_.newton);
   if (settings_.pass_link) {
     // The constraint module waits for the dynamics module up to the timeout and reports; the
     // coordinator waits for the whole step twice as long, so that a stuck dynamics module is named
     // by the constraint module, not mistaken for a stuck constraint module.
     modules_.con.set_timeout(2 * options_.timeout);
-    auto runner = std::make_unique<PassLinkRunner>(modules_.con, modules_.dyn, *dynamics_port_, model_, stepping);
+    auto runner = std::make_unique<PassLinkRunner>(modules_.con, *dynamics_port_, model_);
     pass_link_runner_ = runner.get();
     runner_ = std::move(runner);
   } else {

@@ -35,7 +35,7 @@ std::uint64_t digest(stagger::scene::Scene scene) {
     coded.SetSerializationDeterministic(true);
     scene.SerializeToCodedStream(&coded);
   }
-  std::uint64_t h = 1469598103934665603ULL;
+  std::uint64_t h = 14695981039346656037ULL;  // the FNV-1a 64 offset basis
   for (unsigned char c : bytes) {
     h ^= c;
     h *= 1099511628211ULL;
@@ -110,12 +110,13 @@ int main(int argc, char** argv) {
     } else if (request.has_hello()) {
       const auto& hello = request.hello();
       if (hello.expected_role() != "constraint" || hello.n() != n || hello.m() != m ||
-          hello.scene_digest() != digest(scene) || !(hello.eps() > 0.0)) {
+          hello.scene_digest() != digest(scene) || !(hello.solver().eps() > 0.0)) {
         reply.mutable_error()->set_message("penalty_solver: Hello does not match this scene (or eps <= 0)");
+        reply.mutable_error()->set_code(stagger::wire::ErrorReply::HANDSHAKE);
       } else {
-        eps = hello.eps();
+        eps = hello.solver().eps();
         auto* r = reply.mutable_hello();
-        r->set_protocol_version(1);
+        r->set_protocol_version(2);
         r->set_role("constraint");
         r->set_scene_digest(digest(scene));
         r->set_n(n);
@@ -140,6 +141,7 @@ int main(int argc, char** argv) {
       reply.mutable_committed();
     } else {
       reply.mutable_error()->set_message("penalty_solver: unexpected request");
+      reply.mutable_error()->set_code(stagger::wire::ErrorReply::BAD_MESSAGE);
     }
     reply.set_seq(request.seq());
     const std::string out = reply.SerializeAsString();

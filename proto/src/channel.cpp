@@ -69,9 +69,13 @@ bool Client::call_into(Request& request, Reply& reply) {
   if (!socket_.send(zmq::buffer(out), zmq::send_flags::dontwait)) return false;
   stats_.messages += 1;
   stats_.bytes += out.size();
-  if (!wait_for(ZMQ_POLLIN, deadline)) return false;
   zmq::message_t in;
-  if (!socket_.recv(in, zmq::recv_flags::dontwait)) return false;
+  for (;;) {
+    if (!wait_for(ZMQ_POLLIN, deadline)) return false;
+    if (socket_.recv(in, zmq::recv_flags::dontwait)) break;
+    // Readable, yet nothing to receive: the late reply to an abandoned request, dropped by
+    // ZMQ_REQ_CORRELATE. Wait on for this request's own.
+  }
   stats_.messages += 1;
   stats_.bytes += in.size();
   if (!reply.ParseFromArray(in.data(), static_cast<int>(in.size()))) {

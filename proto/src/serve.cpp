@@ -1,5 +1,6 @@
 #include <unistd.h>
 
+#include <cstdio>
 #include <exception>
 
 #include "stagger/channel.hpp"
@@ -39,7 +40,8 @@ void handle_request_into(const InPlaceHandler& handler, const Request& request, 
   } catch (const Error& e) {
     reply.Clear();
     reply.mutable_error()->set_message(e.what());
-    reply.mutable_error()->set_code(std::string(to_string(e.code())));
+    reply.mutable_error()->set_code(wire_code(e.code()));
+    reply.mutable_error()->set_origin(e.origin());
   } catch (const std::exception& e) {
     reply.Clear();
     reply.mutable_error()->set_message(e.what());
@@ -89,6 +91,39 @@ ServeResult serve(zmq::socket_t& socket, const Handler& handler, std::chrono::mi
 
 namespace stagger::wire {
 
+ErrorReply::Code wire_code(stagger::ErrorCode code) {
+  switch (code) {
+    case stagger::ErrorCode::bad_scene: return ErrorReply::BAD_SCENE;
+    case stagger::ErrorCode::bad_message: return ErrorReply::BAD_MESSAGE;
+    case stagger::ErrorCode::handshake: return ErrorReply::HANDSHAKE;
+    case stagger::ErrorCode::timeout: return ErrorReply::TIMEOUT;
+    case stagger::ErrorCode::peer_failed: return ErrorReply::PEER_FAILED;
+    case stagger::ErrorCode::solver_failed: return ErrorReply::SOLVER_FAILED;
+    case stagger::ErrorCode::io: return ErrorReply::IO;
+    case stagger::ErrorCode::not_implemented: return ErrorReply::NOT_IMPLEMENTED;
+  }
+  return ErrorReply::UNSPECIFIED;
+}
+
+stagger::ErrorCode code_of(ErrorReply::Code code) {
+  switch (code) {
+    case ErrorReply::BAD_SCENE: return stagger::ErrorCode::bad_scene;
+    case ErrorReply::BAD_MESSAGE: return stagger::ErrorCode::bad_message;
+    case ErrorReply::HANDSHAKE: return stagger::ErrorCode::handshake;
+    case ErrorReply::TIMEOUT: return stagger::ErrorCode::timeout;
+    case ErrorReply::SOLVER_FAILED: return stagger::ErrorCode::solver_failed;
+    case ErrorReply::IO: return stagger::ErrorCode::io;
+    case ErrorReply::NOT_IMPLEMENTED: return stagger::ErrorCode::not_implemented;
+    default: return stagger::ErrorCode::peer_failed;  // a peer's failure of no known kind
+  }
+}
+
+std::string hex_digest(std::uint64_t digest) {
+  char text[19];
+  std::snprintf(text, sizeof text, "0x%016llx", static_cast<unsigned long long>(digest));
+  return text;
+}
+
 HelloReply answer_hello(const Hello& hello, const std::string& role, std::uint64_t scene_digest, int n, int m) {
   auto fail = [&](const std::string& what) { throw Error(ErrorCode::handshake, role + " module: " + what); };
   if (hello.protocol_version() != kProtocolVersion) {
@@ -97,7 +132,8 @@ HelloReply answer_hello(const Hello& hello, const std::string& role, std::uint64
   }
   if (hello.expected_role() != role) fail("Hello.expected_role is '" + hello.expected_role() + "', this is the " + role + " module");
   if (hello.scene_digest() != scene_digest) {
-    fail("Hello.scene_digest differs from the digest of the scene this module loaded: not the same scene");
+    fail("scene digest differs: Hello.scene_digest is " + hex_digest(hello.scene_digest()) +
+         ", the scene this module loaded has " + hex_digest(scene_digest) + ": not the same scene");
   }
   if (hello.n() != n) fail("Hello.n is " + std::to_string(hello.n()) + ", the scene has " + std::to_string(n));
   if (hello.m() != m) fail("Hello.m is " + std::to_string(hello.m()) + ", the scene has " + std::to_string(m));

@@ -193,7 +193,7 @@ std::uint64_t scene_digest(const scene::Scene& scene) {
     coded.SetSerializationDeterministic(true);
     model.SerializeToCodedStream(&coded);
   }
-  std::uint64_t h = 1469598103934665603ULL;
+  std::uint64_t h = 14695981039346656037ULL;  // the FNV-1a 64 offset basis
   for (unsigned char c : bytes) {
     h ^= c;
     h *= 1099511628211ULL;

@@ -14,6 +14,8 @@
 #include <zmq.hpp>
 
 #include "scene_io/scene.hpp"
+#include "stagger/channel.hpp"
+#include "stagger/solver_config.hpp"
 #include "stagger_proto/messages.pb.h"
 #include "test_support.hpp"
 
@@ -84,14 +86,13 @@ wire::Request hello(const std::string& role) {
   const auto scene = scene_model::load_scene_file(source_path("scenes/pendulum.pbtxt"));
   wire::Request r;
   wire::Hello* h = r.mutable_hello();
-  h->set_protocol_version(1);
+  h->set_protocol_version(wire::kProtocolVersion);
   h->set_expected_role(role);
   h->set_scene_digest(scene_model::scene_digest(scene.scene));
   h->set_n(2);
   h->set_m(1);
   h->set_h(0.01);
-  h->set_method("staggered");
-  h->set_eps(1e-8);
+  wire::put(core::SolverConfig{}, h->mutable_solver());  // staggered, eps 1e-8, the defaults
   return r;
 }
 
@@ -131,11 +132,11 @@ TEST(BadMessages, DynamicsModuleNamesEveryProblemAndGoesOn) {
 
   // Handshake mismatches.
   wire::Request h = hello("dynamics");
-  h.mutable_hello()->set_protocol_version(2);
-  expect_contains(m.error_of(h), "Hello.protocol_version is 2", "version");
+  h.mutable_hello()->set_protocol_version(wire::kProtocolVersion + 1);
+  expect_contains(m.error_of(h), "Hello.protocol_version is " + std::to_string(wire::kProtocolVersion + 1), "version");
   h = hello("dynamics");
   h.mutable_hello()->set_scene_digest(12345);
-  expect_contains(m.error_of(h), "Hello.scene_digest differs", "digest");
+  expect_contains(m.error_of(h), "scene digest differs: Hello.scene_digest is 0x0000000000003039, the scene this module loaded has 0x", "digest");
   expect_contains(m.error_of(hello("constraint")), "Hello.expected_role is 'constraint', this is the dynamics module", "role");
   h = hello("dynamics");
   h.mutable_hello()->set_n(3);
@@ -177,14 +178,21 @@ TEST(BadMessages, DynamicsModuleNamesEveryProblemAndGoesOn) {
 TEST(BadMessages, ConstraintModuleNamesEveryProblemAndGoesOn) {
   ModuleUnderTest m("constraint_module", "badmsg-con");
   wire::Request h = hello("constraint");
-  h.mutable_hello()->set_method("nosuch");
+  h.mutable_hello()->mutable_solver()->set_method_name("nosuch");
   expect_contains(m.error_of(h), "unknown constraint solver 'nosuch'", "method");
   h = hello("constraint");
-  h.mutable_hello()->set_eps(-1.0);
+  h.mutable_hello()->mutable_solver()->set_eps(-1.0);
   expect_contains(m.error_of(h), "eps must be a finite value >= 0", "eps");
   h = hello("constraint");
-  (*h.mutable_hello()->mutable_parameters())["kappa"] = 1.0;
-  expect_contains(m.error_of(h), "unknown key 'kappa'", "parameter");
+  h.mutable_hello()->mutable_solver()->set_method_name("baumgarte");
+  h.mutable_hello()->mutable_solver()->set_gamma(-1.0);
+  expect_contains(m.error_of(h), "Baumgarte gains gamma, alpha, beta must be >= 0", "gain");
+  h = hello("constraint");
+  h.mutable_hello()->mutable_solver()->set_max_passes(0);
+  expect_contains(m.error_of(h), "Hello.solver.max_passes is 0, expected >= 1", "max_passes");
+  h = hello("constraint");
+  h.mutable_hello()->mutable_solver()->set_predictor(4);
+  expect_contains(m.error_of(h), "Hello.solver.predictor is 4, expected 0..3", "predictor");
   EXPECT_EQ(m.error_of(hello("constraint")), "");
   EXPECT_EQ(m.error_of(init(2)), "");
   wire::Request pass;

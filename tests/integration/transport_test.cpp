@@ -98,7 +98,7 @@ TEST(Transport, SceneDigestMismatchRefused) {
                                       dir + "/run " + kCrankOneSecond + " --dynamics-endpoint " + dyn_ep +
                                       " --constraint-endpoint " + con_ep + "; rc=$?; wait; exit $rc'");
   EXPECT_NE(r.exit_code, 0) << r.output;
-  EXPECT_NE(r.output.find("scene_digest"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("scene digest differs: Hello.scene_digest is 0x"), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("constraint module"), std::string::npos) << r.output;
   const Summary s(dir + "/run/summary.json");
   EXPECT_NE(s.text("status").find("handshake"), std::string::npos) << s.text("status");

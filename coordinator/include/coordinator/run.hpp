@@ -11,6 +11,7 @@
 #include <zmq.hpp>
 
 #include "scene_io/scene.hpp"
+#include "stagger_core/solver_config.hpp"
 #include "stagger/channel.hpp"
 #include "stagger_proto/messages.pb.h"
 
@@ -25,20 +26,16 @@ struct Overrides {
 };
 
 /// The settings of a run after the scene's values, the overrides and the defaults.
-struct Settings {
-  std::string method = "staggered";
-  double eps = 1e-8;
+/// The solver's part (method, eps, gains, tol, max_passes, predictor) is core::SolverConfig, with
+/// its defaults; the rest is the run's.
+struct Settings : core::SolverConfig {
   double h = 0.01;
   double end_time = 1.0;
-  double tol = 1e-10;
-  int max_passes = 30;
-  int predictor = 1;
   bool newton = false;              // iteration: fixed-point (default) or newton
   bool pass_link = false;           // the constraint module drives the passes (one round trip each)
   std::int64_t steps = 0;           // end_time / h
   std::int64_t output_stride = 1;   // output_interval / h
   double initial_tolerance = 1e-8;
-  double gamma = 10.0, alpha = 30.0, beta = 30.0;  // Baumgarte gains (1/s)
   double max_violation = 1.0;                      // diverged past this max |Phi|
 };
 

@@ -7,6 +7,7 @@
 #include <stdexcept>
 #include <string>
 #include <string_view>
+#include <utility>
 
 namespace stagger {
 
@@ -29,8 +30,16 @@ class Error : public std::runtime_error {
   ErrorCode code() const { return code_; }
   std::int64_t step() const { return step_; }
   double t() const { return t_; }
+  /// Where the failure arose when not in the process that reports it: "dynamics" for the dynamics
+  /// module behind the constraint module's pass link; "" otherwise (ErrorReply.origin).
+  const std::string& origin() const { return origin_; }
+  Error& from(std::string origin) {
+    origin_ = std::move(origin);
+    return *this;
+  }
 
  private:
+  std::string origin_;
   ErrorCode code_;
   std::int64_t step_;
   double t_;

@@ -11,17 +11,23 @@
 #include <Eigen/Core>
 
 #include "stagger_core/model.hpp"
+#include "stagger_core/solver_config.hpp"
 
 namespace stagger::constraint {
 
 struct Settings {
-  std::string method = "staggered";  // see methods()
-  double eps = 1e-6;                 // penalty parameter (units of Phi per unit of lambda)
-  double h = 0.01;                   // step (s)
-  double t0 = 0.0;                   // start time (s)
-  double gamma = 10.0;               // Baumgarte gain, Eq. (14)/(19) and the nonholonomic Eq. (12) (1/s)
-  double alpha = 30.0;               // second-order Baumgarte: Phi_dd + 2 alpha Phi_d + beta^2 Phi = 0 (1/s)
-  double beta = 30.0;                // (1/s)
+  std::string method = "staggered";    // see methods()
+  double eps = core::kDefaultEps;      // penalty parameter (units of Phi per unit of lambda)
+  double h = 0.01;                     // step (s)
+  double t0 = 0.0;                     // start time (s)
+  double gamma = core::kDefaultGamma;  // Baumgarte gain, Eq. (14)/(19) and the nonholonomic Eq. (12) (1/s)
+  double alpha = core::kDefaultAlpha;  // second-order Baumgarte: Phi_dd + 2 alpha Phi_d + beta^2 Phi = 0 (1/s)
+  double beta = core::kDefaultBeta;    // (1/s)
+
+  /// The solver's part of a run's configuration, at step h from t0.
+  static Settings of(const core::SolverConfig& config, double h, double t0) {
+    return Settings{config.method, config.eps, h, t0, config.gamma, config.alpha, config.beta};
+  }
 };
 
 /// Pass input, all at time level n+1 (iterate k): see dynamics::PassPoint.

@@ -21,6 +21,7 @@
 #include <Eigen/Core>
 
 #include "stagger_core/model.hpp"
+#include "stagger_core/solver_config.hpp"
 
 namespace stagger::core {
 
@@ -77,10 +78,14 @@ class ConstraintPort {
 };
 
 struct StepperSettings {
-  int predictor = 1;     // 0..3 (METHOD.md section 1)
-  double tol = 1e-10;    // on max |Phi^(j) - Phi^(j-1)|
-  int max_passes = 30;   // 1: one pass, no iteration
-  bool newton = false;   // Newton on the pass point instead of the fixed point
+  int predictor = kDefaultPredictor;    // 0..3 (METHOD.md section 1)
+  double tol = kDefaultTol;             // on max |Phi^(j) - Phi^(j-1)|
+  int max_passes = kDefaultMaxPasses;   // 1: one pass, no iteration
+  bool newton = false;                  // Newton on the pass point instead of the fixed point
+
+  static StepperSettings of(const SolverConfig& config, bool newton) {
+    return StepperSettings{config.predictor, config.tol, config.max_passes, newton};
+  }
 };
 
 /// What a step produced, before the commit's corrections are applied.
@@ -118,7 +123,6 @@ class Stepper final : public StepRunner {
   /// Forgets the pending commit: the dynamics module has applied it some other way.
   void drop_pending() { has_pending_ = false; }
   const StepperSettings& settings() const { return settings_; }
-  void configure(const StepperSettings& settings) { settings_ = settings; }
 
  private:
   void fixed_point(std::int64_t k, double t, StepResult& out);

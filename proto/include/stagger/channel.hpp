@@ -11,11 +11,22 @@
 #include <zmq.hpp>
 
 #include "stagger/security.hpp"
+#include "stagger_core/error.hpp"
 #include "stagger_proto/messages.pb.h"
 
 namespace stagger::wire {
 
-inline constexpr std::uint32_t kProtocolVersion = 1;
+/// 2: the solver configuration as one typed message (Hello.solver), typed error codes and origin
+/// (ErrorReply.code, .origin), the standard FNV-1a offset basis of the scene digest, Step without
+/// its per-step copies of the settings, typed checkpoint totals.
+inline constexpr std::uint32_t kProtocolVersion = 2;
+
+/// A scene digest as it is printed: 0x and 16 hex digits.
+std::string hex_digest(std::uint64_t digest);
+
+/// stagger::ErrorCode <-> ErrorReply.code.
+ErrorReply::Code wire_code(stagger::ErrorCode code);
+stagger::ErrorCode code_of(ErrorReply::Code code);
 
 struct ChannelStats {
   std::uint64_t messages = 0;  // sent + received
@@ -54,6 +65,8 @@ class Client {
   /// The endpoint actually bound or connected (with the OS-chosen port resolved).
   const std::string& endpoint() const { return endpoint_; }
   const std::string& name() const { return name_; }
+  /// The name every error of this client starts with ("dynamics module (pid 123)").
+  void set_name(std::string name) { name_ = std::move(name); }
 
   /// Called about every 50 ms while waiting; may throw to abort the wait (a dead child).
   void set_liveness_check(std::function<void()> check) { liveness_ = std::move(check); }

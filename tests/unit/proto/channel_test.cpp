@@ -13,8 +13,8 @@ namespace {
 
 using namespace std::chrono_literals;
 
-// A REP peer that answers its first request only after `delay`, the others at once; each reply
-// echoes the request's seq in an Ack.
+// A REP peer that answers its first request only after `delay` and the next 100 ms after that;
+// each reply echoes the request's seq in an Ack.
 void slow_first_peer(zmq::context_t& ctx, const std::string& endpoint, std::chrono::milliseconds delay, int requests) {
   zmq::socket_t rep(ctx, zmq::socket_type::rep);
   rep.set(zmq::sockopt::linger, 0);
@@ -30,6 +30,8 @@ void slow_first_peer(zmq::context_t& ctx, const std::string& endpoint, std::chro
     reply.set_seq(request.seq());
     reply.mutable_ack();
     rep.send(zmq::buffer(reply.SerializeAsString()), zmq::send_flags::none);
+    // The late reply then arrives alone: the client must wait on for the next one.
+    if (i == 0) std::this_thread::sleep_for(100ms);
   }
 }
 
