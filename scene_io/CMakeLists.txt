@@ -7,6 +7,7 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_
 add_library(scene_io
   src/scene.cpp
   src/describe.cpp
+  src/reference.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/embedded_scene.cpp)
 target_include_directories(scene_io PUBLIC include)
 target_link_libraries(scene_io PUBLIC stagger_core stagger_proto PRIVATE stagger_warnings)

@@ -171,9 +171,9 @@ class Session {
     if (out.dv.size() != 0) v += out.dv;
     done.events.clear();
     if (!events_.empty()) {
-      const scene_model::Model before = model_;
+      const std::vector<int> before = model_.active_row_ids();
       done.events = events_.update(q_prev_, q, model_);
-      if (!done.events.empty()) solver.remap(scene_model::row_map(before, model_), q, v, t);
+      if (!done.events.empty()) solver.remap(scene_model::row_map(before, model_.active_row_ids()), q, v, t);
     }
     q_prev_ = q;
     done.dq = std::move(out.dq);

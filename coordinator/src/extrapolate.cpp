@@ -12,7 +12,7 @@
 #include <string>
 #include <vector>
 
-#include "coordinator/reference.hpp"
+#include "scene_io/reference.hpp"
 #include "coordinator/run.hpp"
 #include "output.hpp"
 #include "stagger_core/model.hpp"

@@ -9,11 +9,13 @@
 
 #include <Eigen/Core>
 
-#include "coordinator/reference.hpp"
+#include "scene_io/reference.hpp"
 #include "coordinator/run.hpp"
 #include "stagger_core/model.hpp"
 
 namespace stagger::coordinator {
+
+using scene_model::Reference;
 
 /// trajectory.csv: t, q (n), v (n), lambda and phi of every row of the scene (0 where a row is not
 /// active), max_abs_phi, passes, active_rows, cond_s (max over the step's passes; 0: not computed),

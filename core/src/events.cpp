@@ -43,7 +43,7 @@ std::vector<std::string> EventMonitor::update(const Eigen::VectorXd& q_prev, con
     const double before = r(q_prev), after = r(q);
     if ((before > 0.0 && after <= 0.0) || (before < 0.0 && after >= 0.0)) {
       e.fired = true;
-      model = model.changed(e.add_constraints, e.release_constraints, e.add_forces, e.remove_forces);
+      model.set_active(model.changed(e.add_constraints, e.release_constraints, e.add_forces, e.remove_forces));
       fired.push_back(e.name);
     }
   }
@@ -64,19 +64,22 @@ void EventMonitor::restore(const std::vector<bool>& fired, Model& model) {
   for (std::size_t i = 0; i < events_.size(); ++i) {
     Entry& e = events_[i];
     e.fired = fired[i];
-    if (e.fired) model = model.changed(e.add_constraints, e.release_constraints, e.add_forces, e.remove_forces);
+    if (e.fired) model.set_active(model.changed(e.add_constraints, e.release_constraints, e.add_forces, e.remove_forces));
   }
 }
 
-std::vector<int> row_map(const Model& before, const Model& after) {
-  std::vector<int> map(after.active_row_ids().size(), -1);
-  const auto& old_ids = before.active_row_ids();
+std::vector<int> row_map(const std::vector<int>& before, const std::vector<int>& after) {
+  std::vector<int> map(after.size(), -1);
   for (std::size_t i = 0; i < map.size(); ++i) {
-    for (std::size_t j = 0; j < old_ids.size(); ++j) {
-      if (old_ids[j] == after.active_row_ids()[i]) map[i] = static_cast<int>(j);
+    for (std::size_t j = 0; j < before.size(); ++j) {
+      if (before[j] == after[i]) map[i] = static_cast<int>(j);
     }
   }
   return map;
+}
+
+std::vector<int> row_map(const Model& before, const Model& after) {
+  return row_map(before.active_row_ids(), after.active_row_ids());
 }
 
 }  // namespace stagger::scene_model

@@ -91,12 +91,13 @@ std::shared_ptr<Layout> build_layout(const SceneDescription& scene) {
 }  // namespace
 
 Model::Model(const SceneDescription& scene) {
+  auto e = std::make_shared<Elements>();
   auto layout = build_layout(scene);
-  layout_ = layout;
+  e->layout = layout;
   n_ = layout->n;
-  mass_.resize(n_);
-  initial_q_ = Eigen::VectorXd::Zero(n_);
-  initial_v_ = Eigen::VectorXd::Zero(n_);
+  e->mass.resize(n_);
+  e->initial_q = Eigen::VectorXd::Zero(n_);
+  e->initial_v = Eigen::VectorXd::Zero(n_);
   for (int i = 0; i < static_cast<int>(scene.bodies.size()); ++i) {
     const desc::Body& b = scene.bodies[static_cast<std::size_t>(i)];
     const BodyInfo& info = layout->bodies[static_cast<std::size_t>(i)];
@@ -108,11 +109,11 @@ Model::Model(const SceneDescription& scene) {
     for (int k = 0; k < info.ndof; ++k) {
       const int j = info.offset + k;
       const bool angle = j == info.ith;
-      mass_[j] = angle ? info.inertia : info.mass;
+      e->mass[j] = angle ? info.inertia : info.mass;
       const std::string base = angle ? "theta" : (j == info.ix ? "x" : "y");
       const auto at = static_cast<std::size_t>(k);
-      coordinate_names_.push_back(coordinate_names > k ? b.coordinate_names[at] : info.name + "." + base);
-      velocity_names_.push_back(velocity_names > k ? b.velocity_names[at] : "d" + coordinate_names_.back());
+      e->coordinate_names.push_back(coordinate_names > k ? b.coordinate_names[at] : info.name + "." + base);
+      e->velocity_names.push_back(velocity_names > k ? b.velocity_names[at] : "d" + e->coordinate_names.back());
     }
     auto check_count = [&](int count, const char* field) {
       if (count != 0 && count != info.ndof) {
@@ -124,12 +125,12 @@ Model::Model(const SceneDescription& scene) {
     check_count(velocity_names, "velocity_names");
     check_count(initial_position, "initial_position");
     check_count(initial_velocity, "initial_velocity");
-    for (int k = 0; k < initial_position; ++k) initial_q_[info.offset + k] = b.initial_position[static_cast<std::size_t>(k)];
-    for (int k = 0; k < initial_velocity; ++k) initial_v_[info.offset + k] = b.initial_velocity[static_cast<std::size_t>(k)];
-    if (!initial_q_.allFinite()) throw SceneError(path.child("initial_position"), "must be finite");
-    if (!initial_v_.allFinite()) throw SceneError(path.child("initial_velocity"), "must be finite");
+    for (int k = 0; k < initial_position; ++k) e->initial_q[info.offset + k] = b.initial_position[static_cast<std::size_t>(k)];
+    for (int k = 0; k < initial_velocity; ++k) e->initial_v[info.offset + k] = b.initial_velocity[static_cast<std::size_t>(k)];
+    if (!e->initial_q.allFinite()) throw SceneError(path.child("initial_position"), "must be finite");
+    if (!e->initial_v.allFinite()) throw SceneError(path.child("initial_velocity"), "must be finite");
   }
-  inv_mass_ = mass_.cwiseInverse();
+  e->inv_mass = e->mass.cwiseInverse();
 
   std::set<std::string> names;
   int all_rows = 0;
@@ -138,12 +139,13 @@ Model::Model(const SceneDescription& scene) {
     const FieldPath path = FieldPath{}.child("constraints", i);
     if (c.name.empty()) throw SceneError(path.child("name"), "a constraint needs a name");
     if (!names.insert(c.name).second) throw SceneError(path.child("name"), "duplicate constraint name '" + c.name + "'");
-    ConstraintEntry entry{c.name, make_constraint(*layout_, c, path), !c.inactive, all_rows};
+    ConstraintEntry entry{c.name, make_constraint(*layout, c, path), all_rows};
     for (int r = 0; r < entry.element->rows(); ++r) {
-      all_row_names_.push_back(entry.element->rows() == 1 ? c.name : c.name + "." + std::to_string(r + 1));
+      e->all_row_names.push_back(entry.element->rows() == 1 ? c.name : c.name + "." + std::to_string(r + 1));
     }
     all_rows += entry.element->rows();
-    all_constraints_.push_back(std::move(entry));
+    e->constraints.push_back(std::move(entry));
+    e->initial_active.constraints.push_back(!c.inactive);
   }
   std::set<std::string> force_names;
   for (int i = 0; i < static_cast<int>(scene.forces.size()); ++i) {
@@ -152,14 +154,18 @@ Model::Model(const SceneDescription& scene) {
     if (!f.name.empty() && !force_names.insert(f.name).second) {
       throw SceneError(path.child("name"), "duplicate force name '" + f.name + "'");
     }
-    all_forces_.push_back(ForceEntry{f.name, make_force(*layout_, f, path), !f.inactive});
+    e->forces.push_back(ForceEntry{f.name, make_force(*layout, f, path)});
+    e->initial_active.forces.push_back(!f.inactive);
   }
   // A lock is a plastic impact, a release lets go: energy is not conserved across events.
-  has_events_ = !scene.events.empty();
+  e->has_events = !scene.events.empty();
+  elements_ = std::move(e);
+  active_ = elements_->initial_active;
   rebuild();
 }
 
 void Model::rebuild() {
+  const Elements& e = *elements_;
   constraints_.clear();
   forces_.clear();
   row_offset_.clear();
@@ -167,12 +173,13 @@ void Model::rebuild() {
   nonholonomic_.clear();
   row_ids_.clear();
   m_ = 0;
-  conservative_ = !has_events_;
-  for (const auto& c : all_constraints_) {
-    if (!c.active) continue;
+  conservative_ = !e.has_events;
+  for (std::size_t i = 0; i < e.constraints.size(); ++i) {
+    if (!active_.constraints[i]) continue;
+    const ConstraintEntry& c = e.constraints[i];
     row_offset_.push_back(m_);
     for (int r = 0; r < c.element->rows(); ++r) {
-      row_names_.push_back(all_row_names_[static_cast<std::size_t>(c.first_row + r)]);
+      row_names_.push_back(e.all_row_names[static_cast<std::size_t>(c.first_row + r)]);
       row_ids_.push_back(c.first_row + r);
       nonholonomic_.push_back(c.element->nonholonomic());
     }
@@ -180,43 +187,53 @@ void Model::rebuild() {
     m_ += c.element->rows();
     constraints_.push_back(c.element);
   }
-  for (const auto& f : all_forces_) {
-    if (!f.active) continue;
-    if (!f.element->conservative()) conservative_ = false;
-    forces_.push_back(f.element);
+  for (std::size_t i = 0; i < e.forces.size(); ++i) {
+    if (!active_.forces[i]) continue;
+    if (!e.forces[i].element->conservative()) conservative_ = false;
+    forces_.push_back(e.forces[i].element);
   }
 }
 
+void Model::set_active(const ActiveSet& active) {
+  require_size("Model::set_active", "constraints", static_cast<long>(active.constraints.size()),
+               static_cast<long>(elements_->constraints.size()));
+  require_size("Model::set_active", "forces", static_cast<long>(active.forces.size()),
+               static_cast<long>(elements_->forces.size()));
+  active_ = active;
+  rebuild();
+}
+
 bool Model::has_constraint(const std::string& name) const {
-  for (const auto& c : all_constraints_) {
+  for (const auto& c : elements_->constraints) {
     if (c.name == name) return true;
   }
   return false;
 }
 
 bool Model::has_force(const std::string& name) const {
-  for (const auto& f : all_forces_) {
+  for (const auto& f : elements_->forces) {
     if (!f.name.empty() && f.name == name) return true;
   }
   return false;
 }
 
-Model Model::changed(const std::vector<std::string>& add_constraints, const std::vector<std::string>& release_constraints,
-                     const std::vector<std::string>& add_forces, const std::vector<std::string>& remove_forces) const {
-  Model copy = *this;
-  auto set_constraint = [&](const std::string& name, bool active) {
-    for (auto& c : copy.all_constraints_) {
-      if (c.name == name) {
-        c.active = active;
+ActiveSet Model::changed(const std::vector<std::string>& add_constraints, const std::vector<std::string>& release_constraints,
+                         const std::vector<std::string>& add_forces, const std::vector<std::string>& remove_forces) const {
+  ActiveSet out = active_;
+  const Elements& e = *elements_;
+  auto set_constraint = [&](const std::string& name, bool on) {
+    for (std::size_t i = 0; i < e.constraints.size(); ++i) {
+      if (e.constraints[i].name == name) {
+        out.constraints[i] = on;
         return;
       }
     }
     throw SceneError(FieldPath{}.child("events"), "no constraint named '" + name + "'");
   };
-  auto set_force = [&](const std::string& name, bool active) {
-    for (auto& f : copy.all_forces_) {
-      if (!f.name.empty() && f.name == name) {
-        f.active = active;
+  auto set_force = [&](const std::string& name, bool on) {
+    for (std::size_t i = 0; i < e.forces.size(); ++i) {
+      if (!e.forces[i].name.empty() && e.forces[i].name == name) {
+        out.forces[i] = on;
         return;
       }
     }
@@ -226,12 +243,11 @@ Model Model::changed(const std::vector<std::string>& add_constraints, const std:
   for (const auto& name : release_constraints) set_constraint(name, false);
   for (const auto& name : add_forces) set_force(name, true);
   for (const auto& name : remove_forces) set_force(name, false);
-  copy.rebuild();
-  return copy;
+  return out;
 }
 
 int Model::angle_coordinate(const std::string& body, const FieldPath& path) const {
-  return layout_->angle_index(body, path);
+  return elements_->layout->angle_index(body, path);
 }
 
 void Model::require_state(const char* where, const Eigen::VectorXd& q) const {
@@ -328,7 +344,7 @@ Eigen::VectorXd Model::g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, dou
 
 double Model::kinetic_energy(const Eigen::VectorXd& v) const {
   require_size("Model::kinetic_energy", "v", v.size(), n_);
-  return 0.5 * v.dot(mass_.cwiseProduct(v));
+  return 0.5 * v.dot(elements_->mass.cwiseProduct(v));
 }
 
 double Model::potential_energy(const Eigen::VectorXd& q, double) const {

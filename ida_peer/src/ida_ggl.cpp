@@ -10,7 +10,7 @@
 #include <sunlinsol/sunlinsol_dense.h>
 #include <sunmatrix/sunmatrix_dense.h>
 
-#include "coordinator/reference.hpp"
+#include "scene_io/reference.hpp"
 #include "stagger_core/model.hpp"
 
 namespace stagger::ida_peer {
@@ -64,7 +64,7 @@ Result run_ida_ggl(const scene_model::LoadedScene& scene, double rtol, std::opti
   p.mh = static_cast<int>(p.holonomic.size());
   const int n = p.n, m = p.m, mh = p.mh, N = 2 * n + m + mh;
   const double T = end_time ? *end_time : scene.scene.solver().end_time();
-  std::optional<coordinator::Reference> ref;
+  std::optional<scene_model::Reference> ref;
   if (!reference.empty()) ref.emplace(reference, model.coordinate_names());
 
   SUNContext ctx = nullptr;

@@ -19,8 +19,8 @@ class EventMonitor {
   bool empty() const { return events_.empty(); }
 
   /// After each committed step, with the previous and the new committed q (n): fires the events
-  /// whose angle changed sign (each at most once), replaces `model` by the changed model, and
-  /// returns the names of the events fired.
+  /// whose angle changed sign (each at most once), switches `model` to the changed active set
+  /// (Model::set_active; its elements stay as they are), and returns the names of the events fired.
   std::vector<std::string> update(const Eigen::VectorXd& q_prev, const Eigen::VectorXd& q, Model& model);
 
   /// Which events have fired (one per event), and the restoration of that state: marks them fired
@@ -41,5 +41,7 @@ class EventMonitor {
 
 /// For each row of `after`, its row index in `before` (-1: a new row).
 std::vector<int> row_map(const Model& before, const Model& after);
+/// The same from the active rows' ids (Model::active_row_ids) before and after.
+std::vector<int> row_map(const std::vector<int>& before, const std::vector<int>& after);
 
 }  // namespace stagger::scene_model

@@ -3,7 +3,10 @@
 //   M qdd + B^T lambda = Q                      (sign of Eqs. 23, 25; penalty lambda = +Phi/eps)
 //   holonomic rows:    Phi(q, t),   B = dPhi/dq, Phi_dd = B qdd + g,  g = Bdot qd + dPhi_t/dq qd + Phi_tt
 //   nonholonomic rows: Phi = A(q) qd, B = A,     Phi_d  = B qdd + g,  g = (d(A qd)/dq) qd
-// Built once from a scene description and const afterwards; every function is thread-safe.
+// The scene's elements (every body, row and force, once) are built once and never change; they are
+// shared by every copy of a Model. What changes at run time is the active set (ActiveSet: which
+// constraints and forces are on), a value beside them that events change between steps
+// (set_active), as MuJoCo keeps eq_active beside eq_active0. Every const function is thread-safe.
 #pragma once
 
 #include <memory>
@@ -21,17 +24,25 @@ class ConstraintElement;
 class ForceElement;
 struct Layout;
 
+/// Which of the scene's constraints and forces are on, one flag each in the scene's order: the
+/// run-time data of a model. A value: saved and restored as it is (checkpoints, a step's rollback).
+struct ActiveSet {
+  std::vector<bool> constraints;
+  std::vector<bool> forces;
+  bool operator==(const ActiveSet&) const = default;
+};
+
 class Model {
  public:
   /// Validates and builds. Throws SceneError naming the element and field.
   explicit Model(const SceneDescription& scene);
 
   int n() const { return n_; }  ///< number of coordinates
-  int m() const { return m_; }  ///< number of constraint rows
+  int m() const { return m_; }  ///< number of active constraint rows
 
   /// diag(M) (n) and diag(M^-1) (n): M is diagonal for particles, rotors and planar bodies.
-  const Eigen::VectorXd& mass() const { return mass_; }
-  const Eigen::VectorXd& inv_mass() const { return inv_mass_; }
+  const Eigen::VectorXd& mass() const { return elements_->mass; }
+  const Eigen::VectorXd& inv_mass() const { return elements_->inv_mass; }
 
   /// Applied forces Q(q, v, t) (n), springs and dampers included.
   Eigen::VectorXd Q(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const;
@@ -56,23 +67,29 @@ class Model {
   /// True when no damper and no driven (rheonomic) constraint does work: energy is conserved.
   bool conservative() const { return conservative_; }
 
-  const std::vector<std::string>& coordinate_names() const { return coordinate_names_; }
-  const std::vector<std::string>& velocity_names() const { return velocity_names_; }
+  const std::vector<std::string>& coordinate_names() const { return elements_->coordinate_names; }
+  const std::vector<std::string>& velocity_names() const { return elements_->velocity_names; }
   const std::vector<std::string>& row_names() const { return row_names_; }
 
   /// The scene's initial state (n each).
-  const Eigen::VectorXd& initial_q() const { return initial_q_; }
-  const Eigen::VectorXd& initial_v() const { return initial_v_; }
+  const Eigen::VectorXd& initial_q() const { return elements_->initial_q; }
+  const Eigen::VectorXd& initial_v() const { return elements_->initial_v; }
 
   // ---- the active set: constraints and forces an event adds or releases ----
   /// All rows of the scene, active or not (names for the outputs), and for each active row its
   /// index among them (m).
-  const std::vector<std::string>& all_row_names() const { return all_row_names_; }
+  const std::vector<std::string>& all_row_names() const { return elements_->all_row_names; }
   const std::vector<int>& active_row_ids() const { return row_ids_; }
-  /// A copy with constraints and forces (by name) switched on or off. Throws SceneError for an
-  /// unknown name.
-  Model changed(const std::vector<std::string>& add_constraints, const std::vector<std::string>& release_constraints,
-                const std::vector<std::string>& add_forces, const std::vector<std::string>& remove_forces) const;
+  /// The active set now, and the scene's at the start (its `inactive` flags).
+  const ActiveSet& active() const { return active_; }
+  const ActiveSet& initial_active() const { return elements_->initial_active; }
+  /// Switches to `active` (between steps): the rows and forces evaluated from now on. The elements
+  /// stay as they are. Throws std::invalid_argument for a set of the wrong size.
+  void set_active(const ActiveSet& active);
+  /// The active set with constraints and forces (by name) switched on or off. Throws SceneError
+  /// for an unknown name.
+  ActiveSet changed(const std::vector<std::string>& add_constraints, const std::vector<std::string>& release_constraints,
+                    const std::vector<std::string>& add_forces, const std::vector<std::string>& remove_forces) const;
   bool has_constraint(const std::string& name) const;
   bool has_force(const std::string& name) const;
   /// Index of a body's angle in q; -1 for "" or "ground". Throws SceneError (at `path`) otherwise.
@@ -82,30 +99,36 @@ class Model {
   struct ConstraintEntry {
     std::string name;
     std::shared_ptr<const ConstraintElement> element;
-    bool active = true;
     int first_row = 0;  // among all rows
   };
   struct ForceEntry {
     std::string name;
     std::shared_ptr<const ForceElement> element;
-    bool active = true;
+  };
+  // Everything of the scene, built once and shared by every copy (never changed).
+  struct Elements {
+    std::shared_ptr<const Layout> layout;
+    std::vector<ConstraintEntry> constraints;
+    std::vector<ForceEntry> forces;
+    ActiveSet initial_active;
+    Eigen::VectorXd mass, inv_mass, initial_q, initial_v;
+    std::vector<std::string> coordinate_names, velocity_names, all_row_names;
+    bool has_events = false;
   };
   void require_state(const char* where, const Eigen::VectorXd& q) const;
-  void rebuild();  // the active lists and row bookkeeping from the entries
+  void rebuild();  // the active lists and row bookkeeping from the active set
 
-  std::shared_ptr<const Layout> layout_;
-  std::vector<ConstraintEntry> all_constraints_;
-  std::vector<ForceEntry> all_forces_;
+  std::shared_ptr<const Elements> elements_;
+  int n_ = 0;
+  // ---- the active set and what follows from it ----
+  ActiveSet active_;
   std::vector<std::shared_ptr<const ConstraintElement>> constraints_;  // active
   std::vector<int> row_offset_;
   std::vector<std::shared_ptr<const ForceElement>> forces_;  // active
-  int n_ = 0;
   int m_ = 0;
-  Eigen::VectorXd mass_, inv_mass_, initial_q_, initial_v_;
   std::vector<bool> nonholonomic_;
   bool conservative_ = true;
-  bool has_events_ = false;
-  std::vector<std::string> coordinate_names_, velocity_names_, row_names_, all_row_names_;
+  std::vector<std::string> row_names_;
   std::vector<int> row_ids_;
 };
 

@@ -718,5 +718,28 @@ TEST(ModelEnergy, KineticEnergyIsHalfVMv) {
   EXPECT_LE((model.inv_mass() - mass_ref.cwiseInverse()).cwiseAbs().maxCoeff(), 1e-13);
 }
 
+// The active set is a value beside the model's constant elements: changed() computes one without
+// touching the model, set_active() switches a model (its copies, which share the elements, keep
+// theirs), and the scene's own set is still there (three-link A: 3 pins on, 3 locks off).
+TEST(ActiveSet, IsAValueBesideTheConstantElements) {
+  Model model(load_scene_file(test::source_path("scenes/three_link_deploy_a.pbtxt")).description());
+  const ActiveSet start = model.active();
+  EXPECT_EQ(start, model.initial_active());
+  EXPECT_EQ(start.constraints, (std::vector<bool>{true, true, true, false, false, false}));
+  const int m0 = model.m();
+  const Model copy = model;
+  const ActiveSet locked = model.changed({"lock_wall"}, {}, {}, {});
+  EXPECT_EQ(model.active(), start);  // changed() computes, it does not switch
+  model.set_active(locked);
+  EXPECT_EQ(model.m(), m0 + 1);  // an angle lock is one row
+  EXPECT_EQ(model.row_names().back(), "lock_wall");
+  EXPECT_EQ(copy.m(), m0);  // the copy keeps its own active set
+  EXPECT_EQ(copy.active(), start);
+  model.set_active(start);  // and back: the same rows as at the start
+  EXPECT_EQ(model.active_row_ids(), copy.active_row_ids());
+  EXPECT_THROW(model.set_active(ActiveSet{{true}, {}}), std::invalid_argument);
+  EXPECT_THROW((void)model.changed({"no_such_lock"}, {}, {}, {}), SceneError);
+}
+
 }  // namespace
 }  // namespace stagger::scene_model

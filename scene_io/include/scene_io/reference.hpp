@@ -8,7 +8,7 @@
 
 #include <Eigen/Core>
 
-namespace stagger::coordinator {
+namespace stagger::scene_model {
 
 /// A reference trajectory (CSV with a header t, names...), looked up by time.
 class Reference {
@@ -25,4 +25,4 @@ class Reference {
   std::map<long long, std::vector<double>> rows_;  // key: t in microseconds
 };
 
-}  // namespace stagger::coordinator
+}  // namespace stagger::scene_model
