@@ -10,17 +10,12 @@
 #include <Eigen/Core>
 
 #include "stagger_core/model.hpp"
+#include "stagger_core/pass_point.hpp"
 
 namespace stagger::dynamics {
 
 /// The point of one pass (all n-vectors, time level n+1, iterate k).
-struct PassPoint {
-  Eigen::VectorXd q;       // qh: where Q (and, in the constraint module, B and Phi) are evaluated
-  Eigen::VectorXd v;       // vh
-  Eigen::VectorXd w;       // free velocity hv + delta M^-1 Q(qh, vh)
-  Eigen::VectorXd hq;      // q^n + delta v^n
-  Eigen::VectorXd a_free;  // M^-1 Q(qh, vh)
-};
+using PassPoint = core::PassPoint;
 
 class Integrator {
  public:

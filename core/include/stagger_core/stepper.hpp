@@ -21,19 +21,10 @@
 #include <Eigen/Core>
 
 #include "stagger_core/model.hpp"
+#include "stagger_core/pass_point.hpp"
 #include "stagger_core/solver_config.hpp"
 
 namespace stagger::core {
-
-/// The point of one pass (n each, time level n+1, iterate j): the dynamics module's answer to
-/// predict, evaluate and apply.
-struct PassPoint {
-  Eigen::VectorXd q;       // qh: where Q (and, in the constraint solver, B and Phi) are evaluated
-  Eigen::VectorXd v;       // vh
-  Eigen::VectorXd w;       // free velocity hv + delta M^-1 Q(qh, vh)
-  Eigen::VectorXd hq;      // q^n + delta v^n
-  Eigen::VectorXd a_free;  // M^-1 Q(qh, vh)
-};
 
 /// The constraint solver's answer to one pass.
 struct PassForce {
