@@ -270,13 +270,18 @@ Eigen::VectorXd Model::Q(const Eigen::VectorXd& q, const Eigen::VectorXd& v, dou
 }
 
 Eigen::VectorXd Model::phi(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const {
+  Eigen::VectorXd out(m_);
+  phi_into(q, v, t, out);
+  return out;
+}
+
+void Model::phi_into(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t, Eigen::VectorXd& out) const {
   require_state("Model::phi", q);
   require_size("Model::phi", "v", v.size(), n_);
-  Eigen::VectorXd out(m_);
+  out.resize(m_);
   for (std::size_t i = 0; i < constraints_.size(); ++i) {
     constraints_[i]->phi(q, v, t, out.segment(row_offset_[i], constraints_[i]->rows()));
   }
-  return out;
 }
 
 namespace {

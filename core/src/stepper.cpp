@@ -46,7 +46,7 @@ void Stepper::pass(std::int64_t k, double t, const PassPoint& at, StepResult& ou
   const PassPoint& next = dynamics_.apply(force.f);
   out.q = next.q;
   out.v = next.v;
-  out.phi = model_.phi(out.q, out.v, t);
+  model_.phi_into(out.q, out.v, t, out.phi);
   out.lambda = force.lambda;
 }
 
@@ -54,7 +54,7 @@ void Stepper::pass(std::int64_t k, double t, const PassPoint& at, StepResult& ou
 void Stepper::fixed_point(std::int64_t k, double t, StepResult& out) {
   const PassPoint* at = &dynamics_.predict(k, t, settings_.predictor, pending());
   has_pending_ = false;
-  phi_prev_ = model_.phi(at->q, at->v, t);
+  model_.phi_into(at->q, at->v, t, phi_prev_);
   for (;;) {
     ++out.passes;
     const PassForce& force = constraint_.pass(k, t, *at);
@@ -62,7 +62,7 @@ void Stepper::fixed_point(std::int64_t k, double t, StepResult& out) {
     at = &dynamics_.apply(force.f);
     out.q = at->q;
     out.v = at->v;
-    out.phi = model_.phi(out.q, out.v, t);
+    model_.phi_into(out.q, out.v, t, out.phi);
     out.lambda = force.lambda;
     const bool small = (out.phi - phi_prev_).lpNorm<Eigen::Infinity>() <= settings_.tol;
     if (out.passes >= settings_.max_passes) {
@@ -73,7 +73,7 @@ void Stepper::fixed_point(std::int64_t k, double t, StepResult& out) {
       out.converged = true;
       return;
     }
-    phi_prev_ = out.phi;
+    phi_prev_.swap(out.phi);  // the next pass writes out.phi anew
   }
 }
 

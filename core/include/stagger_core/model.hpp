@@ -48,6 +48,8 @@ class Model {
   Eigen::VectorXd Q(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const;
   /// Phi (m): holonomic rows Phi(q, t); nonholonomic rows A(q) v.
   Eigen::VectorXd phi(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const;
+  /// The same into `out` (resized to m; no allocation once it has that size): the stepper's per-pass test.
+  void phi_into(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t, Eigen::VectorXd& out) const;
   /// B (m x n): dPhi/dq for holonomic rows, dPhi/dv for nonholonomic rows.
   Eigen::MatrixXd B(const Eigen::VectorXd& q, double t) const;
   /// B as a sparse matrix (m x n), for large scenes.
