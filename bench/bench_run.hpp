@@ -20,8 +20,10 @@ inline coordinator::RunOptions options_for(scene_model::LoadedScene scene, const
   options.plot = false;
   options.progress = false;
   options.out_dir = (std::filesystem::temp_directory_path() / ("stagger-bench-" + name + "-" + transport)).string();
-  options.dynamics_exe = std::string(STAGGER_BIN_DIR) + "/dynamics_module";
-  options.constraint_exe = std::string(STAGGER_BIN_DIR) + "/constraint_module";
+  if (transport == "ipc" || transport == "tcp") {  // module processes (inproc and direct run the built-in ones)
+    options.dynamics_exe = std::string(STAGGER_BIN_DIR) + "/dynamics_module";
+    options.constraint_exe = std::string(STAGGER_BIN_DIR) + "/constraint_module";
+  }
   coordinator::use_builtin_modules(options);
   return options;
 }
