@@ -1,4 +1,4 @@
-add_library(coordinator src/run.cpp src/module_link.cpp src/modules.cpp src/ports.cpp src/checkpoint.cpp src/extrapolate.cpp src/settings.cpp src/output.cpp src/process.cpp)
+add_library(coordinator src/run.cpp src/interrupt.cpp src/module_link.cpp src/modules.cpp src/ports.cpp src/checkpoint.cpp src/extrapolate.cpp src/settings.cpp src/output.cpp src/process.cpp)
 target_include_directories(coordinator PUBLIC include)
 target_link_libraries(coordinator PUBLIC stagger_core scene_io stagger_proto PRIVATE stagger_warnings)
 

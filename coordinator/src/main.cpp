@@ -83,6 +83,7 @@ int main(int argc, char** argv) {
   options.pass_link = pass_link == "on";
   options.plot = !no_plot;
   coordinator::use_builtin_modules(options);
+  coordinator::install_interrupt_handlers();
   try {
     if (!resume_dir.empty()) {
       // The run's own resolved scene; its settings, not the command line's, define the run.
@@ -99,8 +100,9 @@ int main(int argc, char** argv) {
                  s.max_constraint_violation, s.passes_mean, s.passes_max, s.wall_time_s,
                  static_cast<unsigned long long>(s.messages), s.out_dir.c_str());
     if (s.status != "ok") {
-      std::fprintf(stderr, "coordinator: run failed: %s\n", s.status.c_str());
-      return 1;
+      std::fprintf(stderr, "coordinator: run %s: %s\n", coordinator::interrupt_signal() ? "interrupted" : "failed",
+                   s.status.c_str());
+      return coordinator::interrupt_signal() ? 128 + coordinator::interrupt_signal() : 1;
     }
     std::fprintf(stderr, "  results: %s/trajectory.csv, %s/summary.json\n  plot: %s\n", s.out_dir.c_str(),
                  s.out_dir.c_str(), s.plot.c_str());

@@ -1,6 +1,8 @@
 // The coordinator's module links: CURVE setup, the pass-link endpoint, and the calls.
 #include "module_link.hpp"
 
+#include <signal.h>
+
 #include <filesystem>
 #include <string_view>
 
@@ -10,6 +12,13 @@
 namespace stagger::coordinator {
 
 namespace fs = std::filesystem;
+
+void throw_if_interrupted() {
+  const int signal = interrupt_signal();
+  if (signal == 0) return;
+  const char* name = signal == SIGINT ? "SIGINT" : signal == SIGTERM ? "SIGTERM" : signal == SIGHUP ? "SIGHUP" : "a signal";
+  throw Error(ErrorCode::interrupted, std::string("stopped by ") + name);
+}
 
 std::string self_dir() {
   std::error_code ec;

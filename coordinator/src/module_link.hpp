@@ -35,6 +35,9 @@ std::string pass_endpoint_beside(const std::string& endpoint);
 /// The directory of this executable (the modules are found beside it).
 std::string self_dir();
 
+/// Error(interrupted, "stopped by SIGTERM") once a signal asked the run to stop (interrupt_signal()).
+void throw_if_interrupted();
+
 // One module: its process or thread, and the coordinator's socket to it.
 class ModuleLink {
  public:
@@ -44,7 +47,10 @@ class ModuleLink {
   void launch_process(const std::string& exe, const std::string& endpoint, const std::string& scene_path) {
     child_ = std::make_unique<ChildProcess>(role_ + " module",
                                             std::vector<std::string>{exe, "--scene", scene_path, "--endpoint", endpoint});
-    client_->set_liveness_check([this] { child_->require_alive(); });
+    client_->set_liveness_check([this] {
+      throw_if_interrupted();
+      child_->require_alive();
+    });
     client_->set_name(describe());  // with the pid: every error of the socket names the process
   }
 
@@ -54,6 +60,7 @@ class ModuleLink {
     peer_ = &other;
     if (!child_ || !other.child_) return;
     client_->set_liveness_check([this, &other] {
+      throw_if_interrupted();
       child_->require_alive();
       other.child_->require_alive();
     });
@@ -78,6 +85,7 @@ class ModuleLink {
   void open(zmq::context_t& ctx, const std::string& endpoint, bool bind, std::chrono::milliseconds timeout,
             const std::optional<wire::CurveClient>& curve = std::nullopt) {
     client_ = std::make_unique<wire::Client>(ctx, role_ + " module", endpoint, bind, timeout, curve);
+    client_->set_liveness_check([] { throw_if_interrupted(); });
     timeout_ = timeout;
   }
 

@@ -1,7 +1,10 @@
 #include "modules.hpp"
 
+#include <signal.h>
 #include <stdlib.h>
 #include <unistd.h>
+
+#include <cerrno>
 
 #include <atomic>
 #include <filesystem>
@@ -21,6 +24,23 @@ TempDir::~TempDir() {
 }
 
 namespace {
+
+namespace fs = std::filesystem;
+
+// The private ipc folders of runs whose coordinator is gone (SIGKILL leaves them): /tmp/stagger-*
+// of this user with an `owner` file naming a pid that no longer exists.
+void remove_stale_run_dirs() {
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator("/tmp", ec)) {
+    const std::string name = entry.path().filename().string();
+    if (name.rfind("stagger-", 0) != 0 || !entry.is_directory(ec)) continue;
+    std::ifstream owner(entry.path() / "owner");
+    long long pid = 0;
+    if (!(owner >> pid) || pid <= 0) continue;  // not a run folder of this kind: leave it
+    if (::kill(static_cast<pid_t>(pid), 0) == 0 || errno != ESRCH) continue;  // alive, or not ours to know
+    fs::remove_all(entry.path(), ec);
+  }
+}
 
 void launch(const RunOptions& options, const CurveSetup& curve, const std::string& scene_path, ModuleSet& s) {
   ModuleLink& dyn = s.dyn;
@@ -50,9 +70,11 @@ void launch(const RunOptions& options, const CurveSetup& curve, const std::strin
   } else if (options.transport == "ipc" || options.transport == "tcp") {
     std::string dyn_ep = "tcp://127.0.0.1:*", con_ep = "tcp://127.0.0.1:*";
     if (options.transport == "ipc") {
+      remove_stale_run_dirs();
       char tmpl[] = "/tmp/stagger-XXXXXX";  // mkdtemp: mode 0700, private to this user
       if (!::mkdtemp(tmpl)) throw Error(ErrorCode::io, "cannot create a private ipc directory in /tmp");
       s.ipc_dir.path = tmpl;
+      std::ofstream(s.ipc_dir.path + "/owner") << ::getpid() << "\n";  // for remove_stale_run_dirs
       dyn_ep = "ipc://" + s.ipc_dir.path + "/dynamics";
       con_ep = "ipc://" + s.ipc_dir.path + "/constraint";
     }

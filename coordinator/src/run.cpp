@@ -117,6 +117,17 @@ void write_resolved_scene(const scene_model::LoadedScene& loaded, const Settings
   if (!out) throw Error(ErrorCode::io, path + ": cannot write the resolved scene");
 }
 
+// A scene's or method's name as part of a file name: letters, digits, '-' and '_' stay, anything
+// else ('/', '.', spaces, control characters) becomes '_', so the default output folder stays in results/.
+std::string file_name_part(const std::string& name) {
+  std::string out = name.empty() ? std::string("scene") : name;
+  for (char& c : out) {
+    const bool keep = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '-' || c == '_';
+    if (!keep) c = '_';
+  }
+  return out;
+}
+
 std::string join_names(const std::vector<std::string>& list, const char* empty) {
   std::string out;
   for (const auto& name : list) out += (out.empty() ? "" : ";") + name;
@@ -223,7 +234,8 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   if (!options.reference.empty()) reference_.emplace(options.reference, model_.coordinate_names());
   curve_ = resolve_curve(options);
 
-  out_dir_ = options.out_dir.empty() ? "results/" + summary_.scene + "-" + settings_.method : options.out_dir;
+  out_dir_ = options.out_dir.empty() ? "results/" + file_name_part(summary_.scene) + "-" + file_name_part(settings_.method)
+                                     : options.out_dir;
   summary_.out_dir = out_dir_;
   std::error_code ec;
   fs::create_directories(out_dir_, ec);
@@ -264,6 +276,17 @@ void Run::execute() {
   } catch (const std::exception& e) {
     failed_ = true;
     summary_.status = std::string("error: ") + e.what();
+  }
+  // A signal is the cause, whatever failed after it (a module killed by the same Ctrl-C).
+  if (failed_ && interrupt_signal() != 0 && summary_.status.rfind("interrupted", 0) != 0) {
+    try {
+      throw_if_interrupted();
+    } catch (const Error& e) {
+      summary_.status = std::string("interrupted: ") + e.what() + " after step " + std::to_string(summary_.steps) +
+                        " (then: " + summary_.status + ")";
+    }
+  } else if (failed_ && summary_.status.rfind("interrupted", 0) == 0) {
+    summary_.status += " after step " + std::to_string(summary_.steps);
   }
 }
 
@@ -341,6 +364,7 @@ void Run::step_loop() {
   core::StepResult step;
   for (std::int64_t k = summary_.steps + 1; k <= settings_.steps; ++k) {
     const double t = kT0 + static_cast<double>(k) * settings_.h;
+    throw_if_interrupted();
     runner_->step(k, t, step);
     accept(k, t, step);
     progress_.update(k, settings_.steps, t);

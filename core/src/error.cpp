@@ -14,6 +14,7 @@ std::string_view to_string(ErrorCode code) {
     case ErrorCode::solver_failed: return "solver_failed";
     case ErrorCode::io: return "io";
     case ErrorCode::not_implemented: return "not_implemented";
+    case ErrorCode::interrupted: return "interrupted";
   }
   return "unknown";
 }

@@ -127,8 +127,9 @@ Model::Model(const SceneDescription& scene) {
     check_count(initial_velocity, "initial_velocity");
     for (int k = 0; k < initial_position; ++k) e->initial_q[info.offset + k] = b.initial_position[static_cast<std::size_t>(k)];
     for (int k = 0; k < initial_velocity; ++k) e->initial_v[info.offset + k] = b.initial_velocity[static_cast<std::size_t>(k)];
-    if (!e->initial_q.allFinite()) throw SceneError(path.child("initial_position"), "must be finite");
-    if (!e->initial_v.allFinite()) throw SceneError(path.child("initial_velocity"), "must be finite");
+    // This body's entries only (the others are checked with their bodies): set-up stays linear in n.
+    if (!e->initial_q.segment(info.offset, info.ndof).allFinite()) throw SceneError(path.child("initial_position"), "must be finite");
+    if (!e->initial_v.segment(info.offset, info.ndof).allFinite()) throw SceneError(path.child("initial_velocity"), "must be finite");
   }
   e->inv_mass = e->mass.cwiseInverse();
 

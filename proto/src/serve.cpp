@@ -101,6 +101,7 @@ ErrorReply::Code wire_code(stagger::ErrorCode code) {
     case stagger::ErrorCode::solver_failed: return ErrorReply::SOLVER_FAILED;
     case stagger::ErrorCode::io: return ErrorReply::IO;
     case stagger::ErrorCode::not_implemented: return ErrorReply::NOT_IMPLEMENTED;
+    case stagger::ErrorCode::interrupted: return ErrorReply::UNSPECIFIED;  // the coordinator's own
   }
   return ErrorReply::UNSPECIFIED;
 }

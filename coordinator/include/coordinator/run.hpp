@@ -104,6 +104,13 @@ struct Summary {
   std::int64_t dynamics_pid = 0, constraint_pid = 0;
 };
 
+/// SIGINT, SIGTERM and SIGHUP ask the run to stop: it ends after the step in progress (or the wait in
+/// progress, within 50 ms) with status "interrupted: ...", keeping every committed row, writing
+/// summary.json and removing its private ipc folder. For programs that run the coordinator.
+void install_interrupt_handlers();
+/// The signal that asked to stop, or 0.
+int interrupt_signal();
+
 /// Runs to the end or to the first failure. Results so far are written either way; a failure
 /// is in Summary::status (and the return value of main is non-zero). Throws stagger::Error only
 /// for bad settings found before anything starts.

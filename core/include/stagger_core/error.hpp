@@ -20,6 +20,7 @@ enum class ErrorCode {
   solver_failed,    // a factorization failed or a value became non-finite
   io,               // a file could not be written
   not_implemented,  // a feature that is not built yet
+  interrupted,      // stopped by a signal (SIGINT, SIGTERM, SIGHUP)
 };
 
 std::string_view to_string(ErrorCode code);
