@@ -148,7 +148,10 @@ TEST(Faults, CoordinatorKilledTakesItsModulesAlong) {
     ++rows;
     EXPECT_EQ(std::count(line.begin(), line.end(), ','), fields) << line;
   }
-  EXPECT_LT(rows, 300);
+  // Killed at the start of step 300: at most the rows of steps 0..299 (all of them when the last flush
+  // came after step 299, which a loaded machine makes likely), never one of a later step.
+  EXPECT_LE(rows, 300);
+  EXPECT_GT(rows, 0);
 }
 
 }  // namespace
