@@ -34,6 +34,12 @@ class Session {
     return reply;
   }
 
+  /// The largest request this scene can need (wire::max_message_bytes): larger frames are refused
+  /// by the socket before they are buffered.
+  std::int64_t max_message_bytes() const {
+    return wire::max_message_bytes(model_.n(), static_cast<int>(model_.all_row_names().size()));
+  }
+
   /// Answers `request` in `reply`, which may hold an earlier answer: each body is emptied before it
   /// is written (wire::fresh), so a reply of the same type keeps its storage (transport direct).
   void handle_into(const wire::Request& request, wire::Reply& reply) {

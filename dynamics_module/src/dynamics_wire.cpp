@@ -35,6 +35,12 @@ class Session {
     return reply;
   }
 
+  /// The largest request this scene can need (wire::max_message_bytes): larger frames are refused
+  /// by the socket before they are buffered.
+  std::int64_t max_message_bytes() const {
+    return wire::max_message_bytes(model_.n(), static_cast<int>(model_.all_row_names().size()));
+  }
+
   /// Answers `request` in `reply`, which may hold an earlier answer: each body is emptied before it
   /// is written (wire::fresh), so a reply of the same type keeps its storage (transport direct).
   void handle_into(const wire::Request& request, wire::Reply& reply) {
@@ -55,7 +61,8 @@ class Session {
           peer_.reset();  // a second Hello: the old socket goes before the new one binds its path
           try {
             peer_ = wire::open_server_socket(*ctx_, request.hello().peer_endpoint(), true,
-                                             client_key.empty() ? nullptr : security_.get(), wire::kPassLinkDomain);
+                                             client_key.empty() ? nullptr : security_.get(), wire::kPassLinkDomain,
+                                             max_message_bytes());
             reply.mutable_hello()->set_peer_endpoint(peer_->get(zmq::sockopt::last_endpoint));
           } catch (const zmq::error_t& e) {
             // Not an address of this machine (a host name, a NAT): no pass link, and an empty

@@ -9,9 +9,10 @@
 namespace stagger::wire {
 
 zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoint, bool bind,
-                                 const ModuleSecurity* security, const std::string& domain) {
+                                 const ModuleSecurity* security, const std::string& domain, std::int64_t max_message_bytes) {
   zmq::socket_t socket(ctx, zmq::socket_type::rep);
   socket.set(zmq::sockopt::linger, 0);
+  if (max_message_bytes > 0) socket.set(zmq::sockopt::maxmsgsize, max_message_bytes);
   socket.set(zmq::sockopt::sndtimeo, 5000);
   if (!is_private_endpoint(endpoint) && !(bind && security)) {
     throw Error(ErrorCode::handshake,

@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <fstream>
 #include <limits>
 #include <optional>
 
@@ -68,6 +69,15 @@ class ModuleUnderTest {
   }
 
   bool running() { return ::waitpid(pid_, nullptr, WNOHANG) == 0; }
+
+  /// The module's peak resident memory (VmHWM, kB), or -1.
+  long peak_memory_kb() const {
+    std::ifstream status("/proc/" + std::to_string(pid_) + "/status");
+    for (std::string line; std::getline(status, line);) {
+      if (line.rfind("VmHWM:", 0) == 0) return std::stol(line.substr(6));
+    }
+    return -1;
+  }
 
  private:
   void connect() {
@@ -231,6 +241,21 @@ TEST(BadMessages, WrongPeerRefusedAtHandshake) {
                                       "; rc=$?; kill %1 2>/dev/null; wait; exit $rc'");
   EXPECT_NE(r.exit_code, 0);
   expect_contains(r.output, "Hello.expected_role is 'dynamics', this is the constraint module", "wrong peer");
+}
+
+// Issue 12 item 9: a frame larger than any request of the scene can be (wire::max_message_bytes,
+// 64 KiB plus 16 vectors of n + m doubles: 68 KiB for the pendulum) is refused by the socket before it
+// is buffered: 64 MB sent, no reply, the module's peak memory stays far below it, and it answers the
+// next client.
+TEST(BadMessages, OversizedFrameIsRefusedUnbuffered) {
+  ModuleUnderTest m("dynamics_module", "badmsg-huge");
+  EXPECT_EQ(m.error_of(hello("dynamics")), "");
+  EXPECT_FALSE(m.send_bytes(std::string(64u << 20, 'x')).has_value());
+  const long peak = m.peak_memory_kb();
+  EXPECT_GT(peak, 0);
+  EXPECT_LT(peak, 32 * 1024) << "kB: the 64 MB frame was buffered";
+  EXPECT_TRUE(m.running());
+  EXPECT_EQ(m.error_of(hello("dynamics")), "");  // a new connection (send_bytes reconnected)
 }
 
 }  // namespace

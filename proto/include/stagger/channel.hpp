@@ -134,8 +134,18 @@ using ServerFn = std::function<int(zmq::context_t&, const ServeOptions&)>;
 /// Opens a module's REP socket: connect to (or bind) `endpoint`. A bound socket off loopback
 /// needs `security` (a CURVE server whose clients its Authenticator checks); without it the bind
 /// is refused with Error(handshake) naming the endpoint.
+/// `max_message_bytes` > 0 sets ZMQ_MAXMSGSIZE: a peer that sends a larger frame is disconnected
+/// before the frame is buffered (max_message_bytes()).
 zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoint, bool bind,
-                                 const ModuleSecurity* security = nullptr, const std::string& domain = kModuleDomain);
+                                 const ModuleSecurity* security = nullptr, const std::string& domain = kModuleDomain,
+                                 std::int64_t max_message_bytes = -1);
+
+/// The largest request a module of a scene with n coordinates and `rows` constraint rows (all of
+/// them, active or not) can need, with room to spare: 16 vectors of n + rows doubles and 64 KiB
+/// (the largest real ones are Init, 3n + m, and Restore, about n + 4 rows).
+inline std::int64_t max_message_bytes(int n, int rows) {
+  return 8 * 16 * (static_cast<std::int64_t>(n) + rows) + 65536;
+}
 
 }  // namespace stagger::wire
 

@@ -40,7 +40,8 @@ template <class Session>
 int serve_session(const std::string& role, zmq::context_t& ctx, const ServeOptions& options,
                   const std::function<zmq::socket_t*(Session&)>& extra = {}) {
   auto [session, handler] = make_session<Session>(role, options.scene_path, &ctx, options.security);
-  zmq::socket_t socket = open_server_socket(ctx, options.endpoint, options.bind, options.security.get());
+  zmq::socket_t socket = open_server_socket(ctx, options.endpoint, options.bind, options.security.get(), kModuleDomain,
+                                            session->max_message_bytes());
   std::function<zmq::socket_t*()> second;
   if (extra) second = [session = session, extra] { return extra(*session); };
   return serve(socket, handler, options.idle_timeout, second) == ServeResult::shutdown ? 0 : 3;
