@@ -1,8 +1,12 @@
 #include "output.hpp"
 
+#include <fcntl.h>
+#include <sys/file.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -132,6 +136,44 @@ void TrajectoryWriter::flush() {
   }
   pending_.clear();
   last_flush_ = std::chrono::steady_clock::now();
+}
+
+OutputLock::OutputLock(const std::string& dir, const std::string& scene, bool resume) {
+  const std::string path = dir + "/.lock";
+  fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0600);
+  if (fd_ < 0) throw Error(ErrorCode::io, path + ": cannot open the output folder's lock: " + std::strerror(errno));
+  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+    char pid[32] = {};
+    const ssize_t got = ::pread(fd_, pid, sizeof pid - 1, 0);
+    ::close(fd_);
+    fd_ = -1;
+    const std::string holder = got > 0 ? std::string(pid, static_cast<std::size_t>(got)) : std::string("?\n");
+    throw Error(ErrorCode::io, dir + ": in use by another run (coordinator pid " + holder.substr(0, holder.find('\n')) +
+                                   "): choose another --out, or wait for it to end");
+  }
+  const std::string own = std::to_string(::getpid()) + "\n";
+  if (::ftruncate(fd_, 0) != 0 || ::pwrite(fd_, own.data(), own.size(), 0) != static_cast<ssize_t>(own.size())) {
+    throw Error(ErrorCode::io, path + ": cannot write the lock: " + std::strerror(errno));
+  }
+  if (resume) return;
+  // Results already there: another scene's are refused, the same scene's replaced (and said so).
+  std::ifstream summary(dir + "/summary.json");
+  const std::string text((std::istreambuf_iterator<char>(summary)), std::istreambuf_iterator<char>());
+  const std::string key = "\"scene\": ";
+  const auto at = text.find(key);
+  if (at == std::string::npos) return;
+  const std::string same = key + json_string(scene);
+  if (text.compare(at, same.size(), same) != 0) {
+    const auto end = text.find('\n', at);
+    const std::string earlier = text.substr(at + key.size(), end == std::string::npos ? 0 : end - at - key.size() - 1);
+    throw Error(ErrorCode::io, dir + ": holds the results of another scene (" + earlier + ", this one is " +
+                                   json_string(scene) + "): choose another --out, or remove the folder");
+  }
+  std::fprintf(stderr, "coordinator: replacing the results of an earlier run of '%s' in %s\n", scene.c_str(), dir.c_str());
+}
+
+OutputLock::~OutputLock() {
+  if (fd_ >= 0) ::close(fd_);  // releases the flock
 }
 
 void write_summary(const std::string& path, const Summary& s) {

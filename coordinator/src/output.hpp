@@ -17,6 +17,22 @@ namespace stagger::coordinator {
 
 using scene_model::Reference;
 
+/// The output folder's lock, held for the run's life: OUT/.lock, flock'ed (released by the kernel
+/// when the process ends, however it ends) and holding the pid of its run.
+class OutputLock {
+ public:
+  /// Takes the lock of `dir`, or throws Error(io) naming the pid of the run that holds it. Then, unless
+  /// `resume`, refuses a folder that holds the results of another scene (summary.json's "scene"), and
+  /// says on stderr when it replaces the results of an earlier run of the same scene.
+  OutputLock(const std::string& dir, const std::string& scene, bool resume);
+  ~OutputLock();
+  OutputLock(const OutputLock&) = delete;
+  OutputLock& operator=(const OutputLock&) = delete;
+
+ private:
+  int fd_ = -1;
+};
+
 /// trajectory.csv: t, q (n), v (n), lambda and phi of every row of the scene (0 where a row is not
 /// active), max_abs_phi, passes, active_rows, cond_s (max over the step's passes; 0: not computed),
 /// events[, energy].

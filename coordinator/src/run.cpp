@@ -169,6 +169,7 @@ class Run {
   std::optional<Reference> reference_;
   CurveSetup curve_;
   std::string out_dir_, scene_path_;
+  std::unique_ptr<OutputLock> lock_;  // out_dir_ is this run's until the Run is gone
   bool energy_ = false;
   std::uint64_t digest_ = 0;
   std::optional<wire::Checkpoint> checkpoint_;
@@ -240,6 +241,7 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   std::error_code ec;
   fs::create_directories(out_dir_, ec);
   if (ec) throw Error(ErrorCode::io, out_dir_ + ": cannot create the output directory: " + ec.message());
+  lock_ = std::make_unique<OutputLock>(out_dir_, summary_.scene, options.resume);  // one run per folder
   scene_path_ = fs::absolute(out_dir_ + "/scene.pbtxt").string();
   write_resolved_scene(loaded_, settings_, scene_path_);
 

@@ -1,6 +1,7 @@
 #include "stagger_core/model.hpp"
 
 #include <cmath>
+#include <map>
 #include <set>
 #include <variant>
 
@@ -88,6 +89,54 @@ std::shared_ptr<Layout> build_layout(const SceneDescription& scene) {
   return layout;
 }
 
+// Every name becomes a column of trajectory.csv (t, the coordinates, the velocities, lambda_ and
+// phi_ of every row, then the fixed columns): each must be a plain CSV field and appear once.
+void check_column_names(const SceneDescription& scene, const std::vector<std::string>& coordinates,
+                        const std::vector<std::string>& velocities, const std::vector<std::string>& rows,
+                        const std::vector<int>& coordinate_body, const std::vector<int>& row_constraint) {
+  std::map<std::string, std::string> used;  // column -> what it is
+  for (const char* fixed : {"t", "max_abs_phi", "passes", "active_rows", "cond_s", "events", "energy"}) {
+    used.emplace(fixed, "a column trajectory.csv writes itself");
+  }
+  auto take = [&](const std::string& column, const std::string& what, const FieldPath& path) {
+    const std::string shown = "'" + column + "'";
+    if (column.empty()) throw SceneError(path, "an empty name cannot be a column of trajectory.csv");
+    for (char c : column) {
+      if (c == ',' || c == '"' || static_cast<unsigned char>(c) < 0x20 || c == 0x7f) {
+        throw SceneError(path, shown + " cannot be a column of trajectory.csv: no commas, quotes or control characters");
+      }
+    }
+    const auto [it, fresh] = used.emplace(column, what);
+    if (!fresh) throw SceneError(path, shown + " is a second column of trajectory.csv: it is already " + it->second);
+  };
+  auto body_path = [&](int j, const char* field, int k) {
+    const int b = coordinate_body[static_cast<std::size_t>(j)];
+    const desc::Body& body = scene.bodies[static_cast<std::size_t>(b)];
+    const bool explicit_name = (std::string(field) == "coordinate_names" ? body.coordinate_names : body.velocity_names).size() != 0;
+    const FieldPath p = FieldPath{}.child("bodies", b);
+    return explicit_name ? p.child(field, k) : p.child("name");
+  };
+  std::vector<int> first(scene.bodies.size(), -1);
+  for (int j = 0; j < static_cast<int>(coordinates.size()); ++j) {
+    int& f = first[static_cast<std::size_t>(coordinate_body[static_cast<std::size_t>(j)])];
+    if (f < 0) f = j;
+  }
+  for (int j = 0; j < static_cast<int>(coordinates.size()); ++j) {
+    const int k = j - first[static_cast<std::size_t>(coordinate_body[static_cast<std::size_t>(j)])];
+    take(coordinates[static_cast<std::size_t>(j)], "the name of coordinate " + std::to_string(j), body_path(j, "coordinate_names", k));
+  }
+  for (int j = 0; j < static_cast<int>(velocities.size()); ++j) {
+    const int k = j - first[static_cast<std::size_t>(coordinate_body[static_cast<std::size_t>(j)])];
+    take(velocities[static_cast<std::size_t>(j)], "the name of velocity " + std::to_string(j), body_path(j, "velocity_names", k));
+  }
+  for (const char* prefix : {"lambda_", "phi_"}) {
+    for (std::size_t r = 0; r < rows.size(); ++r) {
+      const FieldPath path = FieldPath{}.child("constraints", row_constraint[r]).child("name");
+      take(prefix + rows[r], std::string("the ") + prefix + " column of row '" + rows[r] + "'", path);
+    }
+  }
+}
+
 }  // namespace
 
 Model::Model(const SceneDescription& scene) {
@@ -157,6 +206,16 @@ Model::Model(const SceneDescription& scene) {
     }
     e->forces.push_back(ForceEntry{f.name, make_force(*layout, f, path)});
     e->initial_active.forces.push_back(!f.inactive);
+  }
+  {
+    std::vector<int> coordinate_body, row_constraint;
+    for (int i = 0; i < static_cast<int>(layout->bodies.size()); ++i) {
+      for (int k = 0; k < layout->bodies[static_cast<std::size_t>(i)].ndof; ++k) coordinate_body.push_back(i);
+    }
+    for (int i = 0; i < static_cast<int>(e->constraints.size()); ++i) {
+      for (int r = 0; r < e->constraints[static_cast<std::size_t>(i)].element->rows(); ++r) row_constraint.push_back(i);
+    }
+    check_column_names(scene, e->coordinate_names, e->velocity_names, e->all_row_names, coordinate_body, row_constraint);
   }
   // A lock is a plastic impact, a release lets go: energy is not conserved across events.
   e->has_events = !scene.events.empty();

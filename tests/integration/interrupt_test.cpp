@@ -1,4 +1,4 @@
-// Issue 12, items 3 and 6: a signal ends a run cleanly (status "interrupted", summary.json, whole
+// Issue 12, items 2, 3 and 6: an output folder is its run's; a signal ends a run cleanly (status "interrupted", summary.json, whole
 // rows, modules stopped, no private folder left), the folders a SIGKILL left are removed by the next
 // run, and a scene's name cannot steer the default output folder out of results/.
 #include <signal.h>
@@ -137,6 +137,47 @@ TEST(Interrupt, SceneNameCannotLeaveResults) {
   EXPECT_TRUE(fs::exists(dir + "/a/b/results/______escape-staggered/summary.json")) << r.output;
   EXPECT_FALSE(fs::exists(dir + "/escape-staggered"));
   EXPECT_FALSE(fs::exists(dir + "/a/escape-staggered"));
+}
+
+// Issue 12 item 2: an output folder is its run's. A second coordinator on the folder of a running one
+// is refused at once with the holder's pid and changes nothing there; a folder holding another
+// scene's results is refused; the same scene's are replaced, and that is said.
+TEST(OutputFolder, OneRunPerFolderAndNoSilentMix) {
+  const std::string out = fresh_dir("outfolder");
+  const std::string coordinator = bin_path("coordinator"), scene = source_path("scenes/pendulum.pbtxt");
+  const pid_t pid = ::fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    ::execl(coordinator.c_str(), coordinator.c_str(), "--scene", scene.c_str(), "--end-time", "10000", "--no-plot",
+            "--out", out.c_str(), static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  const auto start = Clock::now();
+  while (lines_of(out + "/trajectory.csv") < 3 && Clock::now() - start < std::chrono::seconds(20)) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_GE(lines_of(out + "/trajectory.csv"), 3u);
+  const std::string scene_before = slurp(out + "/scene.pbtxt");
+  const CommandResult second = run_coordinator("--end-time 0.1", out);  // the crank, into the pendulum's folder
+  EXPECT_NE(second.exit_code, 0) << second.output;
+  EXPECT_NE(second.output.find("in use by another run (coordinator pid " + std::to_string(pid) + ")"), std::string::npos)
+      << second.output;
+  EXPECT_EQ(slurp(out + "/scene.pbtxt"), scene_before);  // nothing of the second run was written
+  ASSERT_EQ(::kill(pid, SIGTERM), 0);
+  int status = 0;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  EXPECT_EQ(Summary(out + "/summary.json").text("scene"), "pendulum");
+  // The folder now holds the pendulum's results: the crank is refused, the pendulum replaces them.
+  const CommandResult crank = run_coordinator("--end-time 0.1", out);
+  EXPECT_NE(crank.exit_code, 0) << crank.output;
+  EXPECT_NE(crank.output.find("holds the results of another scene (\"pendulum\", this one is \"slider_crank\")"),
+            std::string::npos) << crank.output;
+  EXPECT_EQ(Summary(out + "/summary.json").text("scene"), "pendulum");
+  const CommandResult again = run_coordinator("--scene " + scene + " --end-time 0.1", out);
+  EXPECT_EQ(again.exit_code, 0) << again.output;
+  EXPECT_NE(again.output.find("replacing the results of an earlier run of 'pendulum' in " + out), std::string::npos)
+      << again.output;
+  EXPECT_EQ(Summary(out + "/summary.json").number("steps"), 10.0);
 }
 
 }  // namespace

@@ -233,6 +233,25 @@ std::vector<BadScene> bad_scenes() {
                    "constraints { name: \"lock\" angle_lock { body_a: \"r\" body_b: \"p\" } }\n",
        "constraints[0].angle_lock.body_b", {"'p' is a particle and has no angle"}, "body_b: \"p\""},
       {"DuplicateBodyName", kParticle + kParticle, "bodies[1].name", {"duplicate body name 'p'"}, ""},
+      // Issue 12 item 5: every name is a column of trajectory.csv, so it must be a plain CSV field and unique.
+      {"CommaInCoordinateName", "bodies {\n  name: \"p\"\n  particle { mass: 1 }\n  coordinate_names: [\"x,1\", \"y\"]\n}\n",
+       "bodies[0].coordinate_names[0]", {"'x,1' cannot be a column of trajectory.csv", "no commas, quotes or control"},
+       "coordinate_names"},
+      {"NewlineInConstraintName",
+       kParticle + "constraints { name: \"rod\\nx\" distance { a { body: \"p\" } b { at { x: 1 } } length: 1 } }\n",
+       "constraints[0].name", {"cannot be a column of trajectory.csv"}, ""},
+      {"QuoteInBodyName", "bodies { name: \"a\\\"b\" particle { mass: 1 } }\n", "bodies[0].name",
+       {"cannot be a column of trajectory.csv"}, ""},
+      {"DuplicateColumn",
+       "bodies { name: \"p\" particle { mass: 1 } coordinate_names: [\"x\", \"y\"] }\n"
+       "bodies { name: \"r\" particle { mass: 1 } coordinate_names: [\"u\", \"x\"] }\n",
+       "bodies[1].coordinate_names[1]", {"'x' is a second column of trajectory.csv", "the name of coordinate 0"}, ""},
+      {"ReservedColumn", "bodies { name: \"p\" particle { mass: 1 } coordinate_names: [\"t\", \"y\"] }\n",
+       "bodies[0].coordinate_names[0]", {"'t' is a second column of trajectory.csv", "a column trajectory.csv writes itself"}, ""},
+      {"VelocityClashesWithLambdaColumn",
+       "bodies { name: \"p\" particle { mass: 1 } velocity_names: [\"lambda_rod\", \"vy\"] }\n"
+       "constraints { name: \"rod\" distance { a { body: \"p\" } b { at { x: 1 } } length: 1 } }\n",
+       "constraints[0].name", {"'lambda_rod' is a second column of trajectory.csv", "the name of velocity 0"}, ""},
       {"DuplicateConstraintName",
        kParticle + "constraints { name: \"c\" distance { a { body: \"p\" } b { at { x: 1 } } length: 1 } }\n"
                    "constraints { name: \"c\" distance { a { body: \"p\" } b { at { y: 1 } } length: 1 } }\n",
