@@ -59,24 +59,34 @@ int run_dirs_of(pid_t pid) {
   return count;
 }
 
+// Starts a long pendulum run into `out` (a child process) and returns once it is stepping (rows are
+// flushed about every second); -1 if it did not start within 20 s.
+pid_t start_long_run(const std::string& out) {
+  const std::string coordinator = bin_path("coordinator"), scene = source_path("scenes/pendulum.pbtxt");
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    ::execl(coordinator.c_str(), coordinator.c_str(), "--scene", scene.c_str(), "--end-time", "10000", "--no-plot",
+            "--out", out.c_str(), static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  const auto start = Clock::now();
+  while (lines_of(out + "/trajectory.csv") < 3 && Clock::now() - start < std::chrono::seconds(20)) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  if (lines_of(out + "/trajectory.csv") >= 3) return pid;
+  if (pid > 0) {
+    ::kill(pid, SIGKILL);
+    ::waitpid(pid, nullptr, 0);
+  }
+  return -1;
+}
+
 TEST(Interrupt, SignalsEndTheRunCleanly) {
   for (const int signal : {SIGINT, SIGTERM, SIGHUP}) {
     const std::string name = signal == SIGINT ? "SIGINT" : signal == SIGTERM ? "SIGTERM" : "SIGHUP";
     const std::string out = fresh_dir("interrupt-" + name);
-    const std::string coordinator = bin_path("coordinator"), scene = source_path("scenes/pendulum.pbtxt");
-    const pid_t pid = ::fork();
-    ASSERT_GE(pid, 0);
-    if (pid == 0) {
-      ::execl(coordinator.c_str(), coordinator.c_str(), "--scene", scene.c_str(), "--end-time", "10000", "--no-plot",
-              "--out", out.c_str(), static_cast<char*>(nullptr));
-      ::_exit(127);
-    }
-    // Wait until it is stepping (rows are flushed about every second), then send the signal.
-    const auto start = Clock::now();
-    while (lines_of(out + "/trajectory.csv") < 3 && Clock::now() - start < std::chrono::seconds(20)) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    }
-    ASSERT_GE(lines_of(out + "/trajectory.csv"), 3u) << name << ": the run did not start";
+    const pid_t pid = start_long_run(out);
+    ASSERT_GT(pid, 0) << name << ": the run did not start";
     const auto sent = Clock::now();
     ASSERT_EQ(::kill(pid, signal), 0);
     int status = 0;
@@ -144,19 +154,9 @@ TEST(Interrupt, SceneNameCannotLeaveResults) {
 // scene's results is refused; the same scene's are replaced, and that is said.
 TEST(OutputFolder, OneRunPerFolderAndNoSilentMix) {
   const std::string out = fresh_dir("outfolder");
-  const std::string coordinator = bin_path("coordinator"), scene = source_path("scenes/pendulum.pbtxt");
-  const pid_t pid = ::fork();
-  ASSERT_GE(pid, 0);
-  if (pid == 0) {
-    ::execl(coordinator.c_str(), coordinator.c_str(), "--scene", scene.c_str(), "--end-time", "10000", "--no-plot",
-            "--out", out.c_str(), static_cast<char*>(nullptr));
-    ::_exit(127);
-  }
-  const auto start = Clock::now();
-  while (lines_of(out + "/trajectory.csv") < 3 && Clock::now() - start < std::chrono::seconds(20)) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  }
-  ASSERT_GE(lines_of(out + "/trajectory.csv"), 3u);
+  const std::string scene = source_path("scenes/pendulum.pbtxt");
+  const pid_t pid = start_long_run(out);
+  ASSERT_GT(pid, 0) << "the run did not start";
   const std::string scene_before = slurp(out + "/scene.pbtxt");
   const CommandResult second = run_coordinator("--end-time 0.1", out);  // the crank, into the pendulum's folder
   EXPECT_NE(second.exit_code, 0) << second.output;
