@@ -8,6 +8,7 @@
 #include "stagger/channel.hpp"
 #include "stagger/fault.hpp"
 #include "stagger/module_session.hpp"
+#include "stagger/points.hpp"
 #include "stagger/solver_config.hpp"
 #include "stagger/vectors.hpp"
 #include "stagger_core/error.hpp"
@@ -190,9 +191,7 @@ class Session {
 
   static void put_commit(const core::Commit& c, wire::ConCommitted* done) {
     for (const auto& name : c.events) done->add_events(name);
-    if (c.dq.size() != 0) wire::put(c.dq, done->mutable_dq());
-    if (c.dv.size() != 0) wire::put(c.dv, done->mutable_dv());
-    if (c.f.size() != 0) wire::put(c.f, done->mutable_f());
+    wire::put_corrections(c, done->mutable_dq(), done->mutable_dv(), done->mutable_f());
     done->set_projection_iterations(c.projection_iterations);
   }
 

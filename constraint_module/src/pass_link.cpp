@@ -1,7 +1,7 @@
 #include "pass_link.hpp"
 
 #include "stagger_core/error.hpp"
-#include "stagger/vectors.hpp"
+#include "stagger/points.hpp"
 
 namespace stagger::constraint {
 
@@ -19,9 +19,7 @@ const core::PassPoint& PassLinkDynamics::predict(std::int64_t k, double t, int p
   p->set_predictor(predictor);
   if (previous) {
     p->set_commit_previous(true);
-    if (previous->dq.size() != 0) wire::put(previous->dq, p->mutable_dq());
-    if (previous->dv.size() != 0) wire::put(previous->dv, p->mutable_dv());
-    if (previous->f.size() != 0) wire::put(previous->f, p->mutable_f());
+    wire::put_corrections(*previous, p->mutable_dq(), p->mutable_dv(), p->mutable_f());
   }
   return call_point("Predict");
 }
@@ -64,13 +62,8 @@ const core::PassPoint& PassLinkDynamics::call_point(const char* what) {
     throw Error(ErrorCode::bad_message, "answered " + std::string(what) + " with the wrong type on the pass link", k_, t_)
         .from("dynamics");
   }
-  const wire::DynPoint& pt = reply_.point();
   try {
-    wire::get_into(pt.q(), n_, "DynPoint.q", point_.q);
-    wire::get_into(pt.v(), n_, "DynPoint.v", point_.v);
-    wire::get_into(pt.w(), n_, "DynPoint.w", point_.w);
-    wire::get_into(pt.hq(), n_, "DynPoint.hq", point_.hq);
-    wire::get_into(pt.a_free(), n_, "DynPoint.a_free", point_.a_free);
+    wire::get_into(reply_.point(), n_, point_);
   } catch (const Error& e) {
     throw Error(e.code(), std::string(e.what()) + " on the pass link, answering " + what, k_, t_).from("dynamics");
   }

@@ -4,25 +4,12 @@
 
 #include "stagger_core/error.hpp"
 #include "stagger/fault.hpp"
+#include "stagger/points.hpp"
 #include "stagger/vectors.hpp"
 
 namespace stagger::coordinator {
 
 namespace {
-
-void put_point(const core::PassPoint& p, wire::DynPoint* out) {
-  wire::put(p.q, out->mutable_q());
-  wire::put(p.v, out->mutable_v());
-  wire::put(p.w, out->mutable_w());
-  wire::put(p.hq, out->mutable_hq());
-  wire::put(p.a_free, out->mutable_a_free());
-}
-
-void put_corrections(const core::Commit& c, wire::Doubles* dq, wire::Doubles* dv, wire::Doubles* f) {
-  if (c.dq.size() != 0) wire::put(c.dq, dq);
-  if (c.dv.size() != 0) wire::put(c.dv, dv);
-  if (c.f.size() != 0) wire::put(c.f, f);
-}
 
 void get_optional(const wire::Doubles& in, int n, const char* field, Eigen::VectorXd& out) {
   if (in.empty()) out.resize(0);
@@ -40,7 +27,7 @@ const core::PassPoint& WireDynamics::predict(std::int64_t k, double t, int predi
   p->set_predictor(predictor);
   if (previous) {
     p->set_commit_previous(true);
-    put_corrections(*previous, p->mutable_dq(), p->mutable_dv(), p->mutable_f());
+    wire::put_corrections(*previous, p->mutable_dq(), p->mutable_dv(), p->mutable_f());
   }
   return call_point("Predict");
 }
@@ -62,18 +49,13 @@ void WireDynamics::commit(const core::Commit& commit) { commit_at(k_, t_, commit
 void WireDynamics::commit_at(std::int64_t k, double t, const core::Commit& commit) {
   wire::Request request;
   wire::Commit* c = request.mutable_commit();
-  put_corrections(commit, c->mutable_dq(), c->mutable_dv(), c->mutable_f());
+  wire::put_corrections(commit, c->mutable_dq(), c->mutable_dv(), c->mutable_f());
   link_.call(request, wire::Reply::kAck, "Commit", k, t);
 }
 
 const core::PassPoint& WireDynamics::call_point(const char* what) {
   link_.call_into(request_, reply_, wire::Reply::kPoint, what, k_, t_);
-  const wire::DynPoint& pt = reply_.point();
-  wire::get_into(pt.q(), n_, "DynPoint.q", point_.q);
-  wire::get_into(pt.v(), n_, "DynPoint.v", point_.v);
-  wire::get_into(pt.w(), n_, "DynPoint.w", point_.w);
-  wire::get_into(pt.hq(), n_, "DynPoint.hq", point_.hq);
-  wire::get_into(pt.a_free(), n_, "DynPoint.a_free", point_.a_free);
+  wire::get_into(reply_.point(), n_, point_);
   return point_;
 }
 
@@ -81,7 +63,7 @@ const core::PassForce& WireConstraint::pass(std::int64_t k, double t, const core
   wire::Pass* pass = pass_request_.mutable_pass();
   pass->set_step(k);
   pass->set_t(t);
-  put_point(at, pass->mutable_point());
+  wire::put(at, pass->mutable_point());
   link_.call_into(pass_request_, force_reply_, wire::Reply::kForce, "Pass", k, t);
   const wire::ConForce& force = force_reply_.force();
   wire::get_into(force.lambda(), model_.m(), "ConForce.lambda", force_.lambda);

@@ -40,7 +40,7 @@ void Stepper::flush() {
   has_pending_ = false;
 }
 
-void Stepper::pass(std::int64_t k, double t, const PassPoint& at, StepResult& out) {
+const PassPoint& Stepper::pass(std::int64_t k, double t, const PassPoint& at, StepResult& out) {
   const PassForce& force = constraint_.pass(k, t, at);
   out.cond_s = std::max(out.cond_s, force.cond_s);
   const PassPoint& next = dynamics_.apply(force.f);
@@ -48,6 +48,7 @@ void Stepper::pass(std::int64_t k, double t, const PassPoint& at, StepResult& ou
   out.v = next.v;
   model_.phi_into(out.q, out.v, t, out.phi);
   out.lambda = force.lambda;
+  return next;
 }
 
 // Block Gauss-Seidel between the two solvers (METHOD.md section 1, step 5).
@@ -57,13 +58,7 @@ void Stepper::fixed_point(std::int64_t k, double t, StepResult& out) {
   model_.phi_into(at->q, at->v, t, phi_prev_);
   for (;;) {
     ++out.passes;
-    const PassForce& force = constraint_.pass(k, t, *at);
-    out.cond_s = std::max(out.cond_s, force.cond_s);
-    at = &dynamics_.apply(force.f);
-    out.q = at->q;
-    out.v = at->v;
-    model_.phi_into(out.q, out.v, t, out.phi);
-    out.lambda = force.lambda;
+    at = &pass(k, t, *at, out);
     const bool small = (out.phi - phi_prev_).lpNorm<Eigen::Infinity>() <= settings_.tol;
     if (out.passes >= settings_.max_passes) {
       if (out.passes > 1) out.converged = small;

@@ -9,6 +9,7 @@
 #include "stagger_core/model.hpp"
 #include "scene_io/scene.hpp"
 #include "stagger/module_session.hpp"
+#include "stagger/points.hpp"
 #include "stagger/channel.hpp"
 #include "stagger_core/error.hpp"
 #include "stagger/fault.hpp"
@@ -89,14 +90,14 @@ class Session {
           const Eigen::VectorXd dv = wire::get_or_zero(p.dv(), n, "Predict.dv");
           commit(integrator, dq, dv, p.f().empty() ? Eigen::VectorXd() : wire::get(p.f(), n, "Predict.f"));
         }
-        put_point(integrator.predict(p.step(), p.predictor()), wire::fresh(reply.mutable_point()));
+        wire::put(integrator.predict(p.step(), p.predictor()), wire::fresh(reply.mutable_point()));
         return;
       }
       case wire::Request::kEvaluate: {
         auto& integrator = require_integrator("Evaluate");
         const Eigen::VectorXd q = wire::get(request.evaluate().q(), n, "Evaluate.q");
         const Eigen::VectorXd v = wire::get(request.evaluate().v(), n, "Evaluate.v");
-        put_point(integrator.evaluate(q, v), wire::fresh(reply.mutable_point()));
+        wire::put(integrator.evaluate(q, v), wire::fresh(reply.mutable_point()));
         return;
       }
       case wire::Request::kApply:
@@ -165,16 +166,9 @@ class Session {
   void answer_apply(const wire::Apply& apply, wire::DynPoint* point) {
     auto& integrator = require_integrator("Apply");
     wire::get_into(apply.f(), model_.n(), "Apply.f", f_);
-    put_point(integrator.apply(f_), point);
+    wire::put(integrator.apply(f_), point);
   }
 
-  static void put_point(const PassPoint& p, wire::DynPoint* out) {
-    wire::put(p.q, out->mutable_q());
-    wire::put(p.v, out->mutable_v());
-    wire::put(p.w, out->mutable_w());
-    wire::put(p.hq, out->mutable_hq());
-    wire::put(p.a_free, out->mutable_a_free());
-  }
 
   scene_model::Model model_;  // the integrator holds a reference: replaced in place on an event
   scene_model::EventMonitor events_;

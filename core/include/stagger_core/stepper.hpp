@@ -119,7 +119,8 @@ class Stepper final : public StepRunner {
   void fixed_point(std::int64_t k, double t, StepResult& out);
   void newton(std::int64_t k, double t, StepResult& out);
   // One pass at `at`: constraint, then dynamics with its force; out.q, out.v, out.phi, out.lambda.
-  void pass(std::int64_t k, double t, const PassPoint& at, StepResult& out);
+  // Returns the new point (the dynamics port's, valid until its next call).
+  const PassPoint& pass(std::int64_t k, double t, const PassPoint& at, StepResult& out);
 
   const scene_model::Model& model_;
   DynamicsPort& dynamics_;
