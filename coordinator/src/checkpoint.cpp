@@ -3,6 +3,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "output.hpp"
 #include "stagger_core/error.hpp"
 
 namespace stagger::coordinator {
@@ -53,10 +54,9 @@ void get_totals(const wire::RunTotals& in, Summary& summary, Totals& totals) {
 
 void write_checkpoint(const std::string& out_dir, const wire::Checkpoint& checkpoint) {
   const std::string tmp = out_dir + "/checkpoint.pb.tmp";
-  {
-    std::ofstream file(tmp, std::ios::binary | std::ios::trunc);
-    if (!file || !checkpoint.SerializeToOstream(&file)) throw Error(ErrorCode::io, tmp + ": cannot write the checkpoint");
-  }
+  std::string bytes;
+  if (!checkpoint.SerializeToString(&bytes)) throw Error(ErrorCode::io, tmp + ": cannot serialize the checkpoint");
+  write_file(tmp, bytes);  // a full disk: removed, and the last checkpoint.pb stays as it was
   std::error_code ec;
   std::filesystem::rename(tmp, out_dir + "/checkpoint.pb", ec);
   if (ec) throw Error(ErrorCode::io, out_dir + "/checkpoint.pb: cannot replace the checkpoint: " + ec.message());

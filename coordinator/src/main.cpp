@@ -1,4 +1,5 @@
 // coordinator: runs a scene through the dynamics and constraint modules and writes the results.
+#include <csignal>
 #include <cstdio>
 #include <exception>
 #include <string>
@@ -84,6 +85,7 @@ int main(int argc, char** argv) {
   options.plot = !no_plot;
   coordinator::use_builtin_modules(options);
   coordinator::install_interrupt_handlers();
+  std::signal(SIGXFSZ, SIG_IGN);  // a file size limit: write fails with EFBIG and the run says so
   try {
     if (!resume_dir.empty()) {
       // The run's own resolved scene; its settings, not the command line's, define the run.

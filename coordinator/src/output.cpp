@@ -4,6 +4,7 @@
 #include <sys/file.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
@@ -65,20 +66,6 @@ std::string find_in_path(const std::string& program) {
 TrajectoryWriter::TrajectoryWriter(const std::string& path, const scene_model::Model& model, bool energy,
                                    double resume_after)
     : path_(path), energy_(energy) {
-  std::string kept;  // a resumed run: the rows up to the checkpoint
-  if (resume_after >= 0.0) {
-    std::ifstream in(path);
-    std::string line;
-    std::getline(in, line);  // the header, written again below
-    while (std::getline(in, line)) {
-      if (std::strtod(line.c_str(), nullptr) > resume_after + 1e-9 * std::max(1.0, resume_after)) break;
-      kept += line + "\n";
-    }
-  }
-  file_ = std::fopen(path.c_str(), "w");
-  if (!file_) throw Error(ErrorCode::io, path + ": cannot open for writing");
-  std::setvbuf(file_, nullptr, _IONBF, 0);
-  last_flush_ = std::chrono::steady_clock::now();
   std::string header = "t";
   for (const auto& name : model.coordinate_names()) header += "," + name;
   for (const auto& name : model.velocity_names()) header += "," + name;
@@ -86,17 +73,55 @@ TrajectoryWriter::TrajectoryWriter(const std::string& path, const scene_model::M
   for (const auto& name : model.all_row_names()) header += ",phi_" + name;
   header += ",max_abs_phi,passes,active_rows,cond_s,events";
   if (energy_) header += ",energy";
+  header += "\n";
   all_rows_ = model.all_row_names().size();
   max_abs_phi_column_ = 2 + 2 * model.n() + 2 * static_cast<int>(all_rows_);
-  pending_ = header + "\n" + kept;
-  flush();
+  if (resume_after >= 0.0) {
+    // A resumed run keeps the header and the rows up to the checkpoint where they are (the file is cut
+    // after them, never rewritten: a full disk cannot lose them) and appends after them.
+    std::ifstream in(path);
+    std::string line;
+    std::size_t kept = 0, kept_lines = 0;
+    if (std::getline(in, line) && line + "\n" == header) {
+      kept = header.size();
+      kept_lines = 1;
+      while (std::getline(in, line) && !in.eof()) {  // a last line without its newline is not a whole row
+        if (std::strtod(line.c_str(), nullptr) > resume_after + 1e-9 * std::max(1.0, resume_after)) break;
+        kept += line.size() + 1;
+        ++kept_lines;
+      }
+    }
+    if (kept == 0) throw Error(ErrorCode::bad_scene, path + ": its header is not this scene's: nothing to resume");
+    fd_ = ::open(path.c_str(), O_WRONLY | O_CLOEXEC);
+    if (fd_ < 0 || ::ftruncate(fd_, static_cast<off_t>(kept)) != 0 || ::lseek(fd_, 0, SEEK_END) < 0) {
+      throw Error(ErrorCode::io, path + ": cannot append to it: " + std::strerror(errno));
+    }
+    written_ = kept;
+    lines_ = kept_lines;
+    last_flush_ = std::chrono::steady_clock::now();
+    return;
+  }
+  fd_ = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd_ < 0) throw Error(ErrorCode::io, path + ": cannot open for writing: " + std::strerror(errno));
+  pending_ = header;
+  try {
+    flush();
+  } catch (const Error&) {
+    ::close(fd_);  // no empty file left behind
+    fd_ = -1;
+    ::unlink(path.c_str());
+    throw;
+  }
 }
 
 TrajectoryWriter::~TrajectoryWriter() {
-  if (file_) {
+  if (fd_ < 0) return;
+  try {
     flush();
-    std::fclose(file_);
+  } catch (const Error& e) {
+    std::fprintf(stderr, "coordinator: %s\n", e.what());  // a destructor must not throw: said, and the rows kept
   }
+  ::close(fd_);
 }
 
 void TrajectoryWriter::append(const char* format, double x) {
@@ -130,10 +155,33 @@ void TrajectoryWriter::row(double t, const Eigen::VectorXd& q, const Eigen::Vect
   }
 }
 
+// Writes the pending rows. A write that fails part-way (a full disk, a file size limit) is undone
+// to the last whole row, the pending rows are dropped, and the error names the file and errno; later
+// calls do nothing, so the file ends on a whole row whatever happens next.
 void TrajectoryWriter::flush() {
-  if (!pending_.empty() && std::fwrite(pending_.data(), 1, pending_.size(), file_) != pending_.size()) {
-    throw Error(ErrorCode::io, path_ + ": write failed");
+  if (failed_) return;
+  std::size_t done = 0;
+  while (done < pending_.size()) {
+    const ssize_t wrote = ::write(fd_, pending_.data() + done, pending_.size() - done);
+    if (wrote < 0 && errno == EINTR) continue;
+    if (wrote <= 0) {
+      const int err = wrote < 0 ? errno : ENOSPC;
+      failed_ = true;
+      const std::size_t whole = pending_.rfind('\n', done == 0 ? 0 : done - 1);  // of what got written
+      if (done > 0 && whole != std::string::npos) {
+        lines_ += static_cast<std::size_t>(std::count(pending_.begin(), pending_.begin() + static_cast<std::ptrdiff_t>(whole) + 1, '\n'));
+        written_ += whole + 1;
+      }
+      const bool undone = ::ftruncate(fd_, static_cast<off_t>(written_)) == 0;
+      pending_.clear();
+      throw Error(ErrorCode::io, path_ + ": cannot write: " + std::strerror(err) + " (errno " + std::to_string(err) +
+                                     "); the file " + (undone ? "ends on a whole row" : "may end mid-row") + " (" +
+                                     std::to_string(lines_ == 0 ? 0 : lines_ - 1) + " rows after the header)");
+    }
+    done += static_cast<std::size_t>(wrote);
   }
+  written_ += pending_.size();
+  lines_ += static_cast<std::size_t>(std::count(pending_.begin(), pending_.end(), '\n'));
   pending_.clear();
   last_flush_ = std::chrono::steady_clock::now();
 }
@@ -176,9 +224,8 @@ OutputLock::~OutputLock() {
   if (fd_ >= 0) ::close(fd_);  // releases the flock
 }
 
-void write_summary(const std::string& path, const Summary& s) {
-  std::ofstream out(path);
-  if (!out) throw Error(ErrorCode::io, path + ": cannot open for writing");
+std::string summary_json(const Summary& s) {
+  std::ostringstream out;
   out << "{\n"
       << "  \"scene\": " << json_string(s.scene) << ",\n"
       << "  \"method\": " << json_string(s.method) << ",\n"
@@ -214,7 +261,64 @@ void write_summary(const std::string& path, const Summary& s) {
       << "  \"plot\": " << json_string(s.plot) << ",\n"
       << "  \"status\": " << json_string(s.status) << "\n"
       << "}\n";
-  if (!out) throw Error(ErrorCode::io, path + ": write failed");
+  return out.str();
+}
+
+namespace {
+
+// Writes all of text at offset 0 of fd and cuts the file there; errno on failure, 0 on success.
+int write_whole(int fd, const std::string& text) {
+  std::size_t done = 0;
+  while (done < text.size()) {
+    const ssize_t wrote = ::pwrite(fd, text.data() + done, text.size() - done, static_cast<off_t>(done));
+    if (wrote < 0 && errno == EINTR) continue;
+    if (wrote <= 0) return wrote < 0 ? errno : ENOSPC;
+    done += static_cast<std::size_t>(wrote);
+  }
+  return ::ftruncate(fd, static_cast<off_t>(text.size())) == 0 ? 0 : errno;
+}
+
+}  // namespace
+
+void write_file(const std::string& path, const std::string& text) {
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) throw Error(ErrorCode::io, path + ": cannot open for writing: " + std::strerror(errno));
+  int err = write_whole(fd, text);
+  if (::close(fd) != 0 && err == 0) err = errno;
+  if (err != 0) {
+    ::unlink(path.c_str());
+    throw Error(ErrorCode::io, path + ": cannot write: " + std::strerror(err) + " (errno " + std::to_string(err) + ")");
+  }
+}
+
+SummaryFile::SummaryFile(std::string path, const std::string& scene) : path_(std::move(path)) {
+  fd_ = ::open(path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd_ < 0) throw Error(ErrorCode::io, path_ + ": cannot open for writing: " + std::strerror(errno));
+  std::string text = "{\n  \"scene\": " + json_string(scene) + ",\n  \"status\": \"running\",\n  \"coordinator_pid\": " +
+                     std::to_string(::getpid()) + "\n}\n";
+  if (text.size() < kReserve) text.append(kReserve - text.size(), ' ');
+  if (const int err = write_whole(fd_, text)) {
+    ::close(fd_);
+    fd_ = -1;
+    ::unlink(path_.c_str());
+    throw Error(ErrorCode::io, path_ + ": cannot reserve its " + std::to_string(kReserve) +
+                                   " bytes: " + std::strerror(err) + " (errno " + std::to_string(err) + ")");
+  }
+}
+
+SummaryFile::~SummaryFile() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+void SummaryFile::write(const Summary& s) {
+  const std::string text = summary_json(s);
+  if (const int err = write_whole(fd_, text)) {
+    throw Error(ErrorCode::io, path_ + ": cannot write: " + std::strerror(err) + " (errno " + std::to_string(err) + ")");
+  }
+}
+
+void write_summary(const std::string& path, const Summary& s) {
+  SummaryFile(path, s.scene).write(s);
 }
 
 std::string plot_violation(const std::string& out_dir, const std::string& title, int column) {

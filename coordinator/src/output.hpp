@@ -48,6 +48,8 @@ class TrajectoryWriter {
   void row(double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eigen::VectorXd& lambda,
            const Eigen::VectorXd& phi, const std::vector<int>& row_ids, int passes, double cond_s,
            const std::string& events, double energy);
+  /// Error(io) naming the file and errno when the rows cannot be written; the file then ends on
+  /// its last whole row and nothing more is written.
   void flush();
   /// 1-based column of max_abs_phi (for gnuplot).
   int max_abs_phi_column() const { return max_abs_phi_column_; }
@@ -55,13 +57,41 @@ class TrajectoryWriter {
  private:
   void append(const char* format, double x);
 
-  std::FILE* file_ = nullptr;  // unbuffered: each flush writes whole rows in one write
-  std::string pending_;        // complete rows not yet written
+  int fd_ = -1;               // each flush writes whole rows with write(2)
+  std::string pending_;       // complete rows not yet written
+  std::size_t written_ = 0;   // bytes of whole rows in the file
+  std::size_t lines_ = 0;     // lines in the file (the header and the rows)
+  bool failed_ = false;       // a write failed: the file was cut back to written_, nothing more is written
   std::chrono::steady_clock::time_point last_flush_;
   std::string path_;
   bool energy_;
   std::size_t all_rows_ = 0;
   int max_abs_phi_column_ = 0;
+};
+
+/// Writes text to path, replacing it; on failure removes it and throws Error(io) naming it and errno.
+void write_file(const std::string& path, const std::string& text);
+
+/// summary.json's text.
+std::string summary_json(const Summary& s);
+
+/// summary.json, held for the run's life. Created at the start with the scene, status "running" and
+/// the coordinator's pid, padded with spaces to kReserve bytes; the final summary is written over
+/// those bytes, so a full disk during the run still leaves room for it.
+class SummaryFile {
+ public:
+  static constexpr std::size_t kReserve = 16384;
+  /// Error(io) naming the file and errno when it cannot be created or reserved (then it is removed).
+  SummaryFile(std::string path, const std::string& scene);
+  ~SummaryFile();
+  SummaryFile(const SummaryFile&) = delete;
+  SummaryFile& operator=(const SummaryFile&) = delete;
+  /// Replaces the file's content by s; Error(io) naming the file and errno.
+  void write(const Summary& s);
+
+ private:
+  std::string path_;
+  int fd_ = -1;
 };
 
 void write_summary(const std::string& path, const Summary& s);

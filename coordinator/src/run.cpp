@@ -112,9 +112,7 @@ void write_resolved_scene(const scene_model::LoadedScene& loaded, const Settings
   s->set_max_passes(settings.max_passes);
   s->set_predictor(settings.predictor);
   s->set_output_interval(static_cast<double>(settings.output_stride) * settings.h);
-  std::ofstream out(path);
-  out << "# Resolved from " << loaded.source << " with the command-line overrides.\n" << scene_model::to_text(resolved);
-  if (!out) throw Error(ErrorCode::io, path + ": cannot write the resolved scene");
+  write_file(path, "# Resolved from " + loaded.source + " with the command-line overrides.\n" + scene_model::to_text(resolved));
 }
 
 // A scene's or method's name as part of a file name: letters, digits, '-' and '_' stay, anything
@@ -145,6 +143,13 @@ class Run {
   const Summary& summary() const { return summary_; }
 
  private:
+  void open_outputs();
+  /// The run's first failure becomes its status.
+  void fail(const Error& e) {
+    if (failed_) return;
+    failed_ = true;
+    summary_.status = std::string(to_string(e.code())) + ": " + e.what();
+  }
   void start();
   void first_row();
   void step_loop();
@@ -173,6 +178,7 @@ class Run {
   bool energy_ = false;
   std::uint64_t digest_ = 0;
   std::optional<wire::Checkpoint> checkpoint_;
+  std::unique_ptr<SummaryFile> summary_file_;
   std::unique_ptr<TrajectoryWriter> writer_;
   std::unique_ptr<std::FILE, int (*)(std::FILE*)> trace_{nullptr, &std::fclose};
   std::unique_ptr<wire::Recorder> recorder_;
@@ -242,14 +248,10 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   fs::create_directories(out_dir_, ec);
   if (ec) throw Error(ErrorCode::io, out_dir_ + ": cannot create the output directory: " + ec.message());
   lock_ = std::make_unique<OutputLock>(out_dir_, summary_.scene, options.resume);  // one run per folder
-  scene_path_ = fs::absolute(out_dir_ + "/scene.pbtxt").string();
-  write_resolved_scene(loaded_, settings_, scene_path_);
-
   energy_ = model_.conservative();
   digest_ = scene_model::scene_digest(loaded_.scene);
   if (options.resume) checkpoint_ = read_checkpoint(out_dir_, digest_);
-  writer_ = std::make_unique<TrajectoryWriter>(out_dir_ + "/trajectory.csv", model_, energy_,
-                                               checkpoint_ ? kT0 + static_cast<double>(checkpoint_->step()) * settings_.h : -1.0);
+  open_outputs();
   if (!options.trace.empty()) {
     trace_.reset(std::fopen(options.trace.c_str(), "w"));
     if (!trace_) throw Error(ErrorCode::io, options.trace + ": cannot open the trace for writing");
@@ -264,6 +266,29 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   }
 }
 
+// summary.json first (its room reserved), then the resolved scene and trajectory.csv. A failure
+// (a full disk) leaves no empty file behind and, where summary.json could be reserved, its reason there.
+void Run::open_outputs() {
+  summary_file_ = std::make_unique<SummaryFile>(out_dir_ + "/summary.json", summary_.scene);
+  try {
+    scene_path_ = fs::absolute(out_dir_ + "/scene.pbtxt").string();
+    if (!options_.resume) write_resolved_scene(loaded_, settings_, scene_path_);
+    writer_ = std::make_unique<TrajectoryWriter>(
+        out_dir_ + "/trajectory.csv", model_, energy_,
+        checkpoint_ ? kT0 + static_cast<double>(checkpoint_->step()) * settings_.h : -1.0);
+  } catch (const Error& e) {
+    summary_.status = std::string(to_string(e.code())) + ": " + e.what();
+    summary_.plot = "skipped";
+    try {
+      summary_file_->write(summary_);
+    } catch (const Error&) {
+      std::error_code ec;
+      fs::remove(out_dir_ + "/summary.json", ec);  // nothing half-written left
+    }
+    throw;
+  }
+}
+
 void Run::execute() {
   try {
     start();
@@ -273,8 +298,7 @@ void Run::execute() {
     step_loop();
     runner_->flush();  // the last commit of the dynamics module
   } catch (const Error& e) {
-    failed_ = true;
-    summary_.status = std::string(to_string(e.code())) + ": " + e.what();
+    fail(e);
   } catch (const std::exception& e) {
     failed_ = true;
     summary_.status = std::string("error: ") + e.what();
@@ -297,11 +321,9 @@ void Run::start() {
   start_modules(options_, curve_, scene_path_, settings_.pass_link, modules_);
   summary_.dynamics_pid = modules_.dyn.pid();
   summary_.constraint_pid = modules_.con.pid();
-  {
-    std::ofstream pids(out_dir_ + "/pids");
-    pids << "coordinator " << ::getpid() << "\ndynamics " << modules_.dyn.pid() << "\nconstraint " << modules_.con.pid()
-         << "\n";
-  }
+  write_file(out_dir_ + "/pids", "coordinator " + std::to_string(::getpid()) + "\ndynamics " +
+                                     std::to_string(modules_.dyn.pid()) + "\nconstraint " +
+                                     std::to_string(modules_.con.pid()) + "\n");
   HandshakeData data;
   data.digest = digest_;
   data.n = model_.n();
@@ -475,7 +497,11 @@ void Run::finish() {
   const double steps = static_cast<double>(summary_.steps);
   summary_.passes_mean = summary_.steps ? static_cast<double>(totals_.passes) / steps : 0.0;
   summary_.projection_iterations_mean = summary_.steps ? static_cast<double>(totals_.projections) / steps : 0.0;
-  writer_->flush();
+  try {
+    writer_->flush();
+  } catch (const Error& e) {
+    fail(e);
+  }
   // Teardown: orderly on success, kill on failure.
   const wire::ChannelStats stats = stop_modules(modules_, failed_);
   summary_.messages = stats.messages;
@@ -490,7 +516,7 @@ void Run::finish() {
   } else {
     summary_.plot = "skipped";
   }
-  write_summary(out_dir_ + "/summary.json", summary_);
+  summary_file_->write(summary_);
 }
 
 }  // namespace
