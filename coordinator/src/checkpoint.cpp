@@ -1,27 +1,116 @@
 #include "checkpoint.hpp"
 
+#include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 
+#include <google/protobuf/io/coded_stream.h>
+#include <google/protobuf/io/zero_copy_stream_impl_lite.h>
+
 #include "output.hpp"
+#include "scene_io/scene.hpp"
+#include "stagger/solver_config.hpp"
 #include "stagger_core/error.hpp"
 
 namespace stagger::coordinator {
 
-wire::Checkpoint read_checkpoint(const std::string& out_dir, std::uint64_t digest) {
+namespace {
+
+std::uint64_t checksum_of(wire::Checkpoint c) {
+  c.clear_checksum();
+  std::string bytes;
+  {
+    google::protobuf::io::StringOutputStream stream(&bytes);
+    google::protobuf::io::CodedOutputStream coded(&stream);
+    coded.SetSerializationDeterministic(true);
+    c.SerializeToCodedStream(&coded);
+  }
+  return scene_model::fnv1a64(bytes);
+}
+
+std::string hex(std::uint64_t x) {
+  char buf[24];
+  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(x));
+  return buf;
+}
+
+// The shortest decimal that reads back as x.
+std::string g17(double x) {
+  char buf[32];
+  for (int digits = 1; digits <= 17; ++digits) {
+    std::snprintf(buf, sizeof buf, "%.*g", digits, x);
+    if (std::strtod(buf, nullptr) == x) break;
+  }
+  return buf;
+}
+
+// The first setting in which the checkpoint and the run differ, "" if none.
+std::string settings_difference(const wire::Checkpoint& c, const Settings& run) {
+  const core::SolverConfig was = wire::get(c.solver());
+  auto differs = [](const std::string& what, const std::string& then, const std::string& now) {
+    return what + " was " + then + ", the run's scene.pbtxt says " + now;
+  };
+  if (c.h() != run.h) return differs("h", g17(c.h()), g17(run.h));
+  if (was.method != run.method) return differs("constraint_solver", "'" + was.method + "'", "'" + run.method + "'");
+  const std::pair<const char*, std::pair<double, double>> numbers[] = {
+      {"eps", {was.eps, run.eps}},   {"gamma", {was.gamma, run.gamma}}, {"alpha", {was.alpha, run.alpha}},
+      {"beta", {was.beta, run.beta}}, {"tol", {was.tol, run.tol}}};
+  for (const auto& [name, values] : numbers) {
+    if (values.first != values.second) return differs(name, g17(values.first), g17(values.second));
+  }
+  if (was.max_passes != run.max_passes) return differs("max_passes", std::to_string(was.max_passes), std::to_string(run.max_passes));
+  if (was.predictor != run.predictor) return differs("predictor", std::to_string(was.predictor), std::to_string(run.predictor));
+  if (c.newton() != run.newton) return differs("iteration", c.newton() ? "newton" : "fixed-point", run.newton ? "newton" : "fixed-point");
+  if (c.output_stride() != run.output_stride) {
+    return differs("output_interval / h", std::to_string(c.output_stride()), std::to_string(run.output_stride));
+  }
+  return {};
+}
+
+}  // namespace
+
+wire::Checkpoint read_checkpoint(const std::string& out_dir, std::uint64_t digest, const Settings& settings) {
   const std::string path = out_dir + "/checkpoint.pb";
   std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(ErrorCode::bad_scene, path + ": missing or unreadable: nothing to resume");
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (bytes.empty()) throw Error(ErrorCode::bad_scene, path + ": empty (0 bytes): nothing to resume");
   wire::Checkpoint checkpoint;
-  if (!in || !checkpoint.ParseFromIstream(&in)) {
-    throw Error(ErrorCode::bad_scene, path + ": missing or unreadable: nothing to resume");
+  if (!checkpoint.ParseFromString(bytes)) {
+    throw Error(ErrorCode::bad_scene, path + ": damaged (not a stagger.wire.Checkpoint): nothing to resume");
+  }
+  if (checkpoint.checksum() == 0) {
+    throw Error(ErrorCode::bad_scene, path + ": has no checksum (written by an older Stagger?): nothing to resume");
+  }
+  if (const std::uint64_t sum = checksum_of(checkpoint); sum != checkpoint.checksum()) {
+    throw Error(ErrorCode::bad_scene, path + ": damaged: its checksum is " + hex(checkpoint.checksum()) +
+                                          ", its content sums to " + hex(sum));
   }
   if (checkpoint.scene_digest() != digest) {
-    throw Error(ErrorCode::bad_scene, path + ": written for another scene (digest differs)");
+    throw Error(ErrorCode::bad_scene, path + ": written for another scene (its digest " + hex(checkpoint.scene_digest()) +
+                                          ", the run's scene.pbtxt " + hex(digest) + ")");
+  }
+  if (const std::string difference = settings_difference(checkpoint, settings); !difference.empty()) {
+    throw Error(ErrorCode::bad_scene, path + ": written with other settings: " + difference);
+  }
+  if (checkpoint.step() < 1 || checkpoint.step() >= settings.steps) {
+    throw Error(ErrorCode::bad_scene, path + ": its step " + std::to_string(checkpoint.step()) +
+                                          " is not inside the run (1 to " + std::to_string(settings.steps - 1) +
+                                          "; end_time / h = " + std::to_string(settings.steps) + " steps)");
   }
   if (!checkpoint.has_totals()) {
     throw Error(ErrorCode::bad_scene, path + ": Checkpoint.totals is missing (written by protocol 1?): nothing to resume");
   }
   return checkpoint;
+}
+
+void stamp_checkpoint(const Settings& settings, wire::Checkpoint& checkpoint) {
+  checkpoint.set_h(settings.h);
+  wire::put(static_cast<const core::SolverConfig&>(settings), checkpoint.mutable_solver());
+  checkpoint.set_newton(settings.newton);
+  checkpoint.set_output_stride(settings.output_stride);
+  checkpoint.set_checksum(checksum_of(checkpoint));
 }
 
 void put_totals(const Summary& summary, const Totals& totals, wire::RunTotals* out) {

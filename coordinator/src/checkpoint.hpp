@@ -18,9 +18,13 @@ struct Totals {
   double energy0 = 0.0;
 };
 
-/// out_dir/checkpoint.pb for --resume. Error(bad_scene) when it is missing, unreadable, or written
-/// for another scene (digest).
-wire::Checkpoint read_checkpoint(const std::string& out_dir, std::uint64_t digest);
+/// out_dir/checkpoint.pb for --resume. Error(bad_scene) with the reason when it is missing, empty,
+/// damaged (checksum), written for another scene (digest) or with other settings (h, the solver's,
+/// iteration, output stride), or when its step is not inside the run (1 .. steps - 1).
+wire::Checkpoint read_checkpoint(const std::string& out_dir, std::uint64_t digest, const Settings& settings);
+
+/// Stores the run's settings in the checkpoint, then its checksum (last: it covers everything).
+void stamp_checkpoint(const Settings& settings, wire::Checkpoint& checkpoint);
 
 /// The summary's running figures into and out of a checkpoint.
 void put_totals(const Summary& summary, const Totals& totals, wire::RunTotals* out);

@@ -77,7 +77,8 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"on", "off"}));
   app.add_option("--checkpoint-every", options.checkpoint_every,
                  "write the state of all three processes to OUT/checkpoint.pb every N steps")->check(CLI::NonNegativeNumber);
-  app.add_option("--resume", resume_dir, "continue the run in DIR from its last checkpoint (bit-identical)");
+  app.add_option("--resume", resume_dir, "continue the run in DIR from its last checkpoint (bit-identical), with the scene and settings it was "
+                 "started with; --end-time may move its end");
   CLI11_PARSE(app, argc, argv);
 
   options.timeout = std::chrono::milliseconds(timeout_ms);
@@ -88,9 +89,20 @@ int main(int argc, char** argv) {
   std::signal(SIGXFSZ, SIG_IGN);  // a file size limit: write fails with EFBIG and the run says so
   try {
     if (!resume_dir.empty()) {
-      // The run's own resolved scene; its settings, not the command line's, define the run.
+      // The run's own resolved scene; its settings, not the command line's, define the run: a flag that
+      // would change them is refused, --end-time moves the end.
+      for (const char* flag : {"--scene", "--out", "--constraint-solver", "--gamma", "--alpha", "--beta", "--eps", "--step",
+                               "--tol", "--max-passes", "--predictor", "--iteration", "--output-interval", "--extrapolate"}) {
+        if (app.count(flag) != 0) {
+          throw Error(ErrorCode::bad_scene, std::string(flag) + " cannot be given with --resume: the run continues with "
+                                            "the scene and settings it was started with (" + resume_dir +
+                                            "/scene.pbtxt); start a new run instead (only --end-time may change)");
+        }
+      }
       options.scene = scene_model::load_scene_file(resume_dir + "/scene.pbtxt");
+      const std::optional<double> end_time = options.overrides.end_time;
       options.overrides = coordinator::Overrides{};
+      options.overrides.end_time = end_time;
       options.out_dir = resume_dir;
       options.resume = true;
     } else {

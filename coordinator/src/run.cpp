@@ -250,7 +250,7 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   lock_ = std::make_unique<OutputLock>(out_dir_, summary_.scene, options.resume);  // one run per folder
   energy_ = model_.conservative();
   digest_ = scene_model::scene_digest(loaded_.scene);
-  if (options.resume) checkpoint_ = read_checkpoint(out_dir_, digest_);
+  if (options.resume) checkpoint_ = read_checkpoint(out_dir_, digest_, settings_);
   open_outputs();
   if (!options.trace.empty()) {
     trace_.reset(std::fopen(options.trace.c_str(), "w"));
@@ -272,7 +272,8 @@ void Run::open_outputs() {
   summary_file_ = std::make_unique<SummaryFile>(out_dir_ + "/summary.json", summary_.scene);
   try {
     scene_path_ = fs::absolute(out_dir_ + "/scene.pbtxt").string();
-    if (!options_.resume) write_resolved_scene(loaded_, settings_, scene_path_);
+    // A resume keeps the run's scene.pbtxt, rewritten only when --end-time moves the end.
+    if (!options_.resume || options_.overrides.end_time) write_resolved_scene(loaded_, settings_, scene_path_);
     writer_ = std::make_unique<TrajectoryWriter>(
         out_dir_ + "/trajectory.csv", model_, energy_,
         checkpoint_ ? kT0 + static_cast<double>(checkpoint_->step()) * settings_.h : -1.0);
@@ -486,6 +487,7 @@ void Run::checkpoint(std::int64_t k) {
     *(link == &modules_.dyn ? c.mutable_dynamics() : c.mutable_constraint()) = state.state();
   }
   writer_->flush();
+  stamp_checkpoint(settings_, c);
   write_checkpoint(out_dir_, c);
 }
 

@@ -193,6 +193,10 @@ std::uint64_t scene_digest(const scene::Scene& scene) {
     coded.SetSerializationDeterministic(true);
     model.SerializeToCodedStream(&coded);
   }
+  return fnv1a64(bytes);
+}
+
+std::uint64_t fnv1a64(std::string_view bytes) {
   std::uint64_t h = 14695981039346656037ULL;  // the FNV-1a 64 offset basis
   for (unsigned char c : bytes) {
     h ^= c;

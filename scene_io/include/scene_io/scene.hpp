@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -58,6 +59,9 @@ LoadedScene embedded_slider_crank();
 
 /// 64-bit FNV-1a digest of the scene's model (bodies, constraints, forces; not solver settings).
 std::uint64_t scene_digest(const scene::Scene& scene);
+
+/// 64-bit FNV-1a of bytes (standard offset basis and prime).
+std::uint64_t fnv1a64(std::string_view bytes);
 
 /// The scene in text format.
 std::string to_text(const scene::Scene& scene);
