@@ -1,6 +1,7 @@
 // The messaging floor against Stagger's cost per pass, measured in one run:
 //  - BM_RawRoundTrip/<transport>/<bytes>: a REQ/REP round trip of a payload of Stagger's sizes
-//    (a DynPoint of the crank is about 180 bytes) to an echo thread;
+//    (a DynPoint of the crank is about 180 bytes) to an echo thread; tcp-curve is tcp with CURVE, as
+//    every launched tcp run has it since issue 12 (per-run keys);
 //  - BM_StaggerPass/<transport>: the coordinator with both modules (threads for inproc, child
 //    processes for ipc and tcp) on the crank, 1 s at h = 0.01, reported per pass (counter
 //    us_per_pass) and per step.
@@ -15,10 +16,11 @@
 
 #include "bench_run.hpp"
 #include "scene_io/scene.hpp"
+#include "stagger/security.hpp"
 
 namespace {
 
-const char* kTransports[] = {"inproc", "ipc", "tcp", "direct"};
+const char* kTransports[] = {"inproc", "ipc", "tcp", "direct", "tcp-curve"};
 
 void BM_RawRoundTrip(benchmark::State& state) {
   const std::string transport = kTransports[state.range(0)];
@@ -37,11 +39,15 @@ void BM_RawRoundTrip(benchmark::State& state) {
   } else {
     endpoint = "tcp://127.0.0.1:*";
   }
+  const bool curve = transport == "tcp-curve";
+  const stagger::wire::CurveKeyPair server = curve ? stagger::wire::make_key_pair() : stagger::wire::CurveKeyPair{};
+  if (curve) stagger::wire::make_curve_client(req, stagger::wire::make_key_pair(), server.public_key);
   req.bind(endpoint);
   endpoint = req.get(zmq::sockopt::last_endpoint);
-  std::thread echo([&ctx, endpoint] {
+  std::thread echo([&ctx, endpoint, curve, server] {
     zmq::socket_t rep(ctx, zmq::socket_type::rep);
     rep.set(zmq::sockopt::linger, 0);
+    if (curve) stagger::wire::make_curve_server(rep, server, "bench");
     rep.connect(endpoint);
     for (;;) {
       zmq::message_t msg;
@@ -63,7 +69,7 @@ void BM_RawRoundTrip(benchmark::State& state) {
   if (!dir.empty()) std::filesystem::remove_all(dir);
   state.SetLabel(transport);
 }
-BENCHMARK(BM_RawRoundTrip)->ArgsProduct({{0, 1, 2}, {64, 256, 1024}})->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_RawRoundTrip)->ArgsProduct({{0, 1, 2, 4}, {64, 256, 1024}})->Unit(benchmark::kMicrosecond);
 
 void BM_StaggerPass(benchmark::State& state) {
   using namespace stagger;

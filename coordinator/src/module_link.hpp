@@ -44,9 +44,12 @@ class ModuleLink {
   explicit ModuleLink(std::string role) : role_(std::move(role)) {}
   ~ModuleLink() { join(); }
 
-  void launch_process(const std::string& exe, const std::string& endpoint, const std::string& scene_path) {
-    child_ = std::make_unique<ChildProcess>(role_ + " module",
-                                            std::vector<std::string>{exe, "--scene", scene_path, "--endpoint", endpoint});
+  /// extra: more arguments (the per-run CURVE key files of a tcp launch).
+  void launch_process(const std::string& exe, const std::string& endpoint, const std::string& scene_path,
+                      const std::vector<std::string>& extra = {}) {
+    std::vector<std::string> args{exe, "--scene", scene_path, "--endpoint", endpoint};
+    args.insert(args.end(), extra.begin(), extra.end());
+    child_ = std::make_unique<ChildProcess>(role_ + " module", std::move(args));
     client_->set_liveness_check([this] {
       throw_if_interrupted();
       child_->require_alive();

@@ -11,6 +11,7 @@
 #include <fstream>
 
 #include "stagger_core/error.hpp"
+#include "stagger/security.hpp"
 #include "stagger/solver_config.hpp"
 #include "stagger/vectors.hpp"
 
@@ -42,7 +43,18 @@ void remove_stale_run_dirs() {
   }
 }
 
-void launch(const RunOptions& options, const CurveSetup& curve, const std::string& scene_path, ModuleSet& s) {
+// A tcp launch: the module's key pair for this run in DIR/ROLE.key (mode 0600, in the 0700 run folder),
+// the coordinator's public key in DIR/coordinator.pub; curve becomes the coordinator's client of it
+// (a key pair of its own for the run, the module's public key). Returns the module's arguments.
+std::vector<std::string> run_keys(const std::string& dir, const std::string& role, const wire::CurveKeyPair& coordinator,
+                                  std::optional<wire::CurveClient>& curve) {
+  const wire::CurveKeyPair module = wire::make_key_pair();
+  wire::write_key_files(dir + "/" + role, module);
+  curve = wire::CurveClient{coordinator, module.public_key};
+  return {"--curve-key", dir + "/" + role + ".key", "--curve-clients", dir + "/coordinator.pub"};
+}
+
+void launch(const RunOptions& options, CurveSetup& curve, const std::string& scene_path, ModuleSet& s) {
   ModuleLink& dyn = s.dyn;
   ModuleLink& con = s.con;
   if (!options.dynamics_endpoint.empty() || !options.constraint_endpoint.empty()) {
@@ -68,22 +80,30 @@ void launch(const RunOptions& options, const CurveSetup& curve, const std::strin
     dyn.launch_thread(options.inproc_dynamics, s.ctx, dyn.endpoint(), scene_path);
     con.launch_thread(options.inproc_constraint, s.ctx, con.endpoint(), scene_path);
   } else if (options.transport == "ipc" || options.transport == "tcp") {
+    remove_stale_run_dirs();
+    char tmpl[] = "/tmp/stagger-XXXXXX";  // mkdtemp: mode 0700, private to this user
+    if (!::mkdtemp(tmpl)) throw Error(ErrorCode::io, "cannot create a private run directory in /tmp");
+    s.ipc_dir.path = tmpl;
+    std::ofstream(s.ipc_dir.path + "/owner") << ::getpid() << "\n";  // for remove_stale_run_dirs
     std::string dyn_ep = "tcp://127.0.0.1:*", con_ep = "tcp://127.0.0.1:*";
+    std::vector<std::string> dyn_keys, con_keys;
     if (options.transport == "ipc") {
-      remove_stale_run_dirs();
-      char tmpl[] = "/tmp/stagger-XXXXXX";  // mkdtemp: mode 0700, private to this user
-      if (!::mkdtemp(tmpl)) throw Error(ErrorCode::io, "cannot create a private ipc directory in /tmp");
-      s.ipc_dir.path = tmpl;
-      std::ofstream(s.ipc_dir.path + "/owner") << ::getpid() << "\n";  // for remove_stale_run_dirs
       dyn_ep = "ipc://" + s.ipc_dir.path + "/dynamics";
       con_ep = "ipc://" + s.ipc_dir.path + "/constraint";
+    } else {
+      // Loopback tcp is open to every local process: per-run CURVE keys, handed over in the private folder.
+      const wire::CurveKeyPair coordinator = wire::make_key_pair();
+      std::ofstream(s.ipc_dir.path + "/coordinator.pub") << "public-key = \"" << coordinator.public_key << "\"\n";
+      dyn_keys = run_keys(s.ipc_dir.path, "dynamics", coordinator, curve.dynamics);
+      con_keys = run_keys(s.ipc_dir.path, "constraint", coordinator, curve.constraint);
     }
-    dyn.open(s.ctx, dyn_ep, true, options.timeout);
-    con.open(s.ctx, con_ep, true, options.timeout);
+    dyn.open(s.ctx, dyn_ep, true, options.timeout, curve.dynamics);
+    con.open(s.ctx, con_ep, true, options.timeout, curve.constraint);
     const std::string dir = self_dir();
-    dyn.launch_process(options.dynamics_exe.empty() ? dir + "/dynamics_module" : options.dynamics_exe, dyn.endpoint(), scene_path);
+    dyn.launch_process(options.dynamics_exe.empty() ? dir + "/dynamics_module" : options.dynamics_exe, dyn.endpoint(),
+                       scene_path, dyn_keys);
     con.launch_process(options.constraint_exe.empty() ? dir + "/constraint_module" : options.constraint_exe, con.endpoint(),
-                       scene_path);
+                       scene_path, con_keys);
   } else {
     throw Error(ErrorCode::bad_scene, "--transport: '" + options.transport + "' is not one of ipc, tcp, inproc, direct");
   }
@@ -91,7 +111,7 @@ void launch(const RunOptions& options, const CurveSetup& curve, const std::strin
 
 }  // namespace
 
-void start_modules(const RunOptions& options, const CurveSetup& curve, const std::string& scene_path, bool& pass_link,
+void start_modules(const RunOptions& options, CurveSetup& curve, const std::string& scene_path, bool& pass_link,
                    ModuleSet& s) {
   launch(options, curve, scene_path, s);
   // The pass link: the dynamics module binds it, the constraint module connects to it.

@@ -31,8 +31,9 @@ struct ModuleSet {
 };
 
 /// Launches the modules or connects to them, as `options` say; with `pass_link`, chooses the pass
-/// link's endpoint (cleared when there is no place for one). Throws stagger::Error.
-void start_modules(const RunOptions& options, const CurveSetup& curve, const std::string& scene_path, bool& pass_link,
+/// link's endpoint (cleared when there is no place for one). A tcp launch fills `curve` with the run's
+/// own keys. Throws stagger::Error.
+void start_modules(const RunOptions& options, CurveSetup& curve, const std::string& scene_path, bool& pass_link,
                    ModuleSet& modules);
 
 /// What the handshake tells the modules.

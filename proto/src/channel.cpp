@@ -18,11 +18,14 @@ Client::Client(zmq::context_t& ctx, std::string name, const std::string& endpoin
   // is dropped, not taken for the next one's (ZMQ_REQ_CORRELATE; the seq check below too).
   socket_.set(zmq::sockopt::req_relaxed, 1);
   socket_.set(zmq::sockopt::req_correlate, 1);
+  // CURVE on a bound socket too (a tcp launch with per-run keys): a peer without the module's secret
+  // key never completes the handshake, so it is never sent a request. No handshake monitor there: a
+  // stranger's failed handshake must not end the run.
+  if (curve) make_curve_client(socket_, curve->key, curve->server_public_key);
   if (bind) {
     socket_.bind(endpoint);
     endpoint_ = socket_.get(zmq::sockopt::last_endpoint);
   } else {
-    if (curve) make_curve_client(socket_, curve->key, curve->server_public_key);
     if (endpoint.rfind("inproc://", 0) != 0) monitor_ = std::make_unique<HandshakeMonitor>(ctx, socket_);
     socket_.connect(endpoint);
     endpoint_ = endpoint;

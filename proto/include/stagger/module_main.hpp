@@ -35,7 +35,9 @@ inline int module_main(int argc, char** argv, const std::string& name, const std
   app.add_option("--idle-timeout-ms", idle_ms, "exit when no request arrives for this long")->check(CLI::PositiveNumber);
   std::string curve_key, curve_clients;
   app.add_option("--curve-key", curve_key,
-                 "listen with CURVE, with this key pair (stagger_keygen NAME writes NAME.key); required off loopback");
+                 "be the CURVE server of the link, with this key pair (stagger_keygen NAME writes NAME.key): with "
+                 "--bind required off loopback; a coordinator launching modules over tcp hands each its per-run key "
+                 "pair and its own public key this way");
   app.add_option("--curve-clients", curve_clients,
                  "the public keys admitted with --curve-key: a file of public-key lines or a directory of them");
   CLI11_PARSE(app, argc, argv);
@@ -47,10 +49,6 @@ inline int module_main(int argc, char** argv, const std::string& name, const std
     }
     if (curve_key.empty() != curve_clients.empty()) {
       std::fprintf(stderr, "%s: --curve-key and --curve-clients go together\n", name.c_str());
-      return 2;
-    }
-    if (!curve_key.empty() && !bind) {
-      std::fprintf(stderr, "%s: --curve-key is for a module that listens (--bind)\n", name.c_str());
       return 2;
     }
     zmq::context_t ctx(1);
