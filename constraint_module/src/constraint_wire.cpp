@@ -81,7 +81,8 @@ class Session {
                                                   " is off loopback: the pass link needs CURVE (Hello.peer_server_key)");
           }
           pass_link_ = std::make_unique<PassLinkDynamics>(*ctx_, n, hello.peer_endpoint(),
-                                                          std::chrono::milliseconds(hello.peer_timeout_ms()), curve);
+                                                          std::chrono::milliseconds(hello.peer_timeout_ms()), curve,
+                                                          hello.peer_session());
           stepper_ = std::make_unique<core::Stepper>(model_, *pass_link_, local_, core::StepperSettings::of(config, false));
           reply.mutable_hello()->set_pass_link(true);
         }

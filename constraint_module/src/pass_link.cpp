@@ -6,8 +6,10 @@
 namespace stagger::constraint {
 
 PassLinkDynamics::PassLinkDynamics(zmq::context_t& ctx, int n, const std::string& endpoint, std::chrono::milliseconds timeout,
-                                   const std::optional<wire::CurveClient>& curve)
-    : client_(ctx, "dynamics module (pass link)", endpoint, false, timeout, curve), n_(n) {}
+                                   const std::optional<wire::CurveClient>& curve, std::uint64_t session)
+    : client_(ctx, "dynamics module (pass link)", endpoint, false, timeout, curve), n_(n) {
+  client_.set_session(session);  // the dynamics module's session (Hello.peer_session)
+}
 
 const core::PassPoint& PassLinkDynamics::predict(std::int64_t k, double t, int predictor, const core::Commit* previous) {
   k_ = k;

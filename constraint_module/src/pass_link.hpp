@@ -16,7 +16,7 @@ namespace stagger::constraint {
 class PassLinkDynamics final : public core::DynamicsPort {
  public:
   PassLinkDynamics(zmq::context_t& ctx, int n, const std::string& endpoint, std::chrono::milliseconds timeout,
-                   const std::optional<wire::CurveClient>& curve);
+                   const std::optional<wire::CurveClient>& curve, std::uint64_t session = 0);
 
   const core::PassPoint& predict(std::int64_t k, double t, int predictor, const core::Commit* previous) override;
   const core::PassPoint& evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) override;

@@ -93,6 +93,7 @@ class ModuleLink {
   }
 
   const std::string& endpoint() const { return client_->endpoint(); }
+  void set_session(std::uint64_t session) { client_->set_session(session); }
   void set_timeout(std::chrono::milliseconds timeout) {
     client_->set_timeout(timeout);
     timeout_ = timeout;

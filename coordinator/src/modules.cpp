@@ -54,6 +54,13 @@ std::vector<std::string> run_keys(const std::string& dir, const std::string& rol
   return {"--curve-key", dir + "/" + role + ".key", "--curve-clients", dir + "/coordinator.pub"};
 }
 
+// Hello.client: who holds a module's session, for the refusal a second coordinator gets.
+std::string client_name() {
+  char host[256] = {};
+  if (::gethostname(host, sizeof host - 1) != 0) host[0] = '\0';
+  return "coordinator pid " + std::to_string(::getpid()) + (host[0] ? std::string(" on ") + host : std::string());
+}
+
 void launch(const RunOptions& options, CurveSetup& curve, const std::string& scene_path, ModuleSet& s) {
   ModuleLink& dyn = s.dyn;
   ModuleLink& con = s.con;
@@ -127,6 +134,7 @@ void start_modules(const RunOptions& options, CurveSetup& curve, const std::stri
 
 bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
   const Settings& settings = *d.settings;
+  std::uint64_t dynamics_session = 0;  // for the constraint module's requests on the pass link
   for (ModuleLink* link : {&s.dyn, &s.con}) {
     const bool dynamics = link == &s.dyn;
     wire::Request request;
@@ -147,8 +155,12 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
       if (d.curve->dynamics && dynamics) hello->set_peer_client_key(d.curve->constraint->server_public_key);
       if (d.curve->dynamics && !dynamics) hello->set_peer_server_key(d.curve->dynamics->server_public_key);
     }
+    hello->set_client(client_name());
+    if (!dynamics) hello->set_peer_session(dynamics_session);
     const wire::Reply reply = link->call(request, wire::Reply::kHello, "Hello", -1, d.t0);
     const wire::HelloReply& r = reply.hello();
+    link->set_session(r.session());  // every later request of this run carries it
+    if (dynamics) dynamics_session = r.session();
     if (dynamics && !s.peer_endpoint.empty()) {
       // A dynamics module that does not offer the pass link: every pass goes through here.
       s.peer_endpoint = r.peer_endpoint();  // with the OS-chosen port

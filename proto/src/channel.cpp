@@ -59,6 +59,7 @@ std::optional<Reply> Client::call(Request& request) {
 
 bool Client::call_into(Request& request, Reply& reply) {
   request.set_seq(++seq_);
+  if (session_ != 0) request.set_session(session_);
   if (direct_) {
     handle_request_into(direct_, request, reply);
     stats_.messages += 2;

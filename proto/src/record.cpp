@@ -64,6 +64,7 @@ int replay(const std::string& path, const std::string& role, const Handler& hand
     }
     if (got.has_hello()) got.mutable_hello()->clear_pid();  // another process
     if (want.has_hello()) want.mutable_hello()->clear_pid();
+    if (want.has_hello()) want.mutable_hello()->clear_session();  // the recorded session's random token
     ++count;
     if (got.SerializeAsString() != want.SerializeAsString()) {
       Request request;

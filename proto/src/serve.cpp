@@ -1,6 +1,9 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <ctime>
+#include <memory>
+#include <random>
 #include <exception>
 
 #include "stagger/channel.hpp"
@@ -20,13 +23,80 @@ zmq::socket_t open_server_socket(zmq::context_t& ctx, const std::string& endpoin
                     ": off loopback a module listens only with CURVE (--bind --curve-key FILE --curve-clients "
                     "FILE|DIR; stagger_keygen makes keys), or use tcp://127.0.0.1 or ipc://");
   }
-  if (security) make_curve_server(socket, security->key, domain);
+  if (security) {
+    make_curve_server(socket, security->key, domain);
+  } else {
+    // A ZAP domain even without CURVE: libzmq then refuses ZMTP 1.0 peers, whose framing random bytes
+    // from a stray client can take, and which held a REP socket until that client went (issue 12).
+    socket.set(zmq::sockopt::zap_domain, domain);
+  }
   if (bind) {
     socket.bind(endpoint);
   } else {
     socket.connect(endpoint);
   }
   return socket;
+}
+
+namespace {
+
+std::string body_name(const Request& request) {
+  const auto* field = Request::descriptor()->FindFieldByNumber(static_cast<int>(request.body_case()));
+  return field ? field->name() : std::string("empty");
+}
+
+std::uint64_t random_token() {
+  std::random_device device;
+  std::uint64_t token = 0;
+  while (token == 0) token = (static_cast<std::uint64_t>(device()) << 32) ^ device();
+  return token;
+}
+
+}  // namespace
+
+bool SessionGate::admit(const Request& request, Reply& refusal) const {
+  if (token_ == 0 || request.session() == token_) return true;
+  refusal.Clear();
+  ErrorReply* error = refusal.mutable_error();
+  if (request.has_hello()) {
+    error->set_code(ErrorReply::HANDSHAKE);
+    error->set_message(role_ + " module: busy: in a session with " + holder_ + " since " + since_ +
+                       " UTC; it serves one session at a time (this Hello is refused, that session goes on)");
+  } else {
+    error->set_code(ErrorReply::BAD_MESSAGE);
+    error->set_message(role_ + " module: request '" + body_name(request) + "' refused: it is not of the session (with " +
+                       holder_ + ") this module serves (Request.session differs); nothing changed");
+  }
+  error->set_origin(role_);
+  return false;
+}
+
+void SessionGate::answered(const Request& request, Reply& reply) {
+  if (reply.has_error()) return;
+  if (request.has_hello() && reply.has_hello()) {
+    if (token_ == 0) {
+      token_ = random_token();
+      holder_ = request.hello().client().empty() ? std::string("a coordinator") : request.hello().client();
+      const std::time_t now = std::time(nullptr);
+      char when[16];
+      std::strftime(when, sizeof when, "%H:%M:%S", std::gmtime(&now));
+      since_ = when;
+    }
+    reply.mutable_hello()->set_session(token_);
+  } else if (request.has_shutdown()) {
+    token_ = 0;
+  }
+}
+
+Handler gate_sessions(Handler handler, const std::string& role) {
+  auto gate = std::make_shared<SessionGate>(role);
+  return [gate, handler = std::move(handler)](const Request& request) {
+    Reply reply;
+    if (!gate->admit(request, reply)) return reply;
+    reply = handler(request);
+    gate->answered(request, reply);
+    return reply;
+  };
 }
 
 Reply handle_request(const Handler& handler, const Request& request) {
@@ -59,7 +129,7 @@ std::string handle_bytes(const Handler& handler, const void* data, std::size_t s
                                        " bytes does not parse as stagger.wire.Request");
   } else {
     reply = handle_request(handler, request);
-    *shutdown = request.has_shutdown();
+    *shutdown = request.has_shutdown() && !reply.has_error();  // a refused Shutdown (not the session's) stops nothing
   }
   reply.set_seq(request.seq());
   // Fault injection (tests only): a reply that is not a message.

@@ -58,13 +58,19 @@ class ModuleUnderTest {
   }
 
   // Sends a request; returns the reply's error message ("" if it is not an error).
+  // After a good Hello, the requests carry its session (HelloReply.session), as the coordinator's do.
   std::string error_of(wire::Request request) {
     request.set_seq(++seq_);
+    if (session_ != 0 && request.session() == 0) request.set_session(session_);
     const auto bytes = send_bytes(request.SerializeAsString());
     if (!bytes) return "<no reply within 5 s>";
     wire::Reply reply;
     if (!reply.ParseFromString(*bytes)) return "<reply does not parse>";
     EXPECT_EQ(reply.seq(), seq_);
+    if (reply.has_hello()) {
+      EXPECT_NE(reply.hello().session(), 0u) << "a Hello answered without opening a session";
+      session_ = reply.hello().session();
+    }
     return reply.has_error() ? reply.error().message() : "";
   }
 
@@ -90,6 +96,7 @@ class ModuleUnderTest {
   zmq::context_t ctx_{1};
   std::optional<zmq::socket_t> socket_;
   std::uint64_t seq_ = 0;
+  std::uint64_t session_ = 0;
 };
 
 wire::Request hello(const std::string& role) {

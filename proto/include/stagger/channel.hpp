@@ -82,6 +82,8 @@ class Client {
 
   const ChannelStats& stats() const { return stats_; }
   void set_timeout(std::chrono::milliseconds timeout) { timeout_ = timeout; }
+  /// Every later request carries this session (HelloReply.session of the module; 0: none).
+  void set_session(std::uint64_t session) { session_ = session; }
   std::chrono::milliseconds timeout() const { return timeout_; }
 
  private:
@@ -95,6 +97,7 @@ class Client {
   std::chrono::milliseconds timeout_;
   std::function<void()> liveness_;
   std::uint64_t seq_ = 0;
+  std::uint64_t session_ = 0;
   ChannelStats stats_;
 };
 
@@ -106,6 +109,28 @@ std::string handle_bytes(const Handler& handler, const void* data, std::size_t s
 /// the reply echoes the request's seq.
 Reply handle_request(const Handler& handler, const Request& request);
 void handle_request_into(const InPlaceHandler& handler, const Request& request, Reply& reply);
+
+/// One session at a time (docs/protocol.md, "Sessions"): a Hello answered without error opens a
+/// session with a random token (HelloReply.session); from then on, a request that does not carry it
+/// (a second coordinator's Hello, a stranger's Apply or Shutdown) is refused with an ErrorReply and
+/// changes nothing. A Shutdown of the session closes it. Requests before any session pass, as before.
+class SessionGate {
+ public:
+  explicit SessionGate(std::string role) : role_(std::move(role)) {}
+  /// Whether `request` may be handled; if not, `refusal` holds the ErrorReply.
+  bool admit(const Request& request, Reply& refusal) const;
+  /// After the handler answered `request` with `reply`: opens or closes the session.
+  void answered(const Request& request, Reply& reply);
+
+ private:
+  std::string role_;
+  std::uint64_t token_ = 0;
+  std::string holder_;  // Hello.client of the session
+  std::string since_;   // when it opened (UTC, hh:mm:ss)
+};
+
+/// `handler` behind a SessionGate of its own (both sockets of a module share it).
+Handler gate_sessions(Handler handler, const std::string& role);
 
 enum class ServeResult { shutdown, idle_timeout };
 

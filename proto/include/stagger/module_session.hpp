@@ -39,7 +39,8 @@ InPlaceHandler make_direct_handler(const std::string& role, const std::string& s
 template <class Session>
 int serve_session(const std::string& role, zmq::context_t& ctx, const ServeOptions& options,
                   const std::function<zmq::socket_t*(Session&)>& extra = {}) {
-  auto [session, handler] = make_session<Session>(role, options.scene_path, &ctx, options.security);
+  auto [session, ungated] = make_session<Session>(role, options.scene_path, &ctx, options.security);
+  const Handler handler = gate_sessions(std::move(ungated), role);  // one session at a time, on both sockets
   zmq::socket_t socket = open_server_socket(ctx, options.endpoint, options.bind, options.security.get(), kModuleDomain,
                                             session->max_message_bytes());
   std::function<zmq::socket_t*()> second;
