@@ -66,8 +66,7 @@ Summary run_extrapolated(const RunOptions& options) {
   }
   const double h = settings.h, interval = settings.h * static_cast<double>(settings.output_stride);
   const std::string name = loaded.scene.name().empty() ? "scene" : loaded.scene.name();
-  const std::string out_dir =
-      options.out_dir.empty() ? "results/" + name + "-" + settings.method + "-extrapolated" : options.out_dir;
+  const std::string out_dir = output_dir(options, settings);
   std::filesystem::create_directories(out_dir);
 
   // The runs: the same settings at h, h/2, ..., rows at the same times; one after the other.
@@ -78,7 +77,7 @@ Summary run_extrapolated(const RunOptions& options) {
   std::vector<Summary> runs;
   for (int j = 0; j < levels; ++j) {
     sub.overrides.h = h / static_cast<double>(1 << j);
-    sub.out_dir = out_dir + "/h" + (j ? std::to_string(1 << j) : std::string());
+    sub.out_dir = extrapolation_run_dir(out_dir, j);
     runs.push_back(run(sub));
   }
 

@@ -7,6 +7,7 @@
 
 #include "coordinator/builtin_modules.hpp"
 #include "coordinator/run.hpp"
+#include "stagger/cli_checks.hpp"
 #include "stagger_core/error.hpp"
 
 namespace {
@@ -53,7 +54,8 @@ int main(int argc, char** argv) {
   app.add_flag("--record", options.record,
                "write every exchanged message to OUT/messages.rec (replay a module with its --replay)");
   app.add_option("--trace", options.trace, "write every exchanged message (module, step, type, body bytes) to this CSV");
-  app.add_option("--timeout-ms", timeout_ms, "receive timeout for every message")->check(CLI::PositiveNumber);
+  app.add_option("--timeout-ms", timeout_ms, "receive timeout for every message (1 ms to 1 day)")
+      ->check(wire::whole_number(1, wire::kMaxTimeoutMs, "milliseconds"));
   app.add_option("--dynamics-module", options.dynamics_exe, "dynamics module executable");
   app.add_option("--constraint-module", options.constraint_exe, "constraint module executable");
   app.add_option("--dynamics-endpoint", options.dynamics_endpoint, "connect to a running dynamics module (bound there)");
@@ -94,6 +96,7 @@ int main(int argc, char** argv) {
     } else {
       options.scene = scene_file.empty() ? scene_model::embedded_slider_crank() : scene_model::load_scene_file(scene_file);
     }
+    coordinator::check_trace(options);  // before anything is written
     const coordinator::Summary s = coordinator::run(options);
     std::fprintf(stderr, "%s %s (%s): %lld steps, max|Phi| %.3g, passes %.2f (max %d), %.3f s, %llu messages -> %s\n",
                  s.scene.c_str(), s.method.c_str(), s.transport.c_str(), static_cast<long long>(s.steps),

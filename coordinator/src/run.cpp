@@ -117,17 +117,6 @@ void write_resolved_scene(const scene_model::LoadedScene& loaded, const Settings
   if (!out) throw Error(ErrorCode::io, path + ": cannot write the resolved scene");
 }
 
-// A scene's or method's name as part of a file name: letters, digits, '-' and '_' stay, anything
-// else ('/', '.', spaces, control characters) becomes '_', so the default output folder stays in results/.
-std::string file_name_part(const std::string& name) {
-  std::string out = name.empty() ? std::string("scene") : name;
-  for (char& c : out) {
-    const bool keep = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '-' || c == '_';
-    if (!keep) c = '_';
-  }
-  return out;
-}
-
 std::string join_names(const std::vector<std::string>& list, const char* empty) {
   std::string out;
   for (const auto& name : list) out += (out.empty() ? "" : ";") + name;
@@ -235,8 +224,7 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   if (!options.reference.empty()) reference_.emplace(options.reference, model_.coordinate_names());
   curve_ = resolve_curve(options);
 
-  out_dir_ = options.out_dir.empty() ? "results/" + file_name_part(summary_.scene) + "-" + file_name_part(settings_.method)
-                                     : options.out_dir;
+  out_dir_ = output_dir(options, settings_);
   summary_.out_dir = out_dir_;
   std::error_code ec;
   fs::create_directories(out_dir_, ec);

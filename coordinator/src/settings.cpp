@@ -1,5 +1,7 @@
 #include <cmath>
+#include <filesystem>
 #include <sstream>
+#include <vector>
 
 #include "coordinator/run.hpp"
 #include "stagger_core/error.hpp"
@@ -25,12 +27,26 @@ std::string num(double x) {
   return s.str();
 }
 
-// Number of h-steps in `span`, which must be a whole multiple of h (to 1e-9 relative).
-std::int64_t whole_steps(double span, double h, bool* ok) {
+// The most steps a run may count: up to 2^53 the step index k and t = t0 + k h keep every step apart
+// in a double (and k stays far from std::int64_t's end).
+constexpr std::int64_t kMaxSteps = std::int64_t{1} << 53;
+
+enum class StepCount { whole, not_whole, too_many };
+
+// Number of h-steps in `span` (>= 0, h > 0) into *steps: a whole multiple of h (to 1e-9 relative) and at
+// most kMaxSteps, else not_whole or too_many (*steps untouched: the ratio may be past any integer).
+StepCount whole_steps(double span, double h, std::int64_t* steps) {
   const double ratio = span / h;
-  const auto steps = static_cast<std::int64_t>(std::llround(ratio));
-  *ok = std::abs(ratio - static_cast<double>(steps)) <= 1e-9 * std::max(1.0, ratio);
-  return steps;
+  if (!(ratio <= static_cast<double>(kMaxSteps))) return StepCount::too_many;
+  *steps = static_cast<std::int64_t>(std::llround(ratio));
+  const bool whole = std::abs(ratio - static_cast<double>(*steps)) <= 1e-9 * std::max(1.0, ratio);
+  return whole ? StepCount::whole : StepCount::not_whole;
+}
+
+// what: "the step count T/h", "the output stride output_interval/h".
+std::string too_many_steps(const char* what, double span, double h) {
+  return std::string(what) + " = " + num(span) + " s / " + num(h) + " s = " + num(span / h) +
+         " is too large: at most " + std::to_string(kMaxSteps) + " (2^53) steps";
 }
 
 }  // namespace
@@ -56,9 +72,15 @@ Settings resolve_settings(const scene_model::LoadedScene& scene, const Overrides
   if (!(r.end_time >= 0.0) || !std::isfinite(r.end_time)) {
     bad(scene, "end_time", "must be >= 0 (s), got " + num(r.end_time), o.end_time.has_value());
   }
-  bool ok = false;
-  r.steps = whole_steps(r.end_time, r.h, &ok);
-  if (!ok) bad(scene, "end_time", num(r.end_time) + " s is not a whole number of steps of " + num(r.h) + " s", o.end_time.has_value());
+  const StepCount count = whole_steps(r.end_time, r.h, &r.steps);
+  if (count == StepCount::too_many) {
+    // Name the flag that made T/h too large, if one did.
+    const bool step_flag = o.h && !o.end_time;
+    bad(scene, step_flag ? "step" : "end_time", too_many_steps("the step count T/h", r.end_time, r.h), o.h || o.end_time);
+  }
+  if (count == StepCount::not_whole) {
+    bad(scene, "end_time", num(r.end_time) + " s is not a whole number of steps of " + num(r.h) + " s", o.end_time.has_value());
+  }
 
   r.tol = pick(o.tol, s.has_tol(), s.tol(), r.tol);
   if (!(r.tol >= 0.0) || !std::isfinite(r.tol)) bad(scene, "tol", "must be >= 0, got " + num(r.tol), o.tol.has_value());
@@ -71,8 +93,11 @@ Settings resolve_settings(const scene_model::LoadedScene& scene, const Overrides
 
   const double interval = pick(o.output_interval, s.has_output_interval(), s.output_interval(), r.h);
   if (!(interval > 0.0)) bad(scene, "output_interval", "must be > 0 (s), got " + num(interval), o.output_interval.has_value());
-  r.output_stride = whole_steps(interval, r.h, &ok);
-  if (!ok || r.output_stride < 1) {
+  const StepCount stride = whole_steps(interval, r.h, &r.output_stride);
+  if (stride == StepCount::too_many) {
+    bad(scene, "output_interval", too_many_steps("the output stride output_interval/h", interval, r.h), o.output_interval.has_value());
+  }
+  if (stride == StepCount::not_whole || r.output_stride < 1) {
     bad(scene, "output_interval", num(interval) + " s is not a whole multiple of the step " + num(r.h) + " s", o.output_interval.has_value());
   }
   struct Gain {
@@ -104,6 +129,69 @@ Settings resolve_settings(const scene_model::LoadedScene& scene, const Overrides
   r.initial_tolerance = s.has_initial_tolerance() ? s.initial_tolerance() : r.initial_tolerance;
   if (!(r.initial_tolerance >= 0.0)) bad(scene, "initial_tolerance", "must be >= 0", false);
   return r;
+}
+
+namespace {
+
+// A scene's or method's name as part of a file name: letters, digits, '-' and '_' stay, anything
+// else ('/', '.', spaces, control characters) becomes '_', so the default output folder stays in results/.
+std::string file_name_part(const std::string& name) {
+  std::string out = name.empty() ? std::string("scene") : name;
+  for (char& c : out) {
+    const bool keep = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '-' || c == '_';
+    if (!keep) c = '_';
+  }
+  return out;
+}
+
+// The files a run writes in its output folder (run.cpp, output.cpp, checkpoint.cpp).
+constexpr const char* kRunOutputs[] = {"trajectory.csv", "summary.json", "scene.pbtxt", "checkpoint.pb", "checkpoint.pb.tmp",
+                                       "messages.rec", "pids", ".lock", "constraint_violation.png", "constraint_violation.gp"};
+
+// Whether two paths name one file: the same canonical path (symbolic links and "..", as far as the
+// path exists), or one file under two names (hard links).
+bool same_file(const std::filesystem::path& a, const std::filesystem::path& b) {
+  std::error_code ec;
+  const std::filesystem::path ca = std::filesystem::weakly_canonical(a, ec);
+  const std::filesystem::path cb = std::filesystem::weakly_canonical(b, ec);
+  if (!ca.empty() && ca == cb) return true;
+  return std::filesystem::exists(a, ec) && std::filesystem::exists(b, ec) && std::filesystem::equivalent(a, b, ec);
+}
+
+}  // namespace
+
+std::string output_dir(const RunOptions& options, const Settings& settings) {
+  if (!options.out_dir.empty()) return options.out_dir;
+  return "results/" + file_name_part(options.scene.scene.name()) + "-" + file_name_part(settings.method) +
+         (options.extrapolate > 0 ? "-extrapolated" : "");
+}
+
+std::string extrapolation_run_dir(const std::string& out_dir, int j) {
+  return out_dir + "/h" + (j ? std::to_string(1 << j) : std::string());
+}
+
+void check_trace(const RunOptions& options) {
+  if (options.trace.empty()) return;
+  auto refuse = [&](const std::string& what, const std::string& path, const char* why) {
+    throw Error(ErrorCode::bad_scene, "--trace " + options.trace + ": is the same file as " + what + " " + path + "; " + why +
+                                          ": give the trace another path");
+  };
+  const std::string dir = output_dir(options, resolve_settings(options.scene, options.overrides));
+  std::vector<std::string> dirs{dir};
+  for (int j = 0; j < options.extrapolate; ++j) dirs.push_back(extrapolation_run_dir(dir, j));
+  for (const std::string& d : dirs) {
+    for (const char* file : kRunOutputs) {
+      const std::string path = d + "/" + file;
+      if (same_file(options.trace, path)) refuse("the run's output", path, "both would be written into it");
+    }
+  }
+  std::error_code ec;
+  if (std::filesystem::is_regular_file(options.scene.source, ec) && same_file(options.trace, options.scene.source)) {
+    refuse("the scene file", options.scene.source, "the trace would overwrite it");
+  }
+  if (!options.reference.empty() && same_file(options.trace, options.reference)) {
+    refuse("the --reference CSV", options.reference, "the trace would overwrite it");
+  }
 }
 
 }  // namespace stagger::coordinator

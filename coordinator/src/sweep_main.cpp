@@ -20,6 +20,7 @@
 #include "coordinator/builtin_modules.hpp"
 #include "coordinator/process.hpp"
 #include "coordinator/run.hpp"
+#include "stagger/cli_checks.hpp"
 #include "stagger_core/error.hpp"
 #ifdef STAGGER_HAVE_IDA
 #include "ida_peer/ida_ggl.hpp"
@@ -83,7 +84,8 @@ void add_options(CLI::App& app, SweepOptions& o) {
   app.add_option("--extrapolate", o.extrapolations, "Richardson levels: 0 (off), 2, 3, 4 (runs at h, h/2, ...; h the coarsest)")
       ->delimiter(',');
   app.add_option("--end-time", o.end_time, "end time T (s) for every scene");
-  app.add_option("--repeat", o.repeat, "repetitions of each run (medians in the diagrams)")->check(CLI::PositiveNumber);
+  app.add_option("--repeat", o.repeat, "repetitions of each run (medians in the diagrams)")
+      ->check(wire::whole_number(1, 1'000'000, ""));
   app.add_option("--reference-dir", o.reference_dir, "where ref_<scene>.csv are");
   app.add_option("--ida-rtol", o.ida_rtols, "add IDA-GGL runs at these rtol = atol")->delimiter(',');
   app.add_option("--out", o.out, "output directory");
@@ -329,6 +331,9 @@ void draw_scene(const SweepOptions& o, const std::string& gnuplot, const std::st
 
 int main(int argc, char** argv) {
   CLI::App app{"Stagger sweep: a grid of runs, one CSV row each, and work-precision diagrams (gnuplot).", "sweep"};
+  app.footer("Exit status: 0 when every run ended ok; 1 when any run failed or was refused (sweep.csv and the diagrams "
+             "are still written, the status column says why; stderr says how many); 2 for bad options or a scene "
+             "that does not load.");
   SweepOptions o;
   add_options(app, o);
   CLI11_PARSE(app, argc, argv);
@@ -351,5 +356,11 @@ int main(int argc, char** argv) {
   for (const auto& [scene, labels] : make_curves(rows)) draw_scene(o, gnuplot, scene, labels);
   std::fprintf(stderr, "sweep: %zu runs -> %s/sweep.csv%s\n", rows.size(), o.out.c_str(),
                gnuplot.empty() ? " (no gnuplot: no diagrams)" : " and the diagrams wp_*.png, passes_*.png");
-  return 0;
+  const auto failed = std::count_if(rows.begin(), rows.end(), [](const Row& r) { return r.status != "ok"; });
+  if (failed == 0) return 0;
+  const Row& first = *std::find_if(rows.begin(), rows.end(), [](const Row& r) { return r.status != "ok"; });
+  std::fprintf(stderr, "sweep: %lld of %zu runs failed (the status column of %s/sweep.csv); the first, %s %s h=%s: %s\n",
+               static_cast<long long>(failed), rows.size(), o.out.c_str(), first.scene.c_str(), first.label.c_str(),
+               g(first.h).c_str(), first.status.c_str());
+  return 1;
 }

@@ -1,9 +1,13 @@
 #include "scene_io/scene.hpp"
 
+#include <cctype>
+#include <cerrno>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
-#include <fstream>
-#include <sstream>
+#include <cstring>
+#include <filesystem>
+#include <string_view>
 
 #include <google/protobuf/io/tokenizer.h>
 #include <google/protobuf/text_format.h>
@@ -59,9 +63,13 @@ class Collector final : public pb::io::ErrorCollector {
 
 }  // namespace
 
-LoadedScene parse_scene(const std::string& text, const std::string& source, const std::string& format) {
+LoadedScene parse_scene(const std::string& file_text, const std::string& source, const std::string& format) {
   LoadedScene loaded;
   loaded.source = source;
+  // A UTF-8 byte-order mark (EF BB BF, written by some editors) is not part of either format. It takes
+  // no column in an editor, so the columns of line 1 stay right without it.
+  const bool bom = file_text.rfind("\xEF\xBB\xBF", 0) == 0;
+  const std::string text = bom ? file_text.substr(3) : file_text;
   if (format == "json") {
     pb::util::JsonParseOptions options;
     options.ignore_unknown_fields = false;
@@ -170,15 +178,42 @@ LoadedScene loop_scene(int particles) {
   return loaded;
 }
 
+namespace {
+
+// Whether `path` ends in `extension` (lower case), in any case: .json, .JSON, .Json.
+bool has_extension(const std::string& path, std::string_view extension) {
+  if (path.size() < extension.size()) return false;
+  const std::string_view tail = std::string_view(path).substr(path.size() - extension.size());
+  for (std::size_t i = 0; i < tail.size(); ++i) {
+    if (std::tolower(static_cast<unsigned char>(tail[i])) != extension[i]) return false;
+  }
+  return true;
+}
+
+// The whole file, or Error(bad_scene) saying why not: missing, a directory, not readable.
+std::string read_scene_file(const std::string& path) {
+  auto refuse = [&](const std::string& why) { throw Error(ErrorCode::bad_scene, path + ": " + why); };
+  std::error_code ec;
+  const std::filesystem::file_status status = std::filesystem::status(path, ec);
+  if (status.type() == std::filesystem::file_type::not_found) refuse("no such scene file");
+  if (status.type() == std::filesystem::file_type::directory) refuse("is a directory, not a scene file (.pbtxt or .json)");
+  const std::unique_ptr<std::FILE, int (*)(std::FILE*)> file(std::fopen(path.c_str(), "rb"), &std::fclose);
+  if (!file) refuse(std::string("cannot open the scene file: ") + std::strerror(errno));
+  std::string text;
+  char buffer[65536];
+  std::size_t got = 0;
+  while ((got = std::fread(buffer, 1, sizeof buffer, file.get())) > 0) text.append(buffer, got);
+  if (std::ferror(file.get())) refuse(std::string("cannot read the scene file: ") + std::strerror(errno));
+  if (text.empty()) refuse("the scene file is empty");
+  return text;
+}
+
+}  // namespace
+
 LoadedScene load_scene_file(const std::string& path) {
   if (path.rfind("chain:", 0) == 0) return chain_scene(std::atoi(path.c_str() + 6));
   if (path.rfind("loop:", 0) == 0) return loop_scene(std::atoi(path.c_str() + 5));
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(ErrorCode::bad_scene, path + ": cannot open the scene file");
-  std::ostringstream text;
-  text << in.rdbuf();
-  const bool json = path.size() >= 5 && path.compare(path.size() - 5, 5, ".json") == 0;
-  return parse_scene(text.str(), path, json ? "json" : "pbtxt");
+  return parse_scene(read_scene_file(path), path, has_extension(path, ".json") ? "json" : "pbtxt");
 }
 
 std::uint64_t scene_digest(const scene::Scene& scene) {

@@ -79,6 +79,16 @@ struct RunOptions {
   DirectHandler direct_dynamics, direct_constraint;
 };
 
+/// The run's output folder: RunOptions::out_dir, or results/<scene>-<method> (with -extrapolated for
+/// RunOptions::extrapolate), the names cut to letters, digits, '-' and '_'.
+std::string output_dir(const RunOptions& options, const Settings& settings);
+/// The folder of the extrapolation's run j (0: at h, 1: at h/2, ...): out_dir/h, out_dir/h2, ...
+std::string extrapolation_run_dir(const std::string& out_dir, int j);
+/// Refuses (stagger::Error(bad_scene), naming both paths) a RunOptions::trace that is one of the run's
+/// outputs (trajectory.csv, summary.json, scene.pbtxt, checkpoint.pb, messages.rec, ...; those of the
+/// extrapolation's runs too), the scene file or the reference: canonical paths are compared.
+void check_trace(const RunOptions& options);
+
 struct Summary {
   std::string scene, method, transport, status = "ok", out_dir;
   std::string extrapolation;  // "" or "richardson-L" (L runs, h to h/2^(L-1); steps, messages, times summed)

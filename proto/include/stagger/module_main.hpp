@@ -10,6 +10,7 @@
 #include <CLI/CLI.hpp>
 #include <zmq.hpp>
 
+#include "stagger/cli_checks.hpp"
 #include "stagger/record.hpp"
 #include "stagger/security.hpp"
 
@@ -32,7 +33,8 @@ inline int module_main(int argc, char** argv, const std::string& name, const std
                  "replay this module's messages from a coordinator --record file (messages.rec) and check its "
                  "replies bit for bit, instead of serving");
   app.add_flag("--bind", bind, "bind the endpoint and wait for a coordinator (default: connect to it)");
-  app.add_option("--idle-timeout-ms", idle_ms, "exit when no request arrives for this long")->check(CLI::PositiveNumber);
+  app.add_option("--idle-timeout-ms", idle_ms, "exit when no request arrives for this long (1 ms to 1 day)")
+      ->check(whole_number(1, kMaxTimeoutMs, "milliseconds"));
   std::string curve_key, curve_clients;
   app.add_option("--curve-key", curve_key,
                  "listen with CURVE, with this key pair (stagger_keygen NAME writes NAME.key); required off loopback");
