@@ -78,7 +78,8 @@ int main(int argc, char** argv) {
                  "per pass; ipc, tcp, inproc, fixed point); off: every pass goes through the coordinator")
       ->check(CLI::IsMember({"on", "off"}));
   app.add_option("--checkpoint-every", options.checkpoint_every,
-                 "write the state of all three processes to OUT/checkpoint.pb every N steps")->check(CLI::NonNegativeNumber);
+                 "write the state of all three processes to OUT/checkpoint.pb every N steps (0: never)")
+      ->check(wire::whole_number(0, 1'000'000'000'000, "steps"));
   app.add_option("--resume", resume_dir, "continue the run in DIR from its last checkpoint (bit-identical), with the scene and settings it was "
                  "started with; --end-time may move its end");
   CLI11_PARSE(app, argc, argv);

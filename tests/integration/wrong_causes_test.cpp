@@ -110,6 +110,9 @@ TEST(WrongCauses, TimeoutOutOfRangeIsNamed) {
     EXPECT_NE(r.exit_code, 0) << program << ": " << r.output;
     EXPECT_TRUE(has(r, "--idle-timeout-ms: " + rule + "0")) << program << ": " << r.output;
   }
+  const CommandResult negative = run_command(bin_path("coordinator") + " --no-plot --checkpoint-every -1");
+  EXPECT_TRUE(has(negative, "--checkpoint-every: must be a whole number of steps from 0 to 1000000000000, got -1"))
+      << negative.output;
   const CommandResult r = run_command(bin_path("sweep") + " --repeat 0");
   EXPECT_NE(r.exit_code, 0) << r.output;
   EXPECT_TRUE(has(r, "--repeat: must be a whole number from 1 to 1000000, got 0")) << r.output;
