@@ -3,12 +3,15 @@
 // in-process (transport direct) and, for N >= 1000, over ipc. Counters: us per step, us per link
 // per step, passes per step, and the process's peak resident memory after the run (ru_maxrss; the
 // sizes run in increasing order, so each peak belongs to the largest N so far).
+// BM_ModelSetup/N: building the model of chain:N (what each of the three processes does before it
+// answers Hello), counter us_per_link: flat in N when the set-up is linear (issue 12, item 10).
 // Run: build/bin/chain_bench --benchmark_repetitions=3 --benchmark_report_aggregates_only=true
 #include <benchmark/benchmark.h>
 #include <sys/resource.h>
 
 #include "bench_run.hpp"
 #include "scene_io/scene.hpp"
+#include "stagger_core/model.hpp"
 
 namespace {
 
@@ -35,6 +38,21 @@ void run_chain(benchmark::State& state, const char* transport, bool loop = false
 void BM_ChainDirect(benchmark::State& state) { run_chain(state, "direct"); }
 void BM_ChainIpc(benchmark::State& state) { run_chain(state, "ipc"); }
 void BM_LoopDirect(benchmark::State& state) { run_chain(state, "direct", true); }
+void BM_ModelSetup(benchmark::State& state) {
+  using namespace stagger;
+  const int links = static_cast<int>(state.range(0));
+  const scene_model::LoadedScene loaded = scene_model::chain_scene(links);
+  const scene_model::SceneDescription description = scene_model::describe(loaded.scene);
+  for (auto _ : state) {
+    scene_model::Model model(description);
+    benchmark::DoNotOptimize(model.n());
+  }
+  state.counters["us_per_link"] =
+      benchmark::Counter(static_cast<double>(links) * 1e-6, benchmark::Counter::kIsIterationInvariantRate |
+                                                               benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_ModelSetup)->RangeMultiplier(10)->Range(1000, 100000)->Unit(benchmark::kMillisecond);
+
 BENCHMARK(BM_ChainDirect)->RangeMultiplier(10)->Range(1, 10000)->Unit(benchmark::kMillisecond)->Iterations(2);
 // The closed loop (20 steps at h = 1e-4; at N = 10,000 the fixed point no longer converges: docs/limits.md).
 BENCHMARK(BM_LoopDirect)->RangeMultiplier(10)->Range(10, 1000)->Unit(benchmark::kMillisecond)->Iterations(2);

@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdio>
 
 #include <atomic>
 #include <filesystem>
@@ -59,6 +60,21 @@ std::string client_name() {
   char host[256] = {};
   if (::gethostname(host, sizeof host - 1) != 0) host[0] = '\0';
   return "coordinator pid " + std::to_string(::getpid()) + (host[0] ? std::string(" on ") + host : std::string());
+}
+
+// Hello: a module loads the scene and builds its model before it answers, so a timeout here says
+// what to raise and how long the coordinator's own set-up of the same model took.
+wire::Reply hello_call(ModuleLink& link, wire::Request& request, const HandshakeData& d) {
+  try {
+    return link.call(request, wire::Reply::kHello, "Hello", -1, d.t0);
+  } catch (const Error& e) {
+    if (e.code() != ErrorCode::timeout) throw;
+    char took[32];
+    std::snprintf(took, sizeof took, "%.3g", d.model_setup_s);
+    throw Error(ErrorCode::timeout, std::string(e.what()) + ": a module loads the scene and builds its model before it "
+                                    "answers Hello (the coordinator's own set-up of this model took " + took +
+                                    " s); for a large scene raise --timeout-ms");
+  }
 }
 
 void launch(const RunOptions& options, CurveSetup& curve, const std::string& scene_path, ModuleSet& s) {
@@ -157,7 +173,7 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
     }
     hello->set_client(client_name());
     if (!dynamics) hello->set_peer_session(dynamics_session);
-    const wire::Reply reply = link->call(request, wire::Reply::kHello, "Hello", -1, d.t0);
+    const wire::Reply reply = hello_call(*link, request, d);
     const wire::HelloReply& r = reply.hello();
     link->set_session(r.session());  // every later request of this run carries it
     if (dynamics) dynamics_session = r.session();

@@ -46,6 +46,7 @@ struct HandshakeData {
   const CurveSetup* curve = nullptr;
   Eigen::VectorXd q, v, a, lambda;          // the initial state (Init)
   const wire::Checkpoint* checkpoint = nullptr;  // Restore from it, if not null
+  double model_setup_s = 0.0;  // the coordinator's own set-up of the model, for the hint of a timeout
 };
 
 /// Hello, Init and (resuming) Restore with each module. Returns whether the pass link is agreed:

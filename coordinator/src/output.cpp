@@ -254,6 +254,8 @@ std::string summary_json(const Summary& s) {
       << "  \"trajectory_error_end\": " << json_optional(s.trajectory_error_end) << ",\n"
       << "  \"wall_time_s\": " << json_number(s.wall_time_s) << ",\n"
       << "  \"setup_time_s\": " << json_number(s.setup_time_s) << ",\n"
+      << "  \"model_setup_time_s\": " << json_number(s.model_setup_time_s) << ",\n"
+      << "  \"handshake_time_s\": " << json_number(s.handshake_time_s) << ",\n"
       << "  \"messages\": " << s.messages << ",\n"
       << "  \"bytes\": " << s.bytes << ",\n"
       << "  \"dynamics_pid\": " << s.dynamics_pid << ",\n"

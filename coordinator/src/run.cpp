@@ -227,6 +227,7 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   v_ = model_.initial_v();
   require_initial_state(loaded_, model_, q_, v_, kT0, settings_.initial_tolerance);
   init_ = scene_model::consistent_initial_state(model_, q_, v_, kT0);
+  summary_.model_setup_time_s = std::chrono::duration<double>(Clock::now() - setup_start_).count();
   if (!options.reference.empty()) reference_.emplace(options.reference, model_.coordinate_names());
   curve_ = resolve_curve(options);
 
@@ -307,6 +308,7 @@ void Run::execute() {
 
 // Launch or connect, handshake, and the step runner: the pass link or the stepper over the links.
 void Run::start() {
+  const Clock::time_point begin = Clock::now();
   start_modules(options_, curve_, scene_path_, settings_.pass_link, modules_);
   summary_.dynamics_pid = modules_.dyn.pid();
   summary_.constraint_pid = modules_.con.pid();
@@ -327,7 +329,9 @@ void Run::start() {
   data.a = init_.a;
   data.lambda = init_.lambda;
   data.checkpoint = checkpoint_ ? &*checkpoint_ : nullptr;
+  data.model_setup_s = summary_.model_setup_time_s;
   settings_.pass_link = handshake(modules_, data, settings_.pass_link);
+  summary_.handshake_time_s = std::chrono::duration<double>(Clock::now() - begin).count();
   summary_.pass_link = settings_.pass_link;  // as agreed in the handshake
 
   dynamics_port_ = std::make_unique<WireDynamics>(modules_.dyn, model_.n());

@@ -215,5 +215,24 @@ TEST(WrongCauses, ByteOrderMarkIsSkipped) {
   EXPECT_TRUE(has(field, "bodies[0].particle.mass")) << field.output;
 }
 
+// Issue 12, item 10: the set-up is timed apart from the handshake, and a Hello that times out says
+// what to raise (a module builds its model before it answers; a 1 ms timeout cannot cover that).
+TEST(WrongCauses, HandshakeTimedApartAndItsTimeoutSaysWhatToRaise) {
+  const std::string out = fresh_dir("wc-handshake");
+  const CommandResult ok = run_command(bin_path("coordinator") + " --no-plot --end-time 0.1 --out " + out + "/ok");
+  ASSERT_EQ(ok.exit_code, 0) << ok.output;
+  const Summary s(out + "/ok/summary.json");
+  EXPECT_GT(s.number("model_setup_time_s"), 0.0);
+  EXPECT_GT(s.number("handshake_time_s"), 0.0);
+  EXPECT_LE(s.number("model_setup_time_s") + s.number("handshake_time_s"), s.number("setup_time_s"));
+  const CommandResult slow = run_command(bin_path("coordinator") + " --no-plot --timeout-ms 1 --end-time 0.1 --out " + out + "/slow");
+  EXPECT_EQ(slow.exit_code, 1) << slow.output;
+  EXPECT_TRUE(has(slow, "did not answer Hello within 1 ms: a module loads the scene and builds its model before it answers "
+                        "Hello (the coordinator's own set-up of this model took "))
+      << slow.output;
+  EXPECT_TRUE(has(slow, "s); for a large scene raise --timeout-ms")) << slow.output;
+  std::filesystem::remove_all(out);
+}
+
 }  // namespace
 }  // namespace stagger::test

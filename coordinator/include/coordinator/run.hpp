@@ -108,7 +108,9 @@ struct Summary {
   std::optional<double> max_energy_drift;    // max |E - E0|, conservative scenes only
   std::optional<double> trajectory_error_max, trajectory_error_end;  // against the reference, q only
   double wall_time_s = 0;                    // the stepping loop
-  double setup_time_s = 0;                   // launching and handshaking
+  double setup_time_s = 0;                   // from the start to the first step: the two below and the rest
+  double model_setup_time_s = 0;             // the coordinator's model and initial state
+  double handshake_time_s = 0;               // launching (or connecting) and Hello, Init, Restore
   std::uint64_t messages = 0, bytes = 0;
   std::string plot;                          // the PNG, or why there is none
   std::int64_t dynamics_pid = 0, constraint_pid = 0;
