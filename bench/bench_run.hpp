@@ -36,7 +36,7 @@ struct Totals {
 inline bool run_all(benchmark::State& state, const coordinator::RunOptions& options, Totals& totals) {
   for (auto _ : state) {
     const coordinator::Summary s = coordinator::run(options);
-    if (s.status != "ok") {
+    if (!coordinator::finished(s.status)) {
       state.SkipWithError(s.status.c_str());
       return false;
     }

@@ -125,6 +125,7 @@ void put_totals(const Summary& summary, const Totals& totals, wire::RunTotals* o
   out->set_max_cond_s(summary.max_cond_s);
   out->set_projection_iterations_max(summary.projection_iterations_max);
   out->set_energy0(totals.energy0);
+  out->set_first_nonconverged_step(summary.first_nonconverged_step);
 }
 
 void get_totals(const wire::RunTotals& in, Summary& summary, Totals& totals) {
@@ -133,6 +134,7 @@ void get_totals(const wire::RunTotals& in, Summary& summary, Totals& totals) {
   totals.energy0 = in.energy0();
   summary.passes_max = in.passes_max();
   summary.nonconverged_steps = in.nonconverged_steps();
+  summary.first_nonconverged_step = in.first_nonconverged_step();
   summary.max_constraint_violation = in.max_constraint_violation();
   if (in.has_max_energy_drift()) summary.max_energy_drift = in.max_energy_drift();
   if (in.has_trajectory_error_max()) summary.trajectory_error_max = in.trajectory_error_max();

@@ -95,7 +95,9 @@ Summary run_extrapolated(const RunOptions& options) {
   s.extrapolation = "richardson-" + std::to_string(levels);
   s.status = "ok";
   for (std::size_t j = 0; j < runs.size() && s.status == "ok"; ++j) {
-    if (runs[j].status != "ok") s.status = "the run at h/" + std::to_string(1 << j) + ": " + runs[j].status;
+    if (runs[j].status == "ok") continue;
+    const std::string which = "the run at h/" + std::to_string(1 << j) + ": ";
+    s.status = has_warnings(runs[j].status) ? "ok_with_warnings: " + which + runs[j].status : which + runs[j].status;
   }
   s.h = h;
   s.out_dir = out_dir;

@@ -77,6 +77,10 @@ int main(int argc, char** argv) {
                  "on: the constraint module exchanges each pass with the dynamics module directly (one round trip "
                  "per pass; ipc, tcp, inproc, fixed point); off: every pass goes through the coordinator")
       ->check(CLI::IsMember({"on", "off"}));
+  app.add_option("--on-nonconverged", options.on_nonconverged,
+                 "a step whose passes do not reach tol within max_passes: warn (default: the run goes on and ends "
+                 "with status ok_with_warnings and exit status 3) | fail (the run stops at that step, exit status 1)")
+      ->check(CLI::IsMember({"warn", "fail"}));
   app.add_option("--checkpoint-every", options.checkpoint_every,
                  "write the state of all three processes to OUT/checkpoint.pb every N steps (0: never)")
       ->check(wire::whole_number(0, 1'000'000'000'000, "steps"));
@@ -117,6 +121,10 @@ int main(int argc, char** argv) {
                  s.scene.c_str(), s.method.c_str(), s.transport.c_str(), static_cast<long long>(s.steps),
                  s.max_constraint_violation, s.passes_mean, s.passes_max, s.wall_time_s,
                  static_cast<unsigned long long>(s.messages), s.out_dir.c_str());
+    if (coordinator::has_warnings(s.status)) {
+      std::fprintf(stderr, "coordinator: run finished with warnings: %s\n", s.status.c_str());
+      return 3;
+    }
     if (s.status != "ok") {
       std::fprintf(stderr, "coordinator: run %s: %s\n", coordinator::interrupt_signal() ? "interrupted" : "failed",
                    s.status.c_str());

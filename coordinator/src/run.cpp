@@ -144,6 +144,8 @@ class Run {
   void step_loop();
   void accept(std::int64_t k, double t, const core::StepResult& step);
   void check_finite(std::int64_t k, double t) const;
+  void nonconverged(std::int64_t k, double t, const core::StepResult& step);
+  void judge();
   std::string fire_events(std::int64_t k, double t, const core::Commit& commit);
   void checkpoint(std::int64_t k);
 
@@ -287,6 +289,7 @@ void Run::execute() {
     loop_start_ = Clock::now();
     step_loop();
     runner_->flush();  // the last commit of the dynamics module
+    judge();
   } catch (const Error& e) {
     fail(e);
   } catch (const std::exception& e) {
@@ -405,7 +408,7 @@ void Run::accept(std::int64_t k, double t, const core::StepResult& step) {
   totals_.passes += step.passes;
   summary_.steps = k;
   summary_.passes_max = std::max(summary_.passes_max, step.passes);
-  if (!step.converged) ++summary_.nonconverged_steps;
+  if (!step.converged) nonconverged(k, t, step);
   if (m) summary_.max_constraint_violation = std::max(summary_.max_constraint_violation, phi_.cwiseAbs().maxCoeff());
   double e = 0.0;
   if (energy_) {
@@ -429,6 +432,33 @@ void Run::accept(std::int64_t k, double t, const core::StepResult& step) {
   if (k % settings_.output_stride == 0 || k == settings_.steps || !fired.empty()) {
     writer_->row(t, q_, v_, lambda_, phi_, row_ids, step.passes, step.cond_s, fired, e);
   }
+}
+
+// A step whose passes did not reach the pass tolerance: counted (the run's status says it at the end),
+// or, with --on-nonconverged fail, the run stops here.
+void Run::nonconverged(std::int64_t k, double t, const core::StepResult& step) {
+  ++summary_.nonconverged_steps;
+  if (summary_.first_nonconverged_step == 0) summary_.first_nonconverged_step = k;
+  if (options_.on_nonconverged == "fail") {
+    throw Error(ErrorCode::solver_failed, "the passes did not converge: " + std::to_string(step.passes) +
+                                              " passes (max_passes " + std::to_string(settings_.max_passes) +
+                                              ") without max |Phi^(j) - Phi^(j-1)| <= tol " + fmt(settings_.tol) +
+                                              "; --on-nonconverged fail stops the run here", k, t);
+  }
+}
+
+// The status of a run that finished every step: "ok" only when every step converged.
+void Run::judge() {
+  if (failed_ || summary_.nonconverged_steps == 0) return;
+  const std::int64_t first = summary_.first_nonconverged_step;
+  summary_.status = "ok_with_warnings: " + std::to_string(summary_.nonconverged_steps) + " of " +
+                    std::to_string(summary_.steps) + " steps did not converge within max_passes " +
+                    std::to_string(settings_.max_passes) + " (tol " + fmt(settings_.tol) + ")" +
+                    (first > 0 ? ", the first at step " + std::to_string(first) + ", t = " +
+                                     fmt(kT0 + static_cast<double>(first) * settings_.h) + " s"
+                               : std::string()) +
+                    ": their results are not the scheme's solution (raise max_passes or tol, lower h, or "
+                    "--on-nonconverged fail to stop at the first)";
 }
 
 // NaN and divergence checks of the committed state (every step).

@@ -276,7 +276,7 @@ using Curves = std::map<std::string, std::map<std::string, std::map<double, Curv
 Curves make_curves(const std::vector<Row>& rows) {
   Curves curves;
   for (const Row& r : rows) {
-    if (r.status != "ok") continue;
+    if (!coordinator::finished(r.status)) continue;  // with warnings: plotted, and counted below
     CurvePoint& p = curves[r.scene][r.label][r.method == "ida-ggl" ? r.rtol : r.h];
     if (p.wall.empty()) p.first = r;
     p.wall.push_back(r.s.wall_time_s);
@@ -356,9 +356,14 @@ int main(int argc, char** argv) {
   for (const auto& [scene, labels] : make_curves(rows)) draw_scene(o, gnuplot, scene, labels);
   std::fprintf(stderr, "sweep: %zu runs -> %s/sweep.csv%s\n", rows.size(), o.out.c_str(),
                gnuplot.empty() ? " (no gnuplot: no diagrams)" : " and the diagrams wp_*.png, passes_*.png");
-  const auto failed = std::count_if(rows.begin(), rows.end(), [](const Row& r) { return r.status != "ok"; });
+  const auto warned = std::count_if(rows.begin(), rows.end(), [](const Row& r) { return coordinator::has_warnings(r.status); });
+  if (warned > 0) {
+    std::fprintf(stderr, "sweep: %lld of %zu runs finished with non-converged steps (status ok_with_warnings, column "
+                         "nonconverged_steps of sweep.csv)\n", static_cast<long long>(warned), rows.size());
+  }
+  const auto failed = std::count_if(rows.begin(), rows.end(), [](const Row& r) { return !coordinator::finished(r.status); });
   if (failed == 0) return 0;
-  const Row& first = *std::find_if(rows.begin(), rows.end(), [](const Row& r) { return r.status != "ok"; });
+  const Row& first = *std::find_if(rows.begin(), rows.end(), [](const Row& r) { return !coordinator::finished(r.status); });
   std::fprintf(stderr, "sweep: %lld of %zu runs failed (the status column of %s/sweep.csv); the first, %s %s h=%s: %s\n",
                static_cast<long long>(failed), rows.size(), o.out.c_str(), first.scene.c_str(), first.label.c_str(),
                g(first.h).c_str(), first.status.c_str());

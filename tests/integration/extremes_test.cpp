@@ -15,7 +15,8 @@ namespace stagger::test {
 namespace {
 
 struct Outcome {
-  bool ok = false;
+  bool ok = false;      // every step computed: status ok, or ok_with_warnings (non-converged steps)
+  bool warned = false;  // ok_with_warnings
   std::string status;
   double max_phi = 0, steps = 0, energy = 0;
   double max_lambda = 0;  // max abs lambda over the run's rows and steps
@@ -25,11 +26,20 @@ Outcome run_case(const std::string& name, const std::string& args) {
   const std::string out = fresh_dir(name);
   const CommandResult r = run_command(bin_path("coordinator") + " --no-plot --transport direct --out " + out + " " + args);
   // Never a crash (a signal: exit code > 128) nor a hang (run_command's timeout: 124).
-  EXPECT_TRUE(r.exit_code == 0 || r.exit_code == 1) << name << ": exit " << r.exit_code << "\n" << r.output;
+  EXPECT_TRUE(r.exit_code == 0 || r.exit_code == 1 || r.exit_code == 3) << name << ": exit " << r.exit_code << "\n"
+                                                                         << r.output;
   const Summary s(out + "/summary.json");
-  Outcome o{s.text("status") == "ok", s.text("status"), s.number("max_constraint_violation"), s.number("steps"),
+  const std::string status = s.text("status");
+  const bool warned = status.rfind("ok_with_warnings: ", 0) == 0;
+  Outcome o{status == "ok" || warned, warned, status, s.number("max_constraint_violation"), s.number("steps"),
             s.number("max_energy_drift")};
-  EXPECT_EQ(r.exit_code == 0, o.ok) << name;
+  // Exit status 0 only for "ok"; 3 for a run that finished with non-converged steps (never silent).
+  EXPECT_EQ(r.exit_code, status == "ok" ? 0 : warned ? 3 : 1) << name << ": " << status;
+  if (warned) {
+    EXPECT_GT(s.number("nonconverged_steps"), 0.0) << name;
+  } else if (status == "ok") {
+    EXPECT_EQ(s.number("nonconverged_steps"), 0.0) << name;
+  }
   // Every committed step is in the trajectory, as whole rows (the output interval is the step here).
   const Csv c(out + "/trajectory.csv");
   for (const auto& column : c.names()) {
@@ -75,7 +85,7 @@ TEST(Extremes, EverySolverFinishesAccuratelyOrSaysWhy) {
                 {"redundant", "--scene " + source_path("scenes/pendulum_redundant.pbtxt"), 4.9e-4, 1e-9, false},
                 {"three-link-b", "--scene " + source_path("scenes/three_link_deploy_b.pbtxt") + " --tol 1e-4", 5e-3, 5e-5,
                  true}};
-  int finished = 0, stopped = 0;
+  int finished = 0, warned = 0, stopped = 0;
   std::string table;
   for (const auto& sc : scenes) {
     for (const char* m : methods) {
@@ -86,6 +96,7 @@ TEST(Extremes, EverySolverFinishesAccuratelyOrSaysWhy) {
                                                " --end-time " + st.end + " --max-passes 30");
           if (o.ok) {
             ++finished;
+            if (o.warned) ++warned;
             // Without position feedback the staggered schemes and penalty hold Phi = eps (lambda - lambda0)
             // (METHOD.md section 1), so their stated accuracy grows with eps.
             const std::string method = m;
@@ -102,13 +113,14 @@ TEST(Extremes, EverySolverFinishesAccuratelyOrSaysWhy) {
           }
           char line[256];
           std::snprintf(line, sizeof line, "%-13s %-21s eps %-5s h %-5s %s %.2g\n", sc.name, m, eps, st.h,
-                        o.ok ? "ok     " : "stopped", o.ok ? o.max_phi : o.steps);
+                        o.warned ? "warned " : o.ok ? "ok     " : "stopped", o.ok ? o.max_phi : o.steps);
           table += line;
         }
       }
     }
   }
-  std::printf("%s%d finished, %d stopped with a diagnosis\n", table.c_str(), finished, stopped);
+  std::printf("%s%d finished (%d of them with non-converged steps: ok_with_warnings), %d stopped with a diagnosis\n",
+              table.c_str(), finished, warned, stopped);
   EXPECT_EQ(finished + stopped, 189);
 }
 

@@ -73,6 +73,9 @@ struct RunOptions {
   bool pass_link = true;  // ipc, tcp, inproc with fixed point: the modules exchange each pass directly
   std::int64_t checkpoint_every = 0;  // write out_dir/checkpoint.pb every N steps (0: never)
   bool resume = false;                // continue the run in out_dir from its checkpoint.pb
+  // A step whose passes did not converge: "warn" finishes the run with status ok_with_warnings (exit 3),
+  // "fail" stops it at that step (solver_failed, exit 1). Never "ok".
+  std::string on_nonconverged = "warn";
   bool progress = true;              // on stderr, when it is a terminal and the run is long
   int extrapolate = 0;               // Richardson over this many runs (h, h/2, ...; 0: off; run_extrapolated)
   InprocServer inproc_dynamics, inproc_constraint;
@@ -101,6 +104,7 @@ struct Summary {
   double passes_mean = 0;
   int passes_max = 0;
   std::int64_t nonconverged_steps = 0;
+  std::int64_t first_nonconverged_step = 0;  // 0: none
   double projection_iterations_mean = 0;     // staggered-projected: Newton projections of q per step
   int projection_iterations_max = 0;
   double max_constraint_violation = 0;       // max over steps and rows of |Phi|
@@ -127,6 +131,11 @@ int interrupt_signal();
 /// is in Summary::status (and the return value of main is non-zero). Throws stagger::Error only
 /// for bad settings found before anything starts.
 Summary run(const RunOptions& options);
+
+/// "ok_with_warnings: ...": every step was computed, but not every step converged.
+inline bool has_warnings(const std::string& status) { return status.rfind("ok_with_warnings", 0) == 0; }
+/// The run computed every step: "ok", or "ok" with warnings.
+inline bool finished(const std::string& status) { return status == "ok" || has_warnings(status); }
 
 /// Global Richardson extrapolation over RunOptions::extrapolate = L runs (2..4) at h, h/2, ...
 /// (out_dir/h, out_dir/h2, out_dir/h4, out_dir/h8), one after the other: writes the Romberg
