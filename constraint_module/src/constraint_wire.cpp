@@ -110,6 +110,11 @@ class Session {
       case wire::Request::kStep:
         run_step(request.step(), wire::fresh(reply.mutable_step_done()));
         return;
+      case wire::Request::kRollback:
+        rollback(request.rollback().step());
+        if (stepper_) stepper_->drop_pending();  // the pass link: that commit never reaches the dynamics module
+        reply.mutable_ack();
+        return;
       case wire::Request::kSnapshot: {
         auto& solver = require_solver("Snapshot");
         wire::ModuleState* state = wire::fresh(reply.mutable_state());
@@ -172,6 +177,13 @@ class Session {
   void commit_at(std::int64_t step, double t, const Eigen::VectorXd& q_in, const Eigen::VectorXd& v_in,
                  core::Commit& done) {
     auto& solver = require_solver("ConCommit");
+    // The state before this commit, for a Rollback of it: a copy of the solver's few vectors, no message.
+    before_.step = committed_step_;
+    before_.q_prev = q_prev_;
+    before_.solver = solver.save();
+    before_.fired = events_.fired();
+    before_.active = model_.active();
+    before_.of_step = step;
     CommitOutput out = solver.commit(step, t, q_in, v_in);
     committed_step_ = step;
     Eigen::VectorXd q = q_in, v = v_in;
@@ -188,6 +200,24 @@ class Session {
     done.dv = std::move(out.dv);
     done.f = std::move(out.f);
     done.projection_iterations = out.projection_iterations;
+  }
+
+  // Rollback of the last commit (step k): back to the state saved before it, exactly.
+  void rollback(std::int64_t k) {
+    auto& solver = require_solver("Rollback");
+    if (before_.of_step != k || committed_step_ != k) {
+      throw Error(ErrorCode::bad_message, "Rollback.step is " + std::to_string(k) + ", but the last commit is of step " +
+                                              std::to_string(committed_step_) +
+                                              (before_.of_step == k ? " (step " + std::to_string(k) + " was rolled back already)" : ""));
+    }
+    q_prev_ = before_.q_prev;
+    // The fired flags (restore() replays them from the initial rows), then the active rows exactly.
+    model_.set_active(model_.initial_active());
+    events_.restore(before_.fired, model_);
+    model_.set_active(before_.active);
+    solver.restore(before_.solver);
+    committed_step_ = before_.step;
+    before_.of_step = -1;
   }
 
   static void put_commit(const core::Commit& c, wire::ConCommitted* done) {
@@ -218,6 +248,7 @@ class Session {
     void commit(std::int64_t k, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v, core::Commit& out) override {
       session_.commit_at(k, t, q, v, out);
     }
+    void rollback(std::int64_t k) override { session_.rollback(k); }
 
    private:
     Session& session_;
@@ -261,6 +292,14 @@ class Session {
   PassInput pass_input_;
   Eigen::VectorXd q_prev_;
   std::int64_t committed_step_ = 0;
+  struct BeforeCommit {          // the state before the last commit (Rollback)
+    std::int64_t of_step = -1;   // the commit it precedes (-1: none to undo)
+    std::int64_t step = 0;       // committed_step_ then
+    Eigen::VectorXd q_prev;
+    std::vector<double> solver;  // Solver::save()
+    std::vector<bool> fired;
+    scene_model::ActiveSet active;
+  } before_;
 };
 
 }  // namespace

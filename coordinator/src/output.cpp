@@ -245,6 +245,7 @@ std::string summary_json(const Summary& s) {
       << "  \"passes_mean\": " << json_number(s.passes_mean) << ",\n"
       << "  \"passes_max\": " << s.passes_max << ",\n"
       << "  \"nonconverged_steps\": " << s.nonconverged_steps << ",\n"
+      << "  \"rejected_steps\": " << s.rejected_steps << ",\n"
       << "  \"projection_iterations_mean\": " << json_number(s.projection_iterations_mean) << ",\n"
       << "  \"projection_iterations_max\": " << s.projection_iterations_max << ",\n"
       << "  \"max_constraint_violation\": " << json_number(s.max_constraint_violation) << ",\n"

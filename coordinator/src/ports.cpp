@@ -118,6 +118,23 @@ void PassLinkRunner::step(std::int64_t k, double t, core::StepResult& out) {
   t_ = t;
 }
 
+namespace {
+
+void send_rollback(ModuleLink& link, std::int64_t k, double t) {
+  wire::Request request;
+  request.mutable_rollback()->set_step(k);
+  (void)link.call(request, wire::Reply::kAck, "Rollback", k, t);
+}
+
+}  // namespace
+
+void WireConstraint::rollback(std::int64_t k) { send_rollback(link_, k, 0.0); }
+
+void PassLinkRunner::rollback(std::int64_t k) {
+  send_rollback(con_, k, t_);
+  has_pending_ = false;
+}
+
 void PassLinkRunner::flush() {
   if (!has_pending_) return;
   dynamics_port_.commit_at(k_, t_, pending_);

@@ -41,6 +41,7 @@ class WireConstraint final : public core::ConstraintPort {
   WireConstraint(ModuleLink& link, const scene_model::Model& model) : link_(link), model_(model) {}
   const core::PassForce& pass(std::int64_t k, double t, const core::PassPoint& at) override;
   void commit(std::int64_t k, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v, core::Commit& out) override;
+  void rollback(std::int64_t k) override;
 
  private:
   ModuleLink& link_;
@@ -63,6 +64,8 @@ class PassLinkRunner final : public core::StepRunner {
   void step(std::int64_t k, double t, core::StepResult& out) override;
   const core::Commit* pending() const override { return has_pending_ ? &pending_ : nullptr; }
   void flush() override;
+  /// Rollback to the constraint module; the next Step goes without commit_previous.
+  void rollback(std::int64_t k) override;
   /// Counted by the constraint module on the pass link.
   const wire::ChannelStats& pass_link_stats() const { return stats_; }
 
@@ -85,6 +88,7 @@ class FaultyRunner final : public core::StepRunner {
   void step(std::int64_t k, double t, core::StepResult& out) override;
   const core::Commit* pending() const override { return inner_->pending(); }
   void flush() override { inner_->flush(); }
+  void rollback(std::int64_t k) override { inner_->rollback(k); }
 
  private:
   std::unique_ptr<core::StepRunner> inner_;

@@ -6,6 +6,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <memory>
@@ -382,10 +383,19 @@ void Run::first_row() {
 
 void Run::step_loop() {
   core::StepResult step;
+  // Tests only (docs/protocol.md, fault injection): STAGGER_REJECT_EVERY=N rejects every N-th step once,
+  // rolls it back in both modules and runs it again, which must change no bit of the trajectory.
+  const char* reject = std::getenv("STAGGER_REJECT_EVERY");
+  const std::int64_t reject_every = reject ? std::max<std::int64_t>(0, std::atoll(reject)) : 0;
   for (std::int64_t k = summary_.steps + 1; k <= settings_.steps; ++k) {
     const double t = kT0 + static_cast<double>(k) * settings_.h;
     throw_if_interrupted();
     runner_->step(k, t, step);
+    if (reject_every > 0 && k % reject_every == 0) {
+      runner_->rollback(k);
+      ++summary_.rejected_steps;
+      runner_->step(k, t, step);
+    }
     accept(k, t, step);
     progress_.update(k, settings_.steps, t);
     if (options_.checkpoint_every > 0 && k % options_.checkpoint_every == 0 && k < settings_.steps) checkpoint(k);

@@ -34,6 +34,11 @@ void Stepper::step(std::int64_t k, double t, StepResult& out) {
   has_pending_ = true;
 }
 
+void Stepper::rollback(std::int64_t k) {
+  constraint_.rollback(k);
+  has_pending_ = false;
+}
+
 void Stepper::flush() {
   if (!has_pending_) return;
   dynamics_.commit(pending_);

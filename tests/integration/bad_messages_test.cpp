@@ -230,6 +230,10 @@ TEST(BadMessages, ConstraintModuleNamesEveryProblemAndGoesOn) {
   wire::Request commit;
   commit.mutable_con_commit()->set_step(1);
   expect_contains(m.error_of(commit), "ConCommit.q has 0 entries, expected 2", "commit size");
+  // Only the last commit can be rolled back (there is none yet).
+  wire::Request rollback;
+  rollback.mutable_rollback()->set_step(5);
+  expect_contains(m.error_of(rollback), "Rollback.step is 5, but the last commit is of step 0", "rollback");
   EXPECT_TRUE(m.running());
   wire::Request shutdown;
   shutdown.mutable_shutdown();

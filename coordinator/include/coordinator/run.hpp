@@ -105,6 +105,7 @@ struct Summary {
   int passes_max = 0;
   std::int64_t nonconverged_steps = 0;
   std::int64_t first_nonconverged_step = 0;  // 0: none
+  std::int64_t rejected_steps = 0;           // rolled back and run again
   double projection_iterations_mean = 0;     // staggered-projected: Newton projections of q per step
   int projection_iterations_max = 0;
   double max_constraint_violation = 0;       // max over steps and rows of |Phi|

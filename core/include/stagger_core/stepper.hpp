@@ -66,6 +66,8 @@ class ConstraintPort {
   virtual const PassForce& pass(std::int64_t k, double t, const PassPoint& at) = 0;
   /// Commits step k at the final iterate (q, v) (n each) into `out`.
   virtual void commit(std::int64_t k, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v, Commit& out) = 0;
+  /// Undoes the commit of step k, the last one: the state before it, exactly (a rejected step).
+  virtual void rollback(std::int64_t k) = 0;
 };
 
 struct StepperSettings {
@@ -101,6 +103,10 @@ class StepRunner {
   virtual const Commit* pending() const = 0;
   /// Applies the pending commit in the dynamics module now (before a checkpoint, at the end).
   virtual void flush() = 0;
+  /// Rejects step k, the last one run: the constraint solver undoes its commit, the pending commit
+  /// is dropped (the dynamics module never applied it), and step k can be run again from the same
+  /// state, bit for bit.
+  virtual void rollback(std::int64_t k) = 0;
 };
 
 class Stepper final : public StepRunner {
@@ -111,6 +117,7 @@ class Stepper final : public StepRunner {
   void step(std::int64_t k, double t, StepResult& out) override;
   const Commit* pending() const override { return has_pending_ ? &pending_ : nullptr; }
   void flush() override;
+  void rollback(std::int64_t k) override;
   /// Forgets the pending commit: the dynamics module has applied it some other way.
   void drop_pending() { has_pending_ = false; }
   const StepperSettings& settings() const { return settings_; }

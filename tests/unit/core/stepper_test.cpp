@@ -73,6 +73,7 @@ class FakeConstraint final : public ConstraintPort {
     force_.cond_s = static_cast<double>(log_.size());
     return force_;
   }
+  void rollback(std::int64_t k) override { log_.push_back("rollback constraint " + std::to_string(k)); }
   void commit(std::int64_t k, double, const Eigen::VectorXd&, const Eigen::VectorXd&, Commit& out) override {
     log_.push_back("commit constraint " + std::to_string(k));
     out.dq = Eigen::VectorXd::Constant(2, static_cast<double>(k));
@@ -122,6 +123,31 @@ TEST(Stepper, CallOrderAndCommitCarriedByTheNextPredict) {
   EXPECT_EQ(log, std::vector<std::string>{"commit dynamics"});
   EXPECT_EQ(dynamics.last_commit_dq, Eigen::VectorXd::Constant(2, 2.0));
   EXPECT_EQ(stepper.pending(), nullptr);
+}
+
+// A rejected step: the constraint solver undoes its commit, the pending commit is dropped, and the
+// step runs again from the same state (its predict carries no commit), with the same result.
+TEST(Stepper, RollbackUndoesTheCommitAndRunsTheStepAgain) {
+  const scene_model::Model model = pendulum();
+  std::vector<std::string> log;
+  const Contraction g(0.0);
+  FakeDynamics dynamics(g.A, g.b, log);
+  FakeConstraint constraint(log);
+  Stepper stepper(model, dynamics, constraint, StepperSettings{2, 1e-12, 30, false});
+  StepResult first, again;
+  stepper.step(1, 0.01, first);
+  stepper.step(2, 0.02, first);
+  log.clear();
+  stepper.rollback(2);
+  EXPECT_EQ(stepper.pending(), nullptr);
+  stepper.step(2, 0.02, again);
+  EXPECT_EQ(log, (std::vector<std::string>{"rollback constraint 2", "predict 2 p2", "pass", "apply", "pass", "apply",
+                                           "commit constraint 2"}));
+  EXPECT_EQ(again.q, first.q);
+  EXPECT_EQ(again.lambda, first.lambda);
+  log.clear();
+  stepper.step(3, 0.03, again);
+  EXPECT_EQ(log.front(), "predict 3 p2 +commit");  // the retried step's commit goes on as usual
 }
 
 TEST(Stepper, FixedPointConvergesAtTheToleranceOnPhi) {
