@@ -1,4 +1,5 @@
 // The transport edge of the constraint module: Request -> Solver -> Reply.
+#include <cmath>
 #include <memory>
 #include <optional>
 
@@ -63,6 +64,7 @@ class Session {
           throw Error(ErrorCode::handshake, "constraint module: Hello.solver.tol must be >= 0");
         }
         const Settings settings = Settings::of(config, hello.h(), hello.t0());
+        hello_h_ = h_ = hello.h();
         try {
           solver_ = make_solver(model_, settings);
         } catch (const std::invalid_argument& e) {
@@ -103,6 +105,7 @@ class Session {
         const wire::ConCommit& c = request.con_commit();
         const Eigen::VectorXd q_in = wire::get(c.q(), n, "ConCommit.q");
         const Eigen::VectorXd v_in = wire::get(c.v(), n, "ConCommit.v");
+        use_step(c.h());
         commit_at(c.step(), c.t(), q_in, v_in, commit_);
         put_commit(commit_, wire::fresh(reply.mutable_committed()));
         return;
@@ -152,6 +155,7 @@ class Session {
 
  private:
   void answer_pass(const wire::Pass& p, wire::ConForce* force) {
+    use_step(p.h());
     const PassOutput out = pass_at(p.point(), p.step(), p.t(), "Pass.point");
     wire::put(out.lambda, force->mutable_lambda());
     wire::put(out.f, force->mutable_f());
@@ -202,6 +206,17 @@ class Session {
     done.projection_iterations = out.projection_iterations;
   }
 
+  // The step's size (Pass.h, ConCommit.h, Step.h; 0: the Hello's): the solver follows a change.
+  void use_step(double h) {
+    if (h == 0.0) h = hello_h_;
+    if (!(h > 0.0) || !std::isfinite(h)) {
+      throw Error(ErrorCode::bad_message, "the step's h is " + std::to_string(h) + ", expected a finite step > 0");
+    }
+    if (h == h_) return;
+    require_solver("Pass").set_step(h);
+    h_ = h;
+  }
+
   // Rollback of the last commit (step k): back to the state saved before it, exactly.
   void rollback(std::int64_t k) {
     auto& solver = require_solver("Rollback");
@@ -230,7 +245,8 @@ class Session {
   class LocalConstraint final : public core::ConstraintPort {
    public:
     explicit LocalConstraint(Session& session) : session_(session) {}
-    const core::PassForce& pass(std::int64_t k, double t, const core::PassPoint& at) override {
+    const core::PassForce& pass(std::int64_t k, double t, double h, const core::PassPoint& at) override {
+      session_.use_step(h);
       PassInput& in = session_.pass_input_;
       in.step = k;
       in.t = t;
@@ -245,7 +261,9 @@ class Session {
       force_.cond_s = out.cond_s;
       return force_;
     }
-    void commit(std::int64_t k, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v, core::Commit& out) override {
+    void commit(std::int64_t k, double t, double h, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
+                core::Commit& out) override {
+      session_.use_step(h);
       session_.commit_at(k, t, q, v, out);
     }
     void rollback(std::int64_t k) override { session_.rollback(k); }
@@ -261,7 +279,7 @@ class Session {
     if (!pass_link_) throw Error(ErrorCode::bad_message, "Step without a pass link (Hello.peer_endpoint)");
     const auto stats0 = pass_link_->stats();
     if (!st.commit_previous()) stepper_->drop_pending();
-    stepper_->step(st.step(), st.t(), step_);
+    stepper_->step(st.step(), st.t(), st.h() == 0.0 ? hello_h_ : st.h(), step_);
     wire::put(step_.q, done->mutable_q());
     wire::put(step_.v, done->mutable_v());
     wire::put(step_.lambda, done->mutable_lambda());
@@ -292,6 +310,7 @@ class Session {
   PassInput pass_input_;
   Eigen::VectorXd q_prev_;
   std::int64_t committed_step_ = 0;
+  double hello_h_ = 0.0, h_ = 0.0;  // Hello.h; the step size the solver has now
   struct BeforeCommit {          // the state before the last commit (Rollback)
     std::int64_t of_step = -1;   // the commit it precedes (-1: none to undo)
     std::int64_t step = 0;       // committed_step_ then

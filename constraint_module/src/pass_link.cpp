@@ -11,13 +11,15 @@ PassLinkDynamics::PassLinkDynamics(zmq::context_t& ctx, int n, const std::string
   client_.set_session(session);  // the dynamics module's session (Hello.peer_session)
 }
 
-const core::PassPoint& PassLinkDynamics::predict(std::int64_t k, double t, int predictor, const core::Commit* previous) {
+const core::PassPoint& PassLinkDynamics::predict(std::int64_t k, double t, double h, int predictor,
+                                                 const core::Commit* previous) {
   k_ = k;
   t_ = t;
   wire::Predict* p = request_.mutable_predict();
   p->Clear();
   p->set_step(k);
   p->set_t(t);
+  p->set_h(h);
   p->set_predictor(predictor);
   if (previous) {
     p->set_commit_previous(true);

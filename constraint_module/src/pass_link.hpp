@@ -18,7 +18,7 @@ class PassLinkDynamics final : public core::DynamicsPort {
   PassLinkDynamics(zmq::context_t& ctx, int n, const std::string& endpoint, std::chrono::milliseconds timeout,
                    const std::optional<wire::CurveClient>& curve, std::uint64_t session = 0);
 
-  const core::PassPoint& predict(std::int64_t k, double t, int predictor, const core::Commit* previous) override;
+  const core::PassPoint& predict(std::int64_t k, double t, double h, int predictor, const core::Commit* previous) override;
   const core::PassPoint& evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) override;
   const core::PassPoint& apply(const Eigen::VectorXd& f) override;
   void commit(const core::Commit& commit) override;

@@ -18,12 +18,14 @@ void get_optional(const wire::Doubles& in, int n, const char* field, Eigen::Vect
 
 }  // namespace
 
-const core::PassPoint& WireDynamics::predict(std::int64_t k, double t, int predictor, const core::Commit* previous) {
+const core::PassPoint& WireDynamics::predict(std::int64_t k, double t, double h, int predictor,
+                                             const core::Commit* previous) {
   k_ = k;
   t_ = t;
   wire::Predict* p = wire::fresh(request_.mutable_predict());
   p->set_step(k);
   p->set_t(t);
+  p->set_h(h);
   p->set_predictor(predictor);
   if (previous) {
     p->set_commit_previous(true);
@@ -59,10 +61,11 @@ const core::PassPoint& WireDynamics::call_point(const char* what) {
   return point_;
 }
 
-const core::PassForce& WireConstraint::pass(std::int64_t k, double t, const core::PassPoint& at) {
+const core::PassForce& WireConstraint::pass(std::int64_t k, double t, double h, const core::PassPoint& at) {
   wire::Pass* pass = pass_request_.mutable_pass();
   pass->set_step(k);
   pass->set_t(t);
+  pass->set_h(h);
   wire::put(at, pass->mutable_point());
   link_.call_into(pass_request_, force_reply_, wire::Reply::kForce, "Pass", k, t);
   const wire::ConForce& force = force_reply_.force();
@@ -80,22 +83,24 @@ void get_commit(const wire::ConCommitted& in, int n, core::Commit& out) {
   out.projection_iterations = in.projection_iterations();
 }
 
-void WireConstraint::commit(std::int64_t k, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
+void WireConstraint::commit(std::int64_t k, double t, double h, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
                             core::Commit& out) {
   wire::ConCommit* c = commit_request_.mutable_con_commit();
   c->set_step(k);
   c->set_t(t);
+  c->set_h(h);
   wire::put(q, c->mutable_q());
   wire::put(v, c->mutable_v());
   link_.call_into(commit_request_, committed_reply_, wire::Reply::kCommitted, "ConCommit", k, t);
   get_commit(committed_reply_.committed(), model_.n(), out);
 }
 
-void PassLinkRunner::step(std::int64_t k, double t, core::StepResult& out) {
+void PassLinkRunner::step(std::int64_t k, double t, double h, core::StepResult& out) {
   wire::Request request;
   wire::Step* st = request.mutable_step();
   st->set_step(k);
   st->set_t(t);
+  st->set_h(h);
   st->set_commit_previous(has_pending_);
   // A failure of the dynamics module on the pass link comes back with ErrorReply.origin "dynamics":
   // the link names that module (con_.watch_also(dyn_)).
@@ -141,9 +146,9 @@ void PassLinkRunner::flush() {
   has_pending_ = false;
 }
 
-void FaultyRunner::step(std::int64_t k, double t, core::StepResult& out) {
+void FaultyRunner::step(std::int64_t k, double t, double h, core::StepResult& out) {
   fault::at_step("coordinator", k);
-  inner_->step(k, t, out);
+  inner_->step(k, t, h, out);
 }
 
 }  // namespace stagger::coordinator

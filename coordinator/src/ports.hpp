@@ -15,7 +15,7 @@ namespace stagger::coordinator {
 class WireDynamics final : public core::DynamicsPort {
  public:
   WireDynamics(ModuleLink& link, int n) : link_(link), n_(n) {}
-  const core::PassPoint& predict(std::int64_t k, double t, int predictor, const core::Commit* previous) override;
+  const core::PassPoint& predict(std::int64_t k, double t, double h, int predictor, const core::Commit* previous) override;
   const core::PassPoint& evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) override;
   const core::PassPoint& apply(const Eigen::VectorXd& f) override;
   /// A Commit request for the step last predicted (the end of the run, a checkpoint).
@@ -39,8 +39,9 @@ class WireConstraint final : public core::ConstraintPort {
  public:
   /// `model` gives the number of active rows (events change it between steps).
   WireConstraint(ModuleLink& link, const scene_model::Model& model) : link_(link), model_(model) {}
-  const core::PassForce& pass(std::int64_t k, double t, const core::PassPoint& at) override;
-  void commit(std::int64_t k, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v, core::Commit& out) override;
+  const core::PassForce& pass(std::int64_t k, double t, double h, const core::PassPoint& at) override;
+  void commit(std::int64_t k, double t, double h, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
+              core::Commit& out) override;
   void rollback(std::int64_t k) override;
 
  private:
@@ -61,7 +62,7 @@ class PassLinkRunner final : public core::StepRunner {
   /// The stepper's settings went to the constraint module in the handshake (Hello.solver).
   PassLinkRunner(ModuleLink& constraint, WireDynamics& dynamics_port, const scene_model::Model& model)
       : con_(constraint), dynamics_port_(dynamics_port), model_(model) {}
-  void step(std::int64_t k, double t, core::StepResult& out) override;
+  void step(std::int64_t k, double t, double h, core::StepResult& out) override;
   const core::Commit* pending() const override { return has_pending_ ? &pending_ : nullptr; }
   void flush() override;
   /// Rollback to the constraint module; the next Step goes without commit_previous.
@@ -85,7 +86,7 @@ class PassLinkRunner final : public core::StepRunner {
 class FaultyRunner final : public core::StepRunner {
  public:
   explicit FaultyRunner(std::unique_ptr<core::StepRunner> inner) : inner_(std::move(inner)) {}
-  void step(std::int64_t k, double t, core::StepResult& out) override;
+  void step(std::int64_t k, double t, double h, core::StepResult& out) override;
   const core::Commit* pending() const override { return inner_->pending(); }
   void flush() override { inner_->flush(); }
   void rollback(std::int64_t k) override { inner_->rollback(k); }

@@ -387,14 +387,20 @@ void Run::step_loop() {
   // rolls it back in both modules and runs it again, which must change no bit of the trajectory.
   const char* reject = std::getenv("STAGGER_REJECT_EVERY");
   const std::int64_t reject_every = reject ? std::max<std::int64_t>(0, std::atoll(reject)) : 0;
+  // Tests only: STAGGER_VARY_STEPS=1 alternates the step between 2h/3 and 4h/3 (every even step lands on
+  // t0 + k h), which all three processes must follow (Predict.h, Pass.h, ConCommit.h, Step.h).
+  const bool vary = std::getenv("STAGGER_VARY_STEPS") != nullptr;
   for (std::int64_t k = summary_.steps + 1; k <= settings_.steps; ++k) {
-    const double t = kT0 + static_cast<double>(k) * settings_.h;
+    const bool odd = vary && k % 2 == 1;
+    const double t = odd ? kT0 + static_cast<double>(k - 1) * settings_.h + settings_.h * 2.0 / 3.0
+                         : kT0 + static_cast<double>(k) * settings_.h;
+    const double h = !vary ? settings_.h : odd ? settings_.h * 2.0 / 3.0 : settings_.h * 4.0 / 3.0;
     throw_if_interrupted();
-    runner_->step(k, t, step);
+    runner_->step(k, t, h, step);
     if (reject_every > 0 && k % reject_every == 0) {
       runner_->rollback(k);
       ++summary_.rejected_steps;
-      runner_->step(k, t, step);
+      runner_->step(k, t, h, step);
     }
     accept(k, t, step);
     progress_.update(k, settings_.steps, t);

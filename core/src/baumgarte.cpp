@@ -96,6 +96,11 @@ class Baumgarte final : public Solver {
  private:
   const scene_model::Model& model_;
   double delta_, t0_;
+
+ public:
+  void set_step(double h) override { delta_ = 0.5 * h; }
+
+ private:
   bool second_order_;
   double gamma_, alpha_, beta_;
   Eigen::VectorXd phi_, integral_;  // Phi^n and int_0^{t_n} Phi

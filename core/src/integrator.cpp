@@ -1,5 +1,7 @@
 #include "stagger_core/integrator.hpp"
 
+#include <cmath>
+
 #include <stdexcept>
 #include <string>
 
@@ -43,6 +45,16 @@ const PassPoint& Integrator::point_at(const Eigen::VectorXd& qh, const Eigen::Ve
 }
 
 const PassPoint& Integrator::predict(std::int64_t step, int predictor) {
+  return predict(step, t0_ + static_cast<double>(step) * h_, h_, predictor);
+}
+
+const PassPoint& Integrator::predict(std::int64_t step, double t, double h, int predictor) {
+  if (!(h > 0.0) || !std::isfinite(h)) {
+    throw Error(ErrorCode::bad_message, "Predict.h is " + std::to_string(h) + ", expected a finite step > 0");
+  }
+  h_ = h;
+  delta_ = 0.5 * h;
+  t_next_ = t;
   if (step != step_ + 1) {
     throw Error(ErrorCode::bad_message, "Predict.step is " + std::to_string(step) + ", expected " +
                                             std::to_string(step_ + 1) + " (the step after the committed one)");

@@ -201,6 +201,11 @@ class Staggered final : public Solver {
 
   const scene_model::Model& model_;
   double eps_, delta_, t0_;
+
+ public:
+  void set_step(double h) override { delta_ = 0.5 * h; }
+
+ private:
   Variant variant_;
   Eigen::VectorXd lambda_, lambda_d_, phi_;  // committed at step n
   Eigen::VectorXd hl_, lambda_pass_;         // of the step in progress

@@ -22,14 +22,15 @@ Stepper::Stepper(const scene_model::Model& model, DynamicsPort& dynamics, Constr
                  StepperSettings settings)
     : model_(model), dynamics_(dynamics), constraint_(constraint), settings_(settings) {}
 
-void Stepper::step(std::int64_t k, double t, StepResult& out) {
+void Stepper::step(std::int64_t k, double t, double h, StepResult& out) {
+  h_ = h;
   out.passes = 0;
   out.cond_s = 0.0;
   out.converged = settings_.max_passes <= 1;
   if (settings_.newton) newton(k, t, out);
   else fixed_point(k, t, out);
   // The commit in the constraint solver; the dynamics module's part rides on the next predict.
-  constraint_.commit(k, t, out.q, out.v, out.commit);
+  constraint_.commit(k, t, h_, out.q, out.v, out.commit);
   pending_ = out.commit;
   has_pending_ = true;
 }
@@ -46,7 +47,7 @@ void Stepper::flush() {
 }
 
 const PassPoint& Stepper::pass(std::int64_t k, double t, const PassPoint& at, StepResult& out) {
-  const PassForce& force = constraint_.pass(k, t, at);
+  const PassForce& force = constraint_.pass(k, t, h_, at);
   out.cond_s = std::max(out.cond_s, force.cond_s);
   const PassPoint& next = dynamics_.apply(force.f);
   out.q = next.q;
@@ -58,7 +59,7 @@ const PassPoint& Stepper::pass(std::int64_t k, double t, const PassPoint& at, St
 
 // Block Gauss-Seidel between the two solvers (METHOD.md section 1, step 5).
 void Stepper::fixed_point(std::int64_t k, double t, StepResult& out) {
-  const PassPoint* at = &dynamics_.predict(k, t, settings_.predictor, pending());
+  const PassPoint* at = &dynamics_.predict(k, t, h_, settings_.predictor, pending());
   has_pending_ = false;
   model_.phi_into(at->q, at->v, t, phi_prev_);
   for (;;) {
@@ -83,7 +84,7 @@ void Stepper::fixed_point(std::int64_t k, double t, StepResult& out) {
 // points, each evaluate + pass + apply). A "pass" counts one Newton iteration.
 void Stepper::newton(std::int64_t k, double t, StepResult& out) {
   const int n = model_.n();
-  PassPoint at = dynamics_.predict(k, t, settings_.predictor, pending());
+  PassPoint at = dynamics_.predict(k, t, h_, settings_.predictor, pending());
   has_pending_ = false;
   phi_prev_ = model_.phi(at.q, at.v, t);
   Eigen::VectorXd x = stack(at.q, at.v);
@@ -102,7 +103,7 @@ void Stepper::newton(std::int64_t k, double t, StepResult& out) {
       Eigen::VectorXd xj = x;
       xj[j] += d;
       const PassPoint& trial = dynamics_.evaluate(xj.head(n), xj.tail(n));
-      const PassForce& force = constraint_.pass(k, t, trial);
+      const PassForce& force = constraint_.pass(k, t, h_, trial);
       out.cond_s = std::max(out.cond_s, force.cond_s);
       const PassPoint& next = dynamics_.apply(force.f);
       J.col(j) = (stack(next.q, next.v) - xj - r) / d;

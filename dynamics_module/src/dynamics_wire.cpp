@@ -90,7 +90,10 @@ class Session {
           const Eigen::VectorXd dv = wire::get_or_zero(p.dv(), n, "Predict.dv");
           commit(integrator, dq, dv, p.f().empty() ? Eigen::VectorXd() : wire::get(p.f(), n, "Predict.f"));
         }
-        wire::put(integrator.predict(p.step(), p.predictor()), wire::fresh(reply.mutable_point()));
+        // Predict.h: this step's size (variable steps); 0: the Hello's h, with t = t0 + step h.
+        wire::put(p.h() == 0.0 ? integrator.predict(p.step(), p.predictor())
+                               : integrator.predict(p.step(), p.t(), p.h(), p.predictor()),
+                  wire::fresh(reply.mutable_point()));
         return;
       }
       case wire::Request::kEvaluate: {

@@ -28,6 +28,9 @@ class Integrator {
   /// (METHOD.md section 1; 1 = qh = q + h v + h^2/2 a, vh = v + h a).
   /// The returned point is the integrator's own (valid until its next call).
   const PassPoint& predict(std::int64_t step, int predictor);
+  /// The same for a step of size h (> 0) to t: h and t of this step (variable steps); the next ones
+  /// keep h until told otherwise.
+  const PassPoint& predict(std::int64_t step, double t, double h, int predictor);
 
   /// Moves the pass point of the step in progress to (q, v) (n each); the next apply() evaluates
   /// Q there. For Newton iteration, where the coordinator chooses the points.
@@ -51,12 +54,13 @@ class Integrator {
 
  private:
   const PassPoint& point_at(const Eigen::VectorXd& qh, const Eigen::VectorXd& vh);
-  double t_next() const { return t0_ + static_cast<double>(pending_step_) * h_; }
+  double t_next() const { return t_next_; }
 
   const scene_model::Model& model_;
   double h_, delta_, t0_;
   std::int64_t step_ = 0;          // committed step n
   std::int64_t pending_step_ = -1;  // step n+1 in progress, -1 between steps
+  double t_next_ = 0.0;             // its time t_{n+1}
   bool has_iterate_ = false;
   Eigen::VectorXd q_, v_, a_;      // committed state at step n
   Eigen::VectorXd hq_, hv_;        // history of step n+1

@@ -64,6 +64,10 @@ class Solver {
   /// The committed state between steps (for checkpoints), and its restoration: exact doubles.
   virtual std::vector<double> save() const = 0;
   virtual void restore(const std::vector<double>& state) = 0;
+  /// The size of the steps from now on (> 0): the iteration matrix eps I + delta^2 S (delta = h/2) and
+  /// the trapezoid's histories follow it; the state (lambda, its derivative, Phi^n, the Baumgarte
+  /// integral) is carried as it is. A solver without h in its equations ignores it.
+  virtual void set_step(double h) { (void)h; }
 };
 
 /// Concatenates vectors, and splits them back (each prefixed by its size).

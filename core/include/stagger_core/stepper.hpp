@@ -5,8 +5,8 @@
 // constraint module's pass link has the constraint solver at hand and the dynamics module behind
 // a socket, the unit tests have fakes.
 //
-// Per step k (t = t0 + k h; all vectors at time level n+1, iterate (j)):
-//   point^(0)   = dynamics.predict(k, t, predictor, previous commit)
+// Per step k (to t = t_k, of size h = t_k - t_{k-1}; all vectors at time level n+1, iterate (j)):
+//   point^(0)   = dynamics.predict(k, t, h, predictor, previous commit)
 //   pass j:     (lambda^(j), f^(j)) = constraint.pass(point^(j-1)),  point^(j) = dynamics.apply(f^(j))
 //   converged   when max_i |Phi_i(q^(j), v^(j)) - Phi_i(q^(j-1), v^(j-1))| <= tol (fixed point), or after
 //               max_passes passes (not converged, unless max_passes = 1: a one-pass scheme)
@@ -48,7 +48,7 @@ class DynamicsPort {
   virtual ~DynamicsPort() = default;
   /// Commits the previous step first when `previous` is not null, then begins step k at t with
   /// predictor 0..3. The returned point stays valid until the next call on this port.
-  virtual const PassPoint& predict(std::int64_t k, double t, int predictor, const Commit* previous) = 0;
+  virtual const PassPoint& predict(std::int64_t k, double t, double h, int predictor, const Commit* previous) = 0;
   /// Moves the pass point of the step in progress to (q, v) (n each): Newton's trial points.
   virtual const PassPoint& evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) = 0;
   /// One pass with the constraint force f (n): the new iterate, as the next point.
@@ -62,10 +62,11 @@ class DynamicsPort {
 class ConstraintPort {
  public:
   virtual ~ConstraintPort() = default;
-  /// lambda and f at the point (valid until the next call on this port).
-  virtual const PassForce& pass(std::int64_t k, double t, const PassPoint& at) = 0;
+  /// lambda and f at the point (valid until the next call on this port); h: the step's size.
+  virtual const PassForce& pass(std::int64_t k, double t, double h, const PassPoint& at) = 0;
   /// Commits step k at the final iterate (q, v) (n each) into `out`.
-  virtual void commit(std::int64_t k, double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v, Commit& out) = 0;
+  virtual void commit(std::int64_t k, double t, double h, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
+                      Commit& out) = 0;
   /// Undoes the commit of step k, the last one: the state before it, exactly (a rejected step).
   virtual void rollback(std::int64_t k) = 0;
 };
@@ -97,8 +98,8 @@ struct StepResult {
 class StepRunner {
  public:
   virtual ~StepRunner() = default;
-  /// Runs step k at t into `out` (its storage is reused from step to step).
-  virtual void step(std::int64_t k, double t, StepResult& out) = 0;
+  /// Runs step k to t, of size h, into `out` (its storage is reused from step to step).
+  virtual void step(std::int64_t k, double t, double h, StepResult& out) = 0;
   /// The last step's commit, not yet applied by the dynamics module (null: none).
   virtual const Commit* pending() const = 0;
   /// Applies the pending commit in the dynamics module now (before a checkpoint, at the end).
@@ -114,7 +115,7 @@ class Stepper final : public StepRunner {
   /// `model` evaluates Phi for the convergence test (its active rows may change between steps).
   Stepper(const scene_model::Model& model, DynamicsPort& dynamics, ConstraintPort& constraint, StepperSettings settings);
 
-  void step(std::int64_t k, double t, StepResult& out) override;
+  void step(std::int64_t k, double t, double h, StepResult& out) override;
   const Commit* pending() const override { return has_pending_ ? &pending_ : nullptr; }
   void flush() override;
   void rollback(std::int64_t k) override;
@@ -125,6 +126,7 @@ class Stepper final : public StepRunner {
  private:
   void fixed_point(std::int64_t k, double t, StepResult& out);
   void newton(std::int64_t k, double t, StepResult& out);
+  double h_ = 0.0;  // the step in progress
   // One pass at `at`: constraint, then dynamics with its force; out.q, out.v, out.phi, out.lambda.
   // Returns the new point (the dynamics port's, valid until its next call).
   const PassPoint& pass(std::int64_t k, double t, const PassPoint& at, StepResult& out);

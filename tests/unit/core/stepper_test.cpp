@@ -25,7 +25,7 @@ scene_model::Model pendulum() {
 class FakeDynamics final : public DynamicsPort {
  public:
   FakeDynamics(Eigen::MatrixXd A, Eigen::VectorXd b, std::vector<std::string>& log) : A_(std::move(A)), b_(std::move(b)), log_(log) {}
-  const PassPoint& predict(std::int64_t k, double, int predictor, const Commit* previous) override {
+  const PassPoint& predict(std::int64_t k, double, double, int predictor, const Commit* previous) override {
     log_.push_back("predict " + std::to_string(k) + " p" + std::to_string(predictor) + (previous ? " +commit" : ""));
     if (previous) last_commit_dq = previous->dq;
     Eigen::VectorXd x0(4);
@@ -66,7 +66,7 @@ class FakeDynamics final : public DynamicsPort {
 class FakeConstraint final : public ConstraintPort {
  public:
   explicit FakeConstraint(std::vector<std::string>& log) : log_(log) {}
-  const PassForce& pass(std::int64_t, double, const PassPoint& at) override {
+  const PassForce& pass(std::int64_t, double, double, const PassPoint& at) override {
     log_.push_back("pass");
     force_.lambda = Eigen::VectorXd::Constant(1, at.q[0]);
     force_.f = at.q;
@@ -74,7 +74,7 @@ class FakeConstraint final : public ConstraintPort {
     return force_;
   }
   void rollback(std::int64_t k) override { log_.push_back("rollback constraint " + std::to_string(k)); }
-  void commit(std::int64_t k, double, const Eigen::VectorXd&, const Eigen::VectorXd&, Commit& out) override {
+  void commit(std::int64_t k, double, double, const Eigen::VectorXd&, const Eigen::VectorXd&, Commit& out) override {
     log_.push_back("commit constraint " + std::to_string(k));
     out.dq = Eigen::VectorXd::Constant(2, static_cast<double>(k));
     out.events = {"e" + std::to_string(k)};
@@ -104,7 +104,7 @@ TEST(Stepper, CallOrderAndCommitCarriedByTheNextPredict) {
   FakeConstraint constraint(log);
   Stepper stepper(model, dynamics, constraint, StepperSettings{2, 1e-12, 30, false});
   StepResult out;
-  stepper.step(1, 0.01, out);
+  stepper.step(1, 0.01, 0.01, out);
   EXPECT_EQ(log, (std::vector<std::string>{"predict 1 p2", "pass", "apply", "pass", "apply", "commit constraint 1"}));
   EXPECT_EQ(out.passes, 2);
   EXPECT_TRUE(out.converged);
@@ -114,7 +114,7 @@ TEST(Stepper, CallOrderAndCommitCarriedByTheNextPredict) {
   EXPECT_DOUBLE_EQ(out.lambda[0], 0.6);
   EXPECT_DOUBLE_EQ(out.cond_s, 4.0);  // the max over the passes (log sizes 1 and 3)
   log.clear();
-  stepper.step(2, 0.02, out);
+  stepper.step(2, 0.02, 0.01, out);
   EXPECT_EQ(log.front(), "predict 2 p2 +commit");
   EXPECT_EQ(dynamics.last_commit_dq, Eigen::VectorXd::Constant(2, 1.0));
   log.clear();
@@ -135,18 +135,18 @@ TEST(Stepper, RollbackUndoesTheCommitAndRunsTheStepAgain) {
   FakeConstraint constraint(log);
   Stepper stepper(model, dynamics, constraint, StepperSettings{2, 1e-12, 30, false});
   StepResult first, again;
-  stepper.step(1, 0.01, first);
-  stepper.step(2, 0.02, first);
+  stepper.step(1, 0.01, 0.01, first);
+  stepper.step(2, 0.02, 0.01, first);
   log.clear();
   stepper.rollback(2);
   EXPECT_EQ(stepper.pending(), nullptr);
-  stepper.step(2, 0.02, again);
+  stepper.step(2, 0.02, 0.01, again);
   EXPECT_EQ(log, (std::vector<std::string>{"rollback constraint 2", "predict 2 p2", "pass", "apply", "pass", "apply",
                                            "commit constraint 2"}));
   EXPECT_EQ(again.q, first.q);
   EXPECT_EQ(again.lambda, first.lambda);
   log.clear();
-  stepper.step(3, 0.03, again);
+  stepper.step(3, 0.03, 0.01, again);
   EXPECT_EQ(log.front(), "predict 3 p2 +commit");  // the retried step's commit goes on as usual
 }
 
@@ -159,7 +159,7 @@ TEST(Stepper, FixedPointConvergesAtTheToleranceOnPhi) {
   // |x^(j) - x*| = 0.5^j |x^(0) - x*|: Phi's change falls below 1e-6 after about 20 passes.
   Stepper stepper(model, dynamics, constraint, StepperSettings{1, 1e-6, 100, false});
   StepResult out;
-  stepper.step(1, 0.01, out);
+  stepper.step(1, 0.01, 0.01, out);
   EXPECT_TRUE(out.converged);
   EXPECT_GE(out.passes, 15);
   EXPECT_LE(out.passes, 25);
@@ -175,7 +175,7 @@ TEST(Stepper, NonConvergenceAfterMaxPassesIsReported) {
   FakeConstraint constraint(log);
   Stepper stepper(model, dynamics, constraint, StepperSettings{1, 1e-12, 4, false});
   StepResult out;
-  stepper.step(1, 0.01, out);
+  stepper.step(1, 0.01, 0.01, out);
   EXPECT_EQ(out.passes, 4);
   EXPECT_FALSE(out.converged);
   EXPECT_EQ(std::count(log.begin(), log.end(), "apply"), 4);
@@ -189,7 +189,7 @@ TEST(Stepper, OnePassSchemeIsConvergedByDefinition) {
   FakeConstraint constraint(log);
   Stepper stepper(model, dynamics, constraint, StepperSettings{1, 1e-12, 1, false});
   StepResult out;
-  stepper.step(1, 0.01, out);
+  stepper.step(1, 0.01, 0.01, out);
   EXPECT_EQ(out.passes, 1);
   EXPECT_TRUE(out.converged);
 }
@@ -204,7 +204,7 @@ TEST(Stepper, NewtonSolvesALinearMapInOneIteration) {
   FakeConstraint constraint(log);
   Stepper stepper(model, dynamics, constraint, StepperSettings{1, 1e-9, 30, true});
   StepResult out;
-  stepper.step(1, 0.01, out);
+  stepper.step(1, 0.01, 0.01, out);
   EXPECT_TRUE(out.converged);
   EXPECT_EQ(out.passes, 2);
   EXPECT_NEAR(out.q[0], 0.6, 1e-7);
