@@ -280,6 +280,7 @@ class Session {
     const auto stats0 = pass_link_->stats();
     if (!st.commit_previous()) stepper_->drop_pending();
     stepper_->step(st.step(), st.t(), st.h() == 0.0 ? hello_h_ : st.h(), step_);
+    if (st.report_prediction()) wire::put(step_.q_predicted, done->mutable_q_predicted());
     wire::put(step_.q, done->mutable_q());
     wire::put(step_.v, done->mutable_v());
     wire::put(step_.lambda, done->mutable_lambda());

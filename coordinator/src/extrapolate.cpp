@@ -64,6 +64,7 @@ Summary run_extrapolated(const RunOptions& options) {
   if (options.record || options.checkpoint_every > 0 || options.resume) {
     refuse("not with --record, --checkpoint-every or --resume");
   }
+  if (settings.rtol > 0.0) refuse("not with rtol: the runs need fixed steps h, h/2, ...");
   const double h = settings.h, interval = settings.h * static_cast<double>(settings.output_stride);
   const std::string name = loaded.scene.name().empty() ? "scene" : loaded.scene.name();
   const std::string out_dir = output_dir(options, settings);

@@ -40,6 +40,10 @@ int main(int argc, char** argv) {
   optional_option(app, "--step", options.overrides.h, "time step h (s)");
   optional_option(app, "--end-time", options.overrides.end_time, "end time T (s)");
   optional_option(app, "--tol", options.overrides.tol, "pass tolerance on max |Phi^(k) - Phi^(k-1)|");
+  optional_option(app, "--rtol", options.overrides.rtol,
+                  "error-controlled steps: relative tolerance on the local error of q (the first step is --step; "
+                  "docs/method.md 5.10); rows at --output-interval by Hermite interpolation");
+  optional_option(app, "--atol", options.overrides.atol, "with --rtol: absolute tolerance on q (default: rtol)");
   optional_option(app, "--max-passes", options.overrides.max_passes, "passes per step (1 = no iteration)");
   optional_option(app, "--predictor", options.overrides.predictor, "predictor 0..3 (METHOD.md section 1)");
   app.add_option_function<std::string>(
@@ -99,7 +103,8 @@ int main(int argc, char** argv) {
       // The run's own resolved scene; its settings, not the command line's, define the run: a flag that
       // would change them is refused, --end-time moves the end.
       for (const char* flag : {"--scene", "--out", "--constraint-solver", "--gamma", "--alpha", "--beta", "--eps", "--step",
-                               "--tol", "--max-passes", "--predictor", "--iteration", "--output-interval", "--extrapolate"}) {
+                               "--tol", "--max-passes", "--predictor", "--iteration", "--output-interval", "--extrapolate",
+                               "--rtol", "--atol"}) {
         if (app.count(flag) != 0) {
           throw Error(ErrorCode::bad_scene, std::string(flag) + " cannot be given with --resume: the run continues with "
                                             "the scene and settings it was started with (" + resume_dir +

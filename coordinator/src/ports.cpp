@@ -102,6 +102,7 @@ void PassLinkRunner::step(std::int64_t k, double t, double h, core::StepResult& 
   st->set_t(t);
   st->set_h(h);
   st->set_commit_previous(has_pending_);
+  st->set_report_prediction(report_prediction_);
   // A failure of the dynamics module on the pass link comes back with ErrorReply.origin "dynamics":
   // the link names that module (con_.watch_also(dyn_)).
   const wire::Reply reply = con_.call(request, wire::Reply::kStepDone, "Step", k, t);
@@ -109,6 +110,7 @@ void PassLinkRunner::step(std::int64_t k, double t, double h, core::StepResult& 
   const int n = model_.n();
   wire::get_into(done.q(), n, "StepDone.q", out.q);
   wire::get_into(done.v(), n, "StepDone.v", out.v);
+  if (report_prediction_) wire::get_into(done.q_predicted(), n, "StepDone.q_predicted", out.q_predicted);
   wire::get_into(done.lambda(), model_.m(), "StepDone.lambda", out.lambda);
   out.phi = model_.phi(out.q, out.v, t);
   out.passes = done.passes();

@@ -67,6 +67,8 @@ class PassLinkRunner final : public core::StepRunner {
   void flush() override;
   /// Rollback to the constraint module; the next Step goes without commit_previous.
   void rollback(std::int64_t k) override;
+  /// Ask for the predictor's q with every step (the error estimate of --rtol).
+  void report_prediction(bool on) { report_prediction_ = on; }
   /// Counted by the constraint module on the pass link.
   const wire::ChannelStats& pass_link_stats() const { return stats_; }
 
@@ -78,6 +80,7 @@ class PassLinkRunner final : public core::StepRunner {
   bool has_pending_ = false;
   std::int64_t k_ = 0;  // the last step
   double t_ = 0.0;
+  bool report_prediction_ = false;
   wire::ChannelStats stats_;
 };
 

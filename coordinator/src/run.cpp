@@ -147,6 +147,9 @@ class Run {
   void check_finite(std::int64_t k, double t) const;
   void nonconverged(std::int64_t k, double t, const core::StepResult& step);
   void judge();
+  void controlled_loop();
+  double local_error(const core::StepResult& step) const;
+  void write_dense(double t, const core::StepResult& step, const std::vector<int>& row_ids, const std::string& fired);
   std::string fire_events(std::int64_t k, double t, const core::Commit& commit);
   void checkpoint(std::int64_t k);
 
@@ -179,6 +182,12 @@ class Run {
   std::unique_ptr<WireConstraint> constraint_port_;
   std::unique_ptr<core::StepRunner> runner_;
   PassLinkRunner* pass_link_runner_ = nullptr;  // runner_, when the pass link carries the steps
+  // Error-controlled steps (settings_.rtol > 0): the state at the start of the step being accepted,
+  // for the rows between its ends, and the next output time's index.
+  bool controlled_ = false;
+  double t_committed_ = 0.0;
+  Eigen::VectorXd q_before_, v_before_, lambda_before_;
+  std::int64_t next_output_ = 1;
   Progress progress_;
   bool failed_ = false;
 };
@@ -224,6 +233,12 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   summary_.iteration = settings_.newton ? "newton" : "fixed-point";
   summary_.n = model_.n();
   summary_.m = model_.m();
+  controlled_ = settings_.rtol > 0.0;
+  summary_.rtol = settings_.rtol;
+  summary_.atol = controlled_ ? settings_.atol : 0.0;
+  if (controlled_ && options.checkpoint_every > 0) {
+    throw Error(ErrorCode::bad_scene, "--checkpoint-every: not with rtol yet (a checkpoint knows fixed steps only)");
+  }
 
   // Initial state: the scene's q0, v0 (checked), consistent a0 and lambda0.
   q_ = model_.initial_q();
@@ -346,6 +361,7 @@ void Run::start() {
     // by the constraint module, not mistaken for a stuck constraint module.
     modules_.con.set_timeout(2 * options_.timeout);
     auto runner = std::make_unique<PassLinkRunner>(modules_.con, *dynamics_port_, model_);
+    runner->report_prediction(controlled_);
     pass_link_runner_ = runner.get();
     runner_ = std::move(runner);
   } else {
@@ -390,6 +406,10 @@ void Run::step_loop() {
   // Tests only: STAGGER_VARY_STEPS=1 alternates the step between 2h/3 and 4h/3 (every even step lands on
   // t0 + k h), which all three processes must follow (Predict.h, Pass.h, ConCommit.h, Step.h).
   const bool vary = std::getenv("STAGGER_VARY_STEPS") != nullptr;
+  if (controlled_) {
+    controlled_loop();
+    return;
+  }
   for (std::int64_t k = summary_.steps + 1; k <= settings_.steps; ++k) {
     const bool odd = vary && k % 2 == 1;
     const double t = odd ? kT0 + static_cast<double>(k - 1) * settings_.h + settings_.h * 2.0 / 3.0
@@ -412,6 +432,11 @@ void Run::step_loop() {
 void Run::accept(std::int64_t k, double t, const core::StepResult& step) {
   const int n = model_.n();
   const core::Commit& commit = step.commit;
+  if (controlled_) {
+    q_before_ = q_;
+    v_before_ = v_;
+    lambda_before_ = lambda_;
+  }
   totals_.projections += commit.projection_iterations;
   summary_.projection_iterations_max = std::max(summary_.projection_iterations_max, commit.projection_iterations);
   q_ = step.q + (commit.dq.size() != 0 ? commit.dq : Eigen::VectorXd::Zero(n));
@@ -445,7 +470,9 @@ void Run::accept(std::int64_t k, double t, const core::StepResult& step) {
   const std::vector<int>& row_ids = events_.empty() ? model_.active_row_ids() : rows_before;
   const std::string fired = fire_events(k, t, commit);
   q_committed_ = q_;
-  if (k % settings_.output_stride == 0 || k == settings_.steps || !fired.empty()) {
+  if (controlled_) {
+    write_dense(t, step, row_ids, fired);
+  } else if (k % settings_.output_stride == 0 || k == settings_.steps || !fired.empty()) {
     writer_->row(t, q_, v_, lambda_, phi_, row_ids, step.passes, step.cond_s, fired, e);
   }
 }
@@ -463,8 +490,15 @@ void Run::nonconverged(std::int64_t k, double t, const core::StepResult& step) {
   }
 }
 
-// The status of a run that finished every step: "ok" only when every step converged.
+// The status of a run that finished every step: "ok" only when every step converged (and, with rtol,
+// no step was taken at the minimum h with its error above the tolerance).
 void Run::judge() {
+  if (!failed_ && summary_.nonconverged_steps == 0 && summary_.min_h_steps > 0) {
+    summary_.status = "ok_with_warnings: " + std::to_string(summary_.min_h_steps) +
+                      " steps were accepted at the minimum step with their error estimate above rtol " +
+                      fmt(settings_.rtol) + " / atol " + fmt(settings_.atol) + ": the tolerance was not met there";
+    return;
+  }
   if (failed_ || summary_.nonconverged_steps == 0) return;
   const std::int64_t first = summary_.first_nonconverged_step;
   summary_.status = "ok_with_warnings: " + std::to_string(summary_.nonconverged_steps) + " of " +
@@ -475,6 +509,105 @@ void Run::judge() {
                                : std::string()) +
                     ": their results are not the scheme's solution (raise max_passes or tol, lower h, or "
                     "--on-nonconverged fail to stop at the first)";
+}
+
+// Error-controlled steps (docs/method.md 5.10): each step is computed with its own h, its local error
+// estimated from the predictor's difference, rejected (rolled back in both modules) and retaken
+// smaller when the estimate exceeds 1, and the next h chosen by a PI controller (Gustafsson; Hairer
+// and Wanner II, IV.2: exponents 0.7/3 and 0.4/3 for the trapezoid's local error of order 3, safety
+// 0.9, growth at most 5, at most 1 right after a rejection, shrink at least 0.2).
+void Run::controlled_loop() {
+  core::StepResult step;
+  const double T = settings_.end_time;
+  const double h_min = 1e-12 * std::max(1.0, std::abs(T));
+  const double safety = 0.9, shrink_min = 0.2, grow_max = 5.0;
+  double t = t_committed_ = kT0 + 0.0;
+  double h = std::min(settings_.h, T - t);
+  double err_prev = 1.0;
+  bool after_reject = false;
+  std::int64_t k = 0;
+  while (t < T) {
+    throw_if_interrupted();
+    double t_next = t + h;
+    if (t_next >= T || T - t_next < 1e-9 * h) {  // land on T
+      t_next = T;
+      h = T - t;
+    }
+    runner_->step(k + 1, t_next, h, step);
+    const double err = local_error(step);
+    if (!(err <= 1.0) && h > h_min) {
+      runner_->rollback(k + 1);
+      ++summary_.rejected_steps;
+      const double shrink = std::isfinite(err) ? safety * std::pow(err, -1.0 / 3.0) : shrink_min;
+      h = std::max(h_min, h * std::clamp(shrink, shrink_min, 0.9));
+      after_reject = true;
+      continue;
+    }
+    if (!(err <= 1.0)) ++summary_.min_h_steps;
+    ++k;
+    accept(k, t_next, step);
+    summary_.h_min_used = summary_.h_min_used == 0.0 ? h : std::min(summary_.h_min_used, h);
+    summary_.h_max_used = std::max(summary_.h_max_used, h);
+    progress_.update(static_cast<std::int64_t>(1000.0 * (t_next - kT0) / (T - kT0)), 1000, t_next);
+    const double e = std::max(err, 1e-10);
+    const double factor = safety * std::pow(e, -0.7 / 3.0) * std::pow(err_prev, 0.4 / 3.0);
+    err_prev = std::max(err, 1e-4);
+    h = std::max(h_min, h * std::clamp(factor, shrink_min, after_reject ? 1.0 : grow_max));
+    after_reject = false;
+    t = t_committed_ = t_next;
+  }
+}
+
+// The local error of q, relative to the tolerance: the trapezoid's is (q - q_predicted) / 3 for the
+// Taylor predictor 1 (docs/method.md 5.10), weighted by atol + rtol max(|q^n|, |q^{n+1}|), RMS over q.
+double Run::local_error(const core::StepResult& step) const {
+  const int n = model_.n();
+  if (n == 0) return 0.0;
+  double sum = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const double scale = settings_.atol + settings_.rtol * std::max(std::abs(q_[i]), std::abs(step.q[i]));
+    const double e = (step.q[i] - step.q_predicted[i]) / 3.0 / scale;
+    sum += e * e;
+  }
+  return std::sqrt(sum / n);
+}
+
+// The rows of an error-controlled run: at the output times inside the step just accepted, by cubic
+// Hermite interpolation of q with v at both ends (v from its derivative; lambda linear), and at the
+// step's end when an event fired there or it is the last.
+void Run::write_dense(double t, const core::StepResult& step, const std::vector<int>& row_ids, const std::string& fired) {
+  const double t0 = t_committed_, h = t - t0;
+  const double interval = settings_.output_interval;
+  const bool same_rows = lambda_before_.size() == lambda_.size();
+  for (;; ++next_output_) {
+    const double tau = kT0 + static_cast<double>(next_output_) * interval;
+    if (tau > t * (1.0 + 1e-14) + 1e-300) break;
+    const double s = (tau - t0) / h;
+    const double h00 = (2 * s - 3) * s * s + 1, h10 = ((s - 2) * s + 1) * s, h01 = (3 - 2 * s) * s * s, h11 = (s - 1) * s * s;
+    const double d00 = 6 * s * (s - 1), d10 = (3 * s - 4) * s + 1, d01 = 6 * s * (1 - s), d11 = (3 * s - 2) * s;
+    const Eigen::VectorXd q = h00 * q_before_ + (h10 * h) * v_before_ + h01 * q_ + (h11 * h) * v_;
+    const Eigen::VectorXd v = (d00 / h) * q_before_ + d10 * v_before_ + (d01 / h) * q_ + d11 * v_;
+    const Eigen::VectorXd lambda = same_rows ? Eigen::VectorXd((1 - s) * lambda_before_ + s * lambda_) : lambda_;
+    const Eigen::VectorXd phi = model_.phi(q, v, tau);
+    const double e = energy_ ? model_.kinetic_energy(v) + model_.potential_energy(q, tau) : 0.0;
+    if (reference_) {
+      const double err = reference_->error(tau, q);
+      if (err >= 0) {
+        summary_.trajectory_error_max = std::max(summary_.trajectory_error_max.value_or(0.0), err);
+        summary_.trajectory_error_end = err;
+      }
+    }
+    const bool at_end = std::abs(tau - t) <= 1e-12 * std::max(1.0, std::abs(t));
+    writer_->row(tau, q, v, lambda, phi, row_ids, step.passes, step.cond_s, at_end ? fired : "", e);
+    if (at_end) {
+      ++next_output_;
+      return;
+    }
+  }
+  if (!fired.empty() || t >= settings_.end_time) {
+    const double e = energy_ ? model_.kinetic_energy(v_) + model_.potential_energy(q_, t) : 0.0;
+    writer_->row(t, q_, v_, lambda_, phi_, row_ids, step.passes, step.cond_s, fired, e);
+  }
 }
 
 // NaN and divergence checks of the committed state (every step).

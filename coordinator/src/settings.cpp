@@ -72,7 +72,14 @@ Settings resolve_settings(const scene_model::LoadedScene& scene, const Overrides
   if (!(r.end_time >= 0.0) || !std::isfinite(r.end_time)) {
     bad(scene, "end_time", "must be >= 0 (s), got " + num(r.end_time), o.end_time.has_value());
   }
-  const StepCount count = whole_steps(r.end_time, r.h, &r.steps);
+  r.rtol = pick(o.rtol, s.has_rtol(), s.rtol(), 0.0);
+  if (!(r.rtol >= 0.0) || !(r.rtol < 1.0)) bad(scene, "rtol", "must be >= 0 and < 1 (0: fixed steps), got " + num(r.rtol), o.rtol.has_value());
+  r.atol = pick(o.atol, s.has_atol(), s.atol(), r.rtol);
+  if (!(r.atol >= 0.0) || !std::isfinite(r.atol)) bad(scene, "atol", "must be a finite value >= 0, got " + num(r.atol), o.atol.has_value());
+  if (r.rtol == 0.0 && (o.atol || s.has_atol())) bad(scene, "atol", "goes with rtol (error-controlled steps)", o.atol.has_value());
+  const bool controlled = r.rtol > 0.0;
+  const StepCount count = controlled ? StepCount::whole : whole_steps(r.end_time, r.h, &r.steps);
+  if (controlled) r.steps = 0;  // not known in advance
   if (count == StepCount::too_many) {
     // Name the flag that made T/h too large, if one did.
     const bool step_flag = o.h && !o.end_time;
@@ -91,9 +98,14 @@ Settings resolve_settings(const scene_model::LoadedScene& scene, const Overrides
   r.predictor = o.predictor ? *o.predictor : (s.has_predictor() ? s.predictor() : r.predictor);
   if (r.predictor < 0 || r.predictor > 3) bad(scene, "predictor", "must be 0..3, got " + std::to_string(r.predictor), o.predictor.has_value());
 
+  if (controlled && r.predictor != 1) {
+    bad(scene, "predictor", "must be 1 with rtol: the predictor's difference from the trapezoid is the error estimate, got " +
+                                std::to_string(r.predictor), o.predictor.has_value());
+  }
   const double interval = pick(o.output_interval, s.has_output_interval(), s.output_interval(), r.h);
   if (!(interval > 0.0)) bad(scene, "output_interval", "must be > 0 (s), got " + num(interval), o.output_interval.has_value());
-  const StepCount stride = whole_steps(interval, r.h, &r.output_stride);
+  r.output_interval = interval;
+  const StepCount stride = controlled ? StepCount::whole : whole_steps(interval, r.h, &r.output_stride);
   if (stride == StepCount::too_many) {
     bad(scene, "output_interval", too_many_steps("the output stride output_interval/h", interval, r.h), o.output_interval.has_value());
   }

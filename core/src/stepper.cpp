@@ -60,6 +60,7 @@ const PassPoint& Stepper::pass(std::int64_t k, double t, const PassPoint& at, St
 // Block Gauss-Seidel between the two solvers (METHOD.md section 1, step 5).
 void Stepper::fixed_point(std::int64_t k, double t, StepResult& out) {
   const PassPoint* at = &dynamics_.predict(k, t, h_, settings_.predictor, pending());
+  out.q_predicted = at->q;
   has_pending_ = false;
   model_.phi_into(at->q, at->v, t, phi_prev_);
   for (;;) {
@@ -85,6 +86,7 @@ void Stepper::fixed_point(std::int64_t k, double t, StepResult& out) {
 void Stepper::newton(std::int64_t k, double t, StepResult& out) {
   const int n = model_.n();
   PassPoint at = dynamics_.predict(k, t, h_, settings_.predictor, pending());
+  out.q_predicted = at.q;
   has_pending_ = false;
   phi_prev_ = model_.phi(at.q, at.v, t);
   Eigen::VectorXd x = stack(at.q, at.v);

@@ -20,7 +20,7 @@ namespace stagger::coordinator {
 /// Command-line values that override the scene's solver settings.
 struct Overrides {
   std::optional<std::string> method;
-  std::optional<double> eps, h, end_time, tol, output_interval, gamma, alpha, beta;
+  std::optional<double> eps, h, end_time, tol, output_interval, gamma, alpha, beta, rtol, atol;
   std::optional<int> max_passes, predictor;
   std::optional<std::string> iteration;  // fixed-point | newton
 };
@@ -37,6 +37,8 @@ struct Settings : core::SolverConfig {
   std::int64_t output_stride = 1;   // output_interval / h
   double initial_tolerance = 1e-8;
   double max_violation = 1.0;                      // diverged past this max |Phi|
+  double rtol = 0.0, atol = 0.0;    // rtol > 0: error-controlled steps from h (docs/method.md 5.10)
+  double output_interval = 0.0;     // rows at its multiples (error-controlled steps: by interpolation)
 };
 
 /// Resolves and validates; throws stagger::Error(bad_scene) naming the field (or the flag).
@@ -106,6 +108,9 @@ struct Summary {
   std::int64_t nonconverged_steps = 0;
   std::int64_t first_nonconverged_step = 0;  // 0: none
   std::int64_t rejected_steps = 0;           // rolled back and run again
+  double rtol = 0, atol = 0;                 // error control (0: fixed steps)
+  double h_min_used = 0, h_max_used = 0;     // the smallest and largest accepted step
+  std::int64_t min_h_steps = 0;              // accepted at the minimum h with the error above the tolerance
   double projection_iterations_mean = 0;     // staggered-projected: Newton projections of q per step
   int projection_iterations_max = 0;
   double max_constraint_violation = 0;       // max over steps and rows of |Phi|

@@ -87,6 +87,7 @@ struct StepResult {
   Eigen::VectorXd q, v;    // n, the final iterate (q^(j), v^(j))
   Eigen::VectorXd lambda;  // m, of the last pass
   Eigen::VectorXd phi;     // m, Phi(q^(j), v^(j), t)
+  Eigen::VectorXd q_predicted;  // n, the predictor's q^(0) (the error estimate of --rtol)
   int passes = 0;          // passes (Newton: iterations)
   bool converged = false;
   double cond_s = 0.0;     // max over the step's passes (Newton's difference passes included)
