@@ -186,6 +186,7 @@ class Run {
   // for the rows between its ends, and the next output time's index.
   bool controlled_ = false;
   double t_committed_ = 0.0;
+  double t_step_ = 0.0;  // the end of the step being judged
   Eigen::VectorXd q_before_, v_before_, lambda_before_;
   std::int64_t next_output_ = 1;
   Progress progress_;
@@ -514,7 +515,7 @@ void Run::judge() {
 // Error-controlled steps (docs/method.md 5.10): each step is computed with its own h, its local error
 // estimated from the predictor's difference, rejected (rolled back in both modules) and retaken
 // smaller when the estimate exceeds 1, and the next h chosen by a PI controller (Gustafsson; Hairer
-// and Wanner II, IV.2: exponents 0.7/3 and 0.4/3 for the trapezoid's local error of order 3, safety
+// and Wanner II, IV.2: exponents 0.7/2 and 0.4/2 for the error per unit step, of order 2, safety
 // 0.9, growth at most 5, at most 1 right after a rejection, shrink at least 0.2).
 void Run::controlled_loop() {
   core::StepResult step;
@@ -534,11 +535,13 @@ void Run::controlled_loop() {
       h = T - t;
     }
     runner_->step(k + 1, t_next, h, step);
+    t_step_ = t_next;
     const double err = local_error(step);
     if (!(err <= 1.0) && h > h_min) {
       runner_->rollback(k + 1);
       ++summary_.rejected_steps;
-      const double shrink = std::isfinite(err) ? safety * std::pow(err, -1.0 / 3.0) : shrink_min;
+      const double order = 2.0;  // the error per unit step is O(h^2)
+      const double shrink = std::isfinite(err) ? safety * std::pow(err, -1.0 / order) : shrink_min;
       h = std::max(h_min, h * std::clamp(shrink, shrink_min, 0.9));
       after_reject = true;
       continue;
@@ -550,7 +553,8 @@ void Run::controlled_loop() {
     summary_.h_max_used = std::max(summary_.h_max_used, h);
     progress_.update(static_cast<std::int64_t>(1000.0 * (t_next - kT0) / (T - kT0)), 1000, t_next);
     const double e = std::max(err, 1e-10);
-    const double factor = safety * std::pow(e, -0.7 / 3.0) * std::pow(err_prev, 0.4 / 3.0);
+    const double order = 2.0;
+    const double factor = safety * std::pow(e, -0.7 / order) * std::pow(err_prev, 0.4 / order);
     err_prev = std::max(err, 1e-4);
     h = std::max(h_min, h * std::clamp(factor, shrink_min, after_reject ? 1.0 : grow_max));
     after_reject = false;
@@ -558,8 +562,9 @@ void Run::controlled_loop() {
   }
 }
 
-// The local error of q, relative to the tolerance: the trapezoid's is (q - q_predicted) / 3 for the
-// Taylor predictor 1 (docs/method.md 5.10), weighted by atol + rtol max(|q^n|, |q^{n+1}|), RMS over q.
+// The local error of q per unit step, relative to the tolerance: the trapezoid's local error is
+// (q - q_predicted) / 3 for the Taylor predictor 1 (docs/method.md 5.10), weighted by
+// atol + rtol max(|q^n|, |q^{n+1}|), RMS over q, divided by h (s).
 double Run::local_error(const core::StepResult& step) const {
   const int n = model_.n();
   if (n == 0) return 0.0;
@@ -569,7 +574,9 @@ double Run::local_error(const core::StepResult& step) const {
     const double e = (step.q[i] - step.q_predicted[i]) / 3.0 / scale;
     sum += e * e;
   }
-  return std::sqrt(sum / n);
+  // Per unit step (the step in seconds): the global error then follows the tolerance (Shampine's error
+  // per unit step) instead of going as its 2/3 power.
+  return std::sqrt(sum / n) / (t_step_ - t_committed_);
 }
 
 // The rows of an error-controlled run: at the output times inside the step just accepted, by cubic

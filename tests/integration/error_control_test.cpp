@@ -2,8 +2,9 @@
 // error is estimated from the predictor, a step over the tolerance is rolled back in both modules and
 // retaken smaller, and the rows come at the output times by Hermite interpolation. Figures measured on
 // the pendulum (10 s, staggered, eps 0, pass tolerance 1e-12) against tests/reference/ref_pendulum.csv:
-//   rtol 1e-3: 211 steps, error 7.7e-2;  1e-5: 896 steps, 2.5e-3;  1e-7: 4113 steps, 1.0e-4.
+//   rtol 1e-3: 788 steps, error 1.9e-3;  1e-5: 7210 steps, 1.9e-5;  1e-7: 71932 steps, 4.1e-7.
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <string>
 
@@ -29,8 +30,10 @@ TEST(ErrorControl, TheErrorFollowsTheTolerance) {
     EXPECT_EQ(s.text("status"), "ok") << rtol;
     const double err = s.number("trajectory_error_max");
     const auto steps = static_cast<std::int64_t>(s.number("steps"));
-    // Two decades of rtol buy at least 10x in the error (measured 31x and 24x) and cost steps.
+    // Two decades of rtol buy at least 10x in the error (measured 104x and 45x) and cost steps; the
+    // error per unit step keeps the global error within 100x of rtol (measured 1.9x, 1.9x, 4.1x).
     EXPECT_LT(err, previous / 10.0) << rtol;
+    EXPECT_LT(err, 100.0 * std::atof(rtol)) << rtol;
     EXPECT_GT(steps, previous_steps) << rtol;
     EXPECT_GT(s.number("h_max_used"), s.number("h_min_used")) << rtol << ": the steps did not vary";
     // Rows at the output times (the scene's 0.01 s) by interpolation: 1001 of them, t = j * 0.01.
@@ -42,13 +45,13 @@ TEST(ErrorControl, TheErrorFollowsTheTolerance) {
     previous = err;
     previous_steps = steps;
   }
-  EXPECT_LT(last / first, 1e-2);  // measured 1.3e-3 over four decades of rtol
+  EXPECT_LT(last / first, 1e-3);  // measured 2.1e-4 over four decades of rtol
   std::filesystem::remove_all(dir);
 }
 
 TEST(ErrorControl, EveryTransportTakesTheSameSteps) {
   const std::string dir = fresh_dir("rtol-transports");
-  const std::string args = kPendulum + " --end-time 3 --rtol 1e-6";
+  const std::string args = kPendulum + " --end-time 3 --rtol 1e-4";  // 690 steps, 9 rejected
   ASSERT_EQ(run_coordinator(args + " --transport direct", dir + "/direct").exit_code, 0);
   const std::string direct = slurp(dir + "/direct/trajectory.csv");
   const Summary d(dir + "/direct/summary.json");
