@@ -5,9 +5,6 @@
 #include <filesystem>
 #include <fstream>
 
-#include <google/protobuf/io/coded_stream.h>
-#include <google/protobuf/io/zero_copy_stream_impl_lite.h>
-
 #include "output.hpp"
 #include "scene_io/scene.hpp"
 #include "stagger/solver_config.hpp"
@@ -19,14 +16,7 @@ namespace {
 
 std::uint64_t checksum_of(wire::Checkpoint c) {
   c.clear_checksum();
-  std::string bytes;
-  {
-    google::protobuf::io::StringOutputStream stream(&bytes);
-    google::protobuf::io::CodedOutputStream coded(&stream);
-    coded.SetSerializationDeterministic(true);
-    c.SerializeToCodedStream(&coded);
-  }
-  return scene_model::fnv1a64(bytes);
+  return scene_model::message_digest(c);
 }
 
 std::string hex(std::uint64_t x) {

@@ -221,12 +221,16 @@ std::uint64_t scene_digest(const scene::Scene& scene) {
   model.clear_solver();
   model.clear_name();
   model.clear_description();
+  return message_digest(model);
+}
+
+std::uint64_t message_digest(const pb::Message& message) {
   std::string bytes;
   {
     pb::io::StringOutputStream stream(&bytes);
     pb::io::CodedOutputStream coded(&stream);
     coded.SetSerializationDeterministic(true);
-    model.SerializeToCodedStream(&coded);
+    message.SerializeToCodedStream(&coded);
   }
   return fnv1a64(bytes);
 }

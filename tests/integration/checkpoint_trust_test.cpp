@@ -7,8 +7,6 @@
 #include <fstream>
 #include <string>
 
-#include <google/protobuf/io/coded_stream.h>
-#include <google/protobuf/io/zero_copy_stream_impl_lite.h>
 #include <gtest/gtest.h>
 
 #include "scene_io/scene.hpp"
@@ -45,14 +43,7 @@ wire::Checkpoint read(const std::string& path) {
 // serialization with checksum = 0), so that only the changed field can be the reason for a refusal.
 void write_valid(const std::string& path, wire::Checkpoint c) {
   c.clear_checksum();
-  std::string bytes;
-  {
-    google::protobuf::io::StringOutputStream stream(&bytes);
-    google::protobuf::io::CodedOutputStream coded(&stream);
-    coded.SetSerializationDeterministic(true);
-    c.SerializeToCodedStream(&coded);
-  }
-  c.set_checksum(scene_model::fnv1a64(bytes));
+  c.set_checksum(scene_model::message_digest(c));
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   ASSERT_TRUE(c.SerializeToOstream(&out));
 }

@@ -44,7 +44,8 @@ void fill(const std::string& path, std::size_t bytes) {
   ASSERT_TRUE(out.good()) << path;
 }
 
-// A 64 KiB tmpfs (16 pages of 4 KiB) of the test's own; skipped where mounting is not allowed.
+// A 64 KiB tmpfs (16 pages of 4 KiB) of the test's own. Skipped, saying why, where mounting is not
+// allowed (not root, no CAP_SYS_ADMIN): there FileSizeLimit below still drives the same write path.
 class FullDisk : public ::testing::Test {
  protected:
   void SetUp() override {

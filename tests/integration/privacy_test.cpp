@@ -177,20 +177,6 @@ class Stray {
   int fd_;
 };
 
-pid_t spawn(const std::vector<std::string>& args, const std::string& log) {
-  const pid_t pid = ::fork();
-  if (pid == 0) {
-    if (!std::freopen(log.c_str(), "w", stderr)) ::_exit(126);
-    ::dup2(::fileno(stderr), STDOUT_FILENO);
-    std::vector<char*> argv;
-    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    ::execv(argv[0], argv.data());
-    ::_exit(127);
-  }
-  return pid;
-}
-
 int exit_of(pid_t pid) {
   int status = 0;
   ::waitpid(pid, &status, 0);

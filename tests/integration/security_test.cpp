@@ -28,19 +28,7 @@ const std::string kCrankOneSecond = "--scene " + kCrank + " --end-time 1";
 // A module process started by the test, its stdout and stderr in a log file.
 class Background {
  public:
-  Background(const std::vector<std::string>& args, std::string log) : log_(std::move(log)) {
-    pid_ = ::fork();
-    if (pid_ == 0) {
-      FILE* out = std::freopen(log_.c_str(), "w", stderr);
-      if (!out) ::_exit(126);
-      ::dup2(::fileno(stderr), STDOUT_FILENO);
-      std::vector<char*> argv;
-      for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-      argv.push_back(nullptr);
-      ::execv(argv[0], argv.data());
-      ::_exit(127);
-    }
-  }
+  Background(const std::vector<std::string>& args, std::string log) : log_(std::move(log)), pid_(spawn(args, log_)) {}
   ~Background() {
     if (pid_ > 0) {
       ::kill(pid_, SIGKILL);
@@ -63,8 +51,8 @@ class Background {
   std::string log() const { return slurp(log_); }
 
  private:
+  std::string log_;  // before pid_: spawn writes to it
   pid_t pid_ = -1;
-  std::string log_;
 };
 
 // A TCP port free at this moment (the OS's choice, released again).

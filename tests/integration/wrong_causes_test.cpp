@@ -85,11 +85,13 @@ TEST(WrongCauses, SceneThatCannotBeReadIsNamed) {
 }
 
 TEST(WrongCauses, SceneWithoutReadPermissionIsNamed) {
-  if (::geteuid() == 0) GTEST_SKIP() << "root reads a file without read permission";
   const std::string dir = fresh_dir("wc-noread");
   const std::string scene = write_file(dir + "/locked.pbtxt", kPendulum);
   fs::permissions(scene, fs::perms::none);
-  const CommandResult r = run_coordinator("--transport direct --scene " + scene, dir + "/out");
+  // Root reads a file without read permission: as root, the coordinator runs as nobody (uid 65534).
+  const std::string as = ::geteuid() == 0 ? "setpriv --reuid=65534 --regid=65534 --clear-groups " : "";
+  const CommandResult r =
+      run_command(as + bin_path("coordinator") + " --no-plot --transport direct --scene " + scene + " --out " + dir + "/out");
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_TRUE(has(r, "locked.pbtxt: cannot open the scene file: Permission denied")) << r.output;
 }

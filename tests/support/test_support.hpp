@@ -2,6 +2,7 @@
 #pragma once
 
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
@@ -124,6 +125,21 @@ class Summary {
  private:
   std::map<std::string, std::string> raw_;
 };
+
+/// Starts a program (args[0] a path) in the background, its stdout and stderr in `log`; its pid.
+inline pid_t spawn(const std::vector<std::string>& args, const std::string& log) {
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    if (!std::freopen(log.c_str(), "w", stderr)) ::_exit(126);
+    ::dup2(::fileno(stderr), STDOUT_FILENO);
+    std::vector<char*> argv;
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    ::execv(argv[0], argv.data());
+    ::_exit(127);
+  }
+  return pid;
+}
 
 /// Runs the real coordinator (which starts the two module processes) into `out` and returns
 /// its exit code and output.

@@ -63,6 +63,9 @@ std::uint64_t scene_digest(const scene::Scene& scene);
 /// 64-bit FNV-1a of bytes (standard offset basis and prime).
 std::uint64_t fnv1a64(std::string_view bytes);
 
+/// fnv1a64 of the message's deterministic serialization (the scene digest, the checkpoint's checksum).
+std::uint64_t message_digest(const google::protobuf::Message& message);
+
 /// The scene in text format.
 std::string to_text(const scene::Scene& scene);
 
