@@ -65,6 +65,7 @@ class Session {
         }
         const Settings settings = Settings::of(config, hello.h(), hello.t0());
         hello_h_ = h_ = hello.h();
+        restart_at_events_ = config.restart_at_events;
         try {
           solver_ = make_solver(model_, settings);
         } catch (const std::invalid_argument& e) {
@@ -204,6 +205,25 @@ class Session {
     done.dv = std::move(out.dv);
     done.f = std::move(out.f);
     done.projection_iterations = out.projection_iterations;
+    if (restart_at_events_ && !done.events.empty() && model_.active() != before_.active) restart(q, v, t, done);
+  }
+
+  // The restart after an event that changed the rows (SolverConfig.restart_at_events, docs/method.md 5.12):
+  // the plastic impact on the new rows (dv), the consistent a and lambda at (q, v + dv) with the new rows
+  // and forces, and f such that the dynamics module's re-evaluated acceleration M^-1 (Q - f) is that a; it
+  // evaluates Q with the forces before the event (its events apply after its commit), hence Q_before.
+  void restart(const Eigen::VectorXd& q, const Eigen::VectorXd& v_in, double t, core::Commit& done) {
+    const int n = model_.n();
+    const Eigen::VectorXd dv = scene_model::impact_velocity_change(model_, q, v_in, t);
+    const Eigen::VectorXd v = v_in + dv;
+    const scene_model::InitialState consistent = scene_model::consistent_initial_state(model_, q, v, t);
+    const scene_model::ActiveSet after = model_.active();
+    model_.set_active(before_.active);
+    const Eigen::VectorXd Q_before = model_.Q(q, v, t);
+    model_.set_active(after);
+    done.dv = (done.dv.size() == n ? done.dv : Eigen::VectorXd::Zero(n)) + dv;
+    done.f = Q_before - model_.mass().cwiseProduct(consistent.a);
+    require_solver("ConCommit").restart(consistent.lambda, q, v, t);
   }
 
   // The step's size (Pass.h, ConCommit.h, Step.h; 0: the Hello's): the solver follows a change.
@@ -312,6 +332,7 @@ class Session {
   Eigen::VectorXd q_prev_;
   std::int64_t committed_step_ = 0;
   double hello_h_ = 0.0, h_ = 0.0;  // Hello.h; the step size the solver has now
+  bool restart_at_events_ = false;   // Hello.solver.restart_at_events
   struct BeforeCommit {          // the state before the last commit (Rollback)
     std::int64_t of_step = -1;   // the commit it precedes (-1: none to undo)
     std::int64_t step = 0;       // committed_step_ then

@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <memory>
 #include <sstream>
 
@@ -24,6 +25,7 @@
 #include "stagger/record.hpp"
 #include "stagger/vectors.hpp"
 #include "stagger_core/stepper.hpp"
+#include "stagger_core/tolerance.hpp"
 
 namespace stagger::coordinator {
 
@@ -147,7 +149,13 @@ class Run {
   void check_finite(std::int64_t k, double t) const;
   void nonconverged(std::int64_t k, double t, const core::StepResult& step);
   void judge();
+  void choose_for_tolerance();
   void controlled_loop();
+  bool locate_event(const core::StepResult& step, double h, double* h_cut);
+  /// The time (s) within which an error-controlled step locates an event: rtol max(1 s, |t|) (at least 1e-14 s).
+  double event_time_tolerance() const { return std::max(settings_.rtol * std::max(1.0, std::abs(t_committed_)), 1e-14); }
+  static constexpr int kMaxEventCuts = 20;
+  static constexpr double kRoundingUlps = 8.0;  // the rounding allowed in q - q_predicted (local_error)
   double local_error(const core::StepResult& step) const;
   void write_dense(double t, const core::StepResult& step, const std::vector<int>& row_ids, const std::string& fired);
   std::string fire_events(std::int64_t k, double t, const core::Commit& commit);
@@ -188,6 +196,8 @@ class Run {
   double t_committed_ = 0.0;
   double t_step_ = 0.0;  // the end of the step being judged
   Eigen::VectorXd q_before_, v_before_, lambda_before_;
+  Eigen::VectorXd v_prev_;  // v^{n-1} for the error estimate, with h_prev_ = t_n - t_{n-1} (0: none)
+  double h_prev_ = 0.0;
   std::int64_t next_output_ = 1;
   Progress progress_;
   bool failed_ = false;
@@ -235,6 +245,7 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   summary_.n = model_.n();
   summary_.m = model_.m();
   controlled_ = settings_.rtol > 0.0;
+  settings_.restart_at_events = controlled_;
   summary_.rtol = settings_.rtol;
   summary_.atol = controlled_ ? settings_.atol : 0.0;
   if (controlled_ && options.checkpoint_every > 0) {
@@ -246,6 +257,7 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   v_ = model_.initial_v();
   require_initial_state(loaded_, model_, q_, v_, kT0, settings_.initial_tolerance);
   init_ = scene_model::consistent_initial_state(model_, q_, v_, kT0);
+  if (controlled_) choose_for_tolerance();
   summary_.model_setup_time_s = std::chrono::duration<double>(Clock::now() - setup_start_).count();
   if (!options.reference.empty()) reference_.emplace(options.reference, model_.coordinate_names());
   curve_ = resolve_curve(options);
@@ -272,6 +284,33 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
     modules_.dyn.set_recorder(recorder_.get());
     modules_.con.set_recorder(recorder_.get());
   }
+}
+
+// With rtol: eps, the pass tolerance and the pass limit from the tolerance and the scene, where not given
+// (docs/method.md 5.11). eps only for the staggered family, where it enters the lambda equation alone.
+void Run::choose_for_tolerance() {
+  const core::ToleranceChoice c =
+      core::choose_for_tolerance(model_, q_, kT0, settings_.rtol, settings_.atol, settings_.h);
+  summary_.cond_s0 = c.cond_s0;
+  const bool staggered = settings_.method.rfind("staggered", 0) == 0;
+  if (settings_.eps_given) {
+    summary_.eps_choice = "given";
+  } else if (!staggered) {
+    summary_.eps_choice = "not chosen from rtol for " + settings_.method + ": the scene's or the default";
+  } else {
+    settings_.eps = c.eps;
+    summary_.eps_choice = "rtol: " + c.eps_reason;
+  }
+  if (settings_.tol_given) {
+    summary_.tol_choice = "given";
+  } else {
+    settings_.tol = c.tol;
+    summary_.tol_choice = "rtol: " + c.tol_reason;
+  }
+  if (!settings_.max_passes_given) settings_.max_passes = std::max(settings_.max_passes, c.max_passes);
+  summary_.eps = settings_.eps;
+  summary_.tol = settings_.tol;
+  summary_.max_passes = settings_.max_passes;
 }
 
 // summary.json first (its room reserved), then the resolved scene and trajectory.csv. A failure
@@ -522,11 +561,13 @@ void Run::controlled_loop() {
   const double T = settings_.end_time;
   const double h_min = 1e-12 * std::max(1.0, std::abs(T));
   const double safety = 0.9, shrink_min = 0.2, grow_max = 5.0;
+  const double order = 2.0;  // the error per unit step is O(h^2)
   double t = t_committed_ = kT0 + 0.0;
   double h = std::min(settings_.h, T - t);
   double err_prev = 1.0;
   bool after_reject = false;
   std::int64_t k = 0;
+  int event_cuts = 0;  // retakes of the step in progress to end at an event
   while (t < T) {
     throw_if_interrupted();
     double t_next = t + h;
@@ -537,23 +578,42 @@ void Run::controlled_loop() {
     runner_->step(k + 1, t_next, h, step);
     t_step_ = t_next;
     const double err = local_error(step);
+    if (!step.converged && h > h_min) {
+      // Passes that did not converge are no solution of the step: a smaller step converges faster.
+      runner_->rollback(k + 1);
+      ++summary_.rejected_steps;
+      ++summary_.nonconverged_retakes;
+      h = std::max(h_min, 0.25 * h);
+      after_reject = true;
+      continue;
+    }
     if (!(err <= 1.0) && h > h_min) {
       runner_->rollback(k + 1);
       ++summary_.rejected_steps;
-      const double order = 2.0;  // the error per unit step is O(h^2)
       const double shrink = std::isfinite(err) ? safety * std::pow(err, -1.0 / order) : shrink_min;
       h = std::max(h_min, h * std::clamp(shrink, shrink_min, 0.9));
       after_reject = true;
       continue;
     }
+    double h_cut = 0.0;
+    if (event_cuts < kMaxEventCuts && locate_event(step, h, &h_cut)) {
+      runner_->rollback(k + 1);
+      ++summary_.event_retakes;
+      ++event_cuts;
+      h = h_cut;
+      continue;
+    }
+    event_cuts = 0;
     if (!(err <= 1.0)) ++summary_.min_h_steps;
     ++k;
+    v_prev_ = v_;
     accept(k, t_next, step);
+    // After an event (rows or forces changed, v restarted) the v differences begin again.
+    h_prev_ = step.commit.events.empty() ? h : 0.0;
     summary_.h_min_used = summary_.h_min_used == 0.0 ? h : std::min(summary_.h_min_used, h);
     summary_.h_max_used = std::max(summary_.h_max_used, h);
     progress_.update(static_cast<std::int64_t>(1000.0 * (t_next - kT0) / (T - kT0)), 1000, t_next);
     const double e = std::max(err, 1e-10);
-    const double order = 2.0;
     const double factor = safety * std::pow(e, -0.7 / order) * std::pow(err_prev, 0.4 / order);
     err_prev = std::max(err, 1e-4);
     h = std::max(h_min, h * std::clamp(factor, shrink_min, after_reject ? 1.0 : grow_max));
@@ -562,21 +622,50 @@ void Run::controlled_loop() {
   }
 }
 
-// The local error of q per unit step, relative to the tolerance: the trapezoid's local error is
-// (q - q_predicted) / 3 for the Taylor predictor 1 (docs/method.md 5.10), weighted by
-// atol + rtol max(|q^n|, |q^{n+1}|), RMS over q, divided by h (s).
+// Event location (docs/method.md 5.12): an event whose residual, interpolated over the step by the cubic
+// Hermite of q, crosses earlier than the event time tolerance before the step's end cuts the step: it is
+// retaken to end just past the crossing (*h_cut), so that the event fires within the tolerance of its
+// time in every process, whatever the steps around it.
+bool Run::locate_event(const core::StepResult& step, double h, double* h_cut) {
+  if (events_.empty()) return false;
+  const double s = events_.first_crossing(q_, v_, step.q, step.v, h);
+  if (s <= 0.0) return false;
+  const double tol_t = event_time_tolerance();
+  if ((1.0 - s) * h <= tol_t) return false;
+  *h_cut = std::max(1e-12 * std::max(1.0, std::abs(settings_.end_time)), s * h + 0.5 * tol_t);
+  return *h_cut < h;
+}
+
+// The local error of q per unit step, relative to the tolerance (docs/method.md 5.10): the trapezoid's
+// local error -h^3/12 q''' with q''' from the divided differences of the committed v,
+// D = (v^{n+1} - v^n)/h - (v^n - v^{n-1})/h_n ~ q''' (h + h_n)/2, so e = -h^3 D / (6 (h + h_n)); on the
+// first step and after an event (no v^{n-1} of the same motion) from the predictor, e = (q^{n+1} - q_p)/3
+// less its rounding. Weighted by atol + rtol max(|q^n|, |q^{n+1}|), RMS over q, divided by h (s).
+// The v differences are immune to the trapezoid's undamped oscillation of a (and lambda), which the
+// predictor's h^2/2 a^n carries and which grows as tol/h^2 when h shrinks (measured on the crank).
 double Run::local_error(const core::StepResult& step) const {
   const int n = model_.n();
   if (n == 0) return 0.0;
+  const double h = t_step_ - t_committed_;
+  const bool differences = h_prev_ > 0.0;
   double sum = 0.0;
   for (int i = 0; i < n; ++i) {
     const double scale = settings_.atol + settings_.rtol * std::max(std::abs(q_[i]), std::abs(step.q[i]));
-    const double e = (step.q[i] - step.q_predicted[i]) / 3.0 / scale;
+    double e = 0.0;
+    if (differences) {
+      const double D = (step.v[i] - v_[i]) / h - (v_[i] - v_prev_[i]) / h_prev_;
+      e = h * h * h * D / (6.0 * (h + h_prev_)) / scale;
+    } else {
+      const double d = step.q[i] - step.q_predicted[i];
+      const double noise = kRoundingUlps * std::numeric_limits<double>::epsilon() *
+                           std::max(std::abs(step.q[i]), std::abs(step.q_predicted[i]));
+      e = std::copysign(std::max(std::abs(d) - noise, 0.0), d) / 3.0 / scale;
+    }
     sum += e * e;
   }
   // Per unit step (the step in seconds): the global error then follows the tolerance (Shampine's error
   // per unit step) instead of going as its 2/3 power.
-  return std::sqrt(sum / n) / (t_step_ - t_committed_);
+  return std::sqrt(sum / n) / h;
 }
 
 // The rows of an error-controlled run: at the output times inside the step just accepted, by cubic
@@ -586,14 +675,16 @@ void Run::write_dense(double t, const core::StepResult& step, const std::vector<
   const double t0 = t_committed_, h = t - t0;
   const double interval = settings_.output_interval;
   const bool same_rows = lambda_before_.size() == lambda_.size();
+  // Inside a step that ends at an event, the velocity before the event's impact (section 5.12).
+  const Eigen::VectorXd& v_end = fired.empty() ? v_ : step.v;
   for (;; ++next_output_) {
     const double tau = kT0 + static_cast<double>(next_output_) * interval;
     if (tau > t * (1.0 + 1e-14) + 1e-300) break;
     const double s = (tau - t0) / h;
     const double h00 = (2 * s - 3) * s * s + 1, h10 = ((s - 2) * s + 1) * s, h01 = (3 - 2 * s) * s * s, h11 = (s - 1) * s * s;
     const double d00 = 6 * s * (s - 1), d10 = (3 * s - 4) * s + 1, d01 = 6 * s * (1 - s), d11 = (3 * s - 2) * s;
-    const Eigen::VectorXd q = h00 * q_before_ + (h10 * h) * v_before_ + h01 * q_ + (h11 * h) * v_;
-    const Eigen::VectorXd v = (d00 / h) * q_before_ + d10 * v_before_ + (d01 / h) * q_ + d11 * v_;
+    const Eigen::VectorXd q = h00 * q_before_ + (h10 * h) * v_before_ + h01 * q_ + (h11 * h) * v_end;
+    const Eigen::VectorXd v = (d00 / h) * q_before_ + d10 * v_before_ + (d01 / h) * q_ + d11 * v_end;
     const Eigen::VectorXd lambda = same_rows ? Eigen::VectorXd((1 - s) * lambda_before_ + s * lambda_) : lambda_;
     const Eigen::VectorXd phi = model_.phi(q, v, tau);
     const double e = energy_ ? model_.kinetic_energy(v) + model_.potential_energy(q, tau) : 0.0;

@@ -78,6 +78,11 @@ Settings resolve_settings(const scene_model::LoadedScene& scene, const Overrides
   if (!(r.atol >= 0.0) || !std::isfinite(r.atol)) bad(scene, "atol", "must be a finite value >= 0, got " + num(r.atol), o.atol.has_value());
   if (r.rtol == 0.0 && (o.atol || s.has_atol())) bad(scene, "atol", "goes with rtol (error-controlled steps)", o.atol.has_value());
   const bool controlled = r.rtol > 0.0;
+  // With rtol from a flag the scene's eps, tol and max_passes were meant for its fixed steps.
+  const bool scene_controlled = s.has_rtol() && !o.rtol;
+  r.eps_given = o.eps.has_value() || (scene_controlled && s.has_eps());
+  r.tol_given = o.tol.has_value() || (scene_controlled && s.has_tol());
+  r.max_passes_given = o.max_passes.has_value() || (scene_controlled && s.has_max_passes());
   const StepCount count = controlled ? StepCount::whole : whole_steps(r.end_time, r.h, &r.steps);
   if (controlled) r.steps = 0;  // not known in advance
   if (count == StepCount::too_many) {

@@ -50,6 +50,40 @@ std::vector<std::string> EventMonitor::update(const Eigen::VectorXd& q_prev, con
   return fired;
 }
 
+double EventMonitor::first_crossing(const Eigen::VectorXd& q0, const Eigen::VectorXd& v0, const Eigen::VectorXd& q1,
+                                    const Eigen::VectorXd& v1, double h) const {
+  double first = -1.0;
+  for (const Entry& e : events_) {
+    if (e.fired) continue;
+    auto at = [&](const Eigen::VectorXd& x) { return (e.ib >= 0 ? x[e.ib] : 0.0) - (e.ia >= 0 ? x[e.ia] : 0.0); };
+    const double r0 = at(q0) - e.value, r1 = at(q1) - e.value, d0 = h * at(v0), d1 = h * at(v1);
+    if (r0 == 0.0) continue;  // update() fires only on leaving a nonzero sign
+    // r(s) = h00 r0 + h10 d0 + h01 r1 + h11 d1 (cubic Hermite, s in [0, 1]).
+    auto r = [&](double x) {
+      const double h00 = (2 * x - 3) * x * x + 1, h10 = ((x - 2) * x + 1) * x, h01 = (3 - 2 * x) * x * x, h11 = (x - 1) * x * x;
+      return h00 * r0 + h10 * d0 + h01 * r1 + h11 * d1;
+    };
+    auto left = [&](double x) { return r0 > 0.0 ? r(x) <= 0.0 : r(x) >= 0.0; };
+    constexpr int kScan = 32;
+    double lo = 0.0, hi = -1.0;
+    for (int j = 1; j <= kScan; ++j) {
+      const double x = static_cast<double>(j) / kScan;
+      if (left(x)) {
+        hi = x;
+        break;
+      }
+      lo = x;
+    }
+    if (hi < 0.0) continue;
+    while (hi - lo > 1e-14) {
+      const double mid = 0.5 * (lo + hi);
+      (left(mid) ? hi : lo) = mid;
+    }
+    if (first < 0.0 || hi < first) first = hi;
+  }
+  return first;
+}
+
 std::vector<bool> EventMonitor::fired() const {
   std::vector<bool> out;
   for (const Entry& e : events_) out.push_back(e.fired);

@@ -454,4 +454,22 @@ InitialState consistent_initial_state(const Model& model, const Eigen::VectorXd&
   return s;
 }
 
+Eigen::VectorXd impact_velocity_change(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) {
+  if (model.m() == 0) return Eigen::VectorXd::Zero(model.n());
+  if (model.m() > kDenseMaxRows) {
+    const Eigen::SparseMatrix<double> B = model.B_sparse(q, t);
+    const Eigen::SparseMatrix<double> S = B * model.inv_mass().asDiagonal() * B.transpose();
+    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(S);
+    if (ldlt.info() != Eigen::Success) {
+      throw Error(ErrorCode::solver_failed, "impact_velocity_change: sparse factorization of S failed (dependent rows?)");
+    }
+    const Eigen::VectorXd mu = ldlt.solve(B * v + model.phi_t(q, t));
+    return -model.inv_mass().cwiseProduct(B.transpose() * mu);
+  }
+  const Eigen::MatrixXd B = model.B(q, t);
+  const Eigen::VectorXd mu =
+      Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd>(schur(model, B)).solve(B * v + model.phi_t(q, t));
+  return -model.inv_mass().cwiseProduct(B.transpose() * mu);
+}
+
 }  // namespace stagger::scene_model

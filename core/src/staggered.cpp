@@ -143,6 +143,12 @@ class Staggered final : public Solver {
     phi_ = model_.phi(q, v, t);
   }
 
+  void restart(const Eigen::VectorXd& lambda, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) override {
+    lambda_ = lambda;
+    lambda_d_.setZero(lambda.size());
+    phi_ = model_.phi(q, v, t);
+  }
+
   std::vector<double> save() const override {
     std::vector<double> out;
     pack(out, lambda_);

@@ -39,6 +39,9 @@ struct Settings : core::SolverConfig {
   double max_violation = 1.0;                      // diverged past this max |Phi|
   double rtol = 0.0, atol = 0.0;    // rtol > 0: error-controlled steps from h (docs/method.md 5.10)
   double output_interval = 0.0;     // rows at its multiples (error-controlled steps: by interpolation)
+  // Given by a flag, or by a scene whose solver block sets rtol itself; with rtol, the others are
+  // chosen from the tolerance (core::choose_for_tolerance, docs/method.md 5.11).
+  bool eps_given = false, tol_given = false, max_passes_given = false;
 };
 
 /// Resolves and validates; throws stagger::Error(bad_scene) naming the field (or the flag).
@@ -111,6 +114,10 @@ struct Summary {
   double rtol = 0, atol = 0;                 // error control (0: fixed steps)
   double h_min_used = 0, h_max_used = 0;     // the smallest and largest accepted step
   std::int64_t min_h_steps = 0;              // accepted at the minimum h with the error above the tolerance
+  std::string eps_choice, tol_choice;        // with rtol: where eps and tol came from, in words
+  std::int64_t nonconverged_retakes = 0;     // with rtol: steps retaken smaller because their passes did not converge
+  std::int64_t event_retakes = 0;            // with rtol: steps retaken shorter to end at an event's crossing
+  double cond_s0 = 0;                        // with rtol: the estimate of cond(S) at t0 (the eps choice)
   double projection_iterations_mean = 0;     // staggered-projected: Newton projections of q per step
   int projection_iterations_max = 0;
   double max_constraint_violation = 0;       // max over steps and rows of |Phi|

@@ -23,6 +23,14 @@ class EventMonitor {
   /// (Model::set_active; its elements stay as they are), and returns the names of the events fired.
   std::vector<std::string> update(const Eigen::VectorXd& q_prev, const Eigen::VectorXd& q, Model& model);
 
+  /// Event location (error-controlled steps, docs/method.md 5.12): for the step of size h from (q0, v0)
+  /// to (q1, v1), the earliest fraction s in (0, 1] of the step at which the residual of an event not
+  /// yet fired, interpolated by the cubic Hermite of q (v its derivative), leaves the sign it had at
+  /// q0 (reaches 0 or crosses it); -1 where none does. Located to 1e-14 relative by bisection after
+  /// a scan of 32 intervals.
+  double first_crossing(const Eigen::VectorXd& q0, const Eigen::VectorXd& v0, const Eigen::VectorXd& q1,
+                        const Eigen::VectorXd& v1, double h) const;
+
   /// Which events have fired (one per event), and the restoration of that state: marks them fired
   /// and applies their changes to `model`, in the scene's order (checkpoints).
   std::vector<bool> fired() const;

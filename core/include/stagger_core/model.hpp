@@ -147,6 +147,11 @@ struct InitialState {
 InitialState consistent_initial_state(const Model& model, const Eigen::VectorXd& q,
                                       const Eigen::VectorXd& v, double t);
 
+/// The velocity after a perfectly plastic impact on the active rows (an event that added rows, in an
+/// error-controlled run; docs/method.md 5.12): dv = -M^-1 B^T mu with S mu = B v + dPhi/dt (min-norm
+/// where S is rank deficient), so that B (v + dv) + dPhi/dt = 0; returns dv (n).
+Eigen::VectorXd impact_velocity_change(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t);
+
 /// S = B M^-1 B^T (m x m).
 Eigen::MatrixXd schur(const Model& model, const Eigen::MatrixXd& B);
 

@@ -61,6 +61,12 @@ class Solver {
   /// section 1). q, v (n) are the committed state at t.
   virtual void remap(const std::vector<int>& old_of_new, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
                      double t) = 0;
+  /// A restart after an impact (SolverConfig::restart_at_events): the committed state is (q, v) at t with
+  /// the consistent multipliers lambda (m); the multipliers' history starts again (lambda_d = 0). A method
+  /// without such history ignores it.
+  virtual void restart(const Eigen::VectorXd& lambda, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) {
+    (void)lambda, (void)q, (void)v, (void)t;
+  }
   /// The committed state between steps (for checkpoints), and its restoration: exact doubles.
   virtual std::vector<double> save() const = 0;
   virtual void restore(const std::vector<double>& state) = 0;

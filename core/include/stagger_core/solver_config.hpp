@@ -24,6 +24,9 @@ struct SolverConfig {
   double tol = kDefaultTol;
   int max_passes = kDefaultMaxPasses;  // 1: one pass, no iteration
   int predictor = kDefaultPredictor;   // 0..3
+  // Error-controlled runs: an event that changes the rows restarts the step's state at the committed q
+  // (plastic impact on the new rows, consistent a and lambda, lambda_d = 0; docs/method.md 5.12).
+  bool restart_at_events = false;
 };
 
 }  // namespace stagger::core

@@ -32,6 +32,7 @@ inline void put(const core::SolverConfig& c, SolverConfig* out) {
   out->set_tol(c.tol);
   out->set_max_passes(c.max_passes);
   out->set_predictor(c.predictor);
+  out->set_restart_at_events(c.restart_at_events);
 }
 
 inline core::SolverConfig get(const SolverConfig& in) {
@@ -44,6 +45,7 @@ inline core::SolverConfig get(const SolverConfig& in) {
   c.tol = in.tol();
   c.max_passes = in.max_passes();
   c.predictor = in.predictor();
+  c.restart_at_events = in.restart_at_events();
   return c;
 }
 

@@ -1,0 +1,72 @@
+#include "stagger_core/tolerance.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/SparseCholesky>
+
+namespace stagger::core {
+
+namespace {
+
+std::string fmt(double x) {
+  std::ostringstream s;
+  s.precision(3);
+  s << x;
+  return s.str();
+}
+
+struct Spectrum {
+  double lo = 0.0, hi = 0.0;  // the smallest and largest eigenvalue of S (or pivot of its LDL^T)
+};
+
+Spectrum spectrum_of_s(const scene_model::Model& model, const Eigen::VectorXd& q, double t) {
+  Spectrum out;
+  if (model.m() <= scene_model::kDenseMaxRows) {
+    const Eigen::MatrixXd S = scene_model::schur(model, model.B(q, t));
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(S, Eigen::EigenvaluesOnly);
+    out.lo = eig.eigenvalues()[0];
+    out.hi = eig.eigenvalues()[S.rows() - 1];
+    return out;
+  }
+  const Eigen::SparseMatrix<double> B = model.B_sparse(q, t);
+  const Eigen::SparseMatrix<double> S = B * model.inv_mass().asDiagonal() * B.transpose();
+  const Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(S);
+  if (ldlt.info() != Eigen::Success) return out;  // lo = 0: singular
+  const Eigen::VectorXd d = ldlt.vectorD();
+  out.lo = d.minCoeff();
+  out.hi = d.maxCoeff();
+  return out;
+}
+
+}  // namespace
+
+ToleranceChoice choose_for_tolerance(const scene_model::Model& model, const Eigen::VectorXd& q0, double t0,
+                                     double rtol, double atol, double h0) {
+  ToleranceChoice c;
+  c.max_passes = 30;
+  c.tol = std::max(1e-3 * std::min(rtol, atol > 0.0 ? atol : rtol), 1e-13);
+  c.tol_reason = "1e-3 min(rtol, atol), at least 1e-13";
+  if (model.m() == 0) {
+    c.eps_reason = "no constraint rows";
+    return c;
+  }
+  const Spectrum s = spectrum_of_s(model, q0, t0);
+  c.cond_s0 = s.lo > 0.0 ? s.hi / s.lo : std::numeric_limits<double>::infinity();
+  if (c.cond_s0 <= kRegularConditionMax) {
+    c.eps = 0.0;
+    c.eps_reason = "S is regular at t0 (cond " + fmt(c.cond_s0) + " <= " + fmt(kRegularConditionMax) +
+                   "): the exact velocity constraint";
+    return c;
+  }
+  const double delta0 = 0.5 * h0;
+  c.eps = 1e-3 * rtol * delta0 * delta0 * std::max(s.hi, 0.0);
+  c.eps_reason = "S is singular at t0 (cond " + fmt(c.cond_s0) + " > " + fmt(kRegularConditionMax) +
+                 "): 1e-3 rtol (h0/2)^2 sigma_max(S) = " + fmt(c.eps);
+  return c;
+}
+
+}  // namespace stagger::core
