@@ -10,10 +10,17 @@ target_compile_definitions(stagger_test_support INTERFACE
 
 # Unit tests: one <file>_test.cpp per source file, under tests/unit/<module>/.
 file(GLOB_RECURSE UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*_test.cpp)
+# The IDA peer's tests only where the peer is built (SUNDIALS installed: scripts/setup-peer.sh).
+if(NOT TARGET ida_peer)
+  list(FILTER UNIT_TEST_SOURCES EXCLUDE REGEX "/unit/ida_peer/")
+endif()
 if(UNIT_TEST_SOURCES)
   add_executable(unit_tests ${UNIT_TEST_SOURCES})
   target_link_libraries(unit_tests PRIVATE stagger_core scene_io dynamics constraint coordinator stagger_test_support
     GTest::gtest_main stagger_warnings)
+  if(TARGET ida_peer)
+    target_link_libraries(unit_tests PRIVATE ida_peer)
+  endif()
   gtest_discover_tests(unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 endif()
 

@@ -7,7 +7,9 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -87,7 +89,15 @@ void add_options(CLI::App& app, SweepOptions& o) {
   app.add_option("--repeat", o.repeat, "repetitions of each run (medians in the diagrams)")
       ->check(wire::whole_number(1, 1'000'000, ""));
   app.add_option("--reference-dir", o.reference_dir, "where ref_<scene>.csv are");
-  app.add_option("--ida-rtol", o.ida_rtols, "add IDA-GGL runs at these rtol = atol")->delimiter(',');
+  const CLI::Validator positive(
+      [](std::string& text) -> std::string {
+        char* end = nullptr;
+        const double x = std::strtod(text.c_str(), &end);
+        if (!text.empty() && *end == '\0' && std::isfinite(x) && x > 0.0) return {};
+        return "must be a number > 0, got " + (text.empty() ? std::string("nothing") : text);
+      },
+      "FLOAT > 0");
+  app.add_option("--ida-rtol", o.ida_rtols, "add IDA-GGL runs at these rtol = atol (> 0)")->delimiter(',')->check(positive);
   app.add_option("--out", o.out, "output directory");
 }
 
@@ -207,7 +217,12 @@ Row run_config(const SweepOptions& o, const Config& c, const scene_model::Loaded
 
 #ifdef STAGGER_HAVE_IDA
 Row run_ida(const SweepOptions& o, const scene_model::LoadedScene& scene, double rtol, int repeat) {
-  const auto result = ida_peer::run_ida_ggl(scene, rtol, o.end_time, reference_for(o, scene.scene.name()));
+  ida_peer::Result result;
+  try {
+    result = ida_peer::run_ida_ggl(scene, rtol, o.end_time, reference_for(o, scene.scene.name()));
+  } catch (const Error& e) {
+    result.status = e.what();  // IDA could not be set up for this run; the sweep goes on
+  }
   Row row{scene.scene.name(), "ida-ggl", "in-process", "", "IDA-GGL (dense)", result.status, 0.0, 0.0, 0.0,
           rtol, 0, 0, repeat, {}};
   row.s.status = result.status;
