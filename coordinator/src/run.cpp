@@ -155,6 +155,9 @@ class Run {
   /// The time (s) within which an error-controlled step locates an event: rtol max(1 s, |t|) (at least 1e-14 s).
   double event_time_tolerance() const { return std::max(settings_.rtol * std::max(1.0, std::abs(t_committed_)), 1e-14); }
   static constexpr int kMaxEventCuts = 20;
+  static constexpr std::int64_t kMaxStepsPerOutput = 100000;  // accepted steps between two output times
+  static constexpr std::int64_t kMaxMinHSteps = 100;  // accepted at the minimum h: then the run stops
+  static constexpr double kPhiWarnFactor = 100.0;     // with rtol: max |Phi| above this x (atol + rtol) warns
   static constexpr double kRoundingUlps = 8.0;  // the rounding allowed in q - q_predicted (local_error)
   double local_error(const core::StepResult& step) const;
   void write_dense(double t, const core::StepResult& step, const std::vector<int>& row_ids, const std::string& fired);
@@ -533,6 +536,13 @@ void Run::nonconverged(std::int64_t k, double t, const core::StepResult& step) {
 // The status of a run that finished every step: "ok" only when every step converged (and, with rtol,
 // no step was taken at the minimum h with its error above the tolerance).
 void Run::judge() {
+  const double phi_limit = kPhiWarnFactor * (settings_.atol + settings_.rtol);
+  if (!failed_ && controlled_ && summary_.max_constraint_violation > phi_limit) {
+    summary_.status = "ok_with_warnings: max |Phi| = " + fmt(summary_.max_constraint_violation) + " exceeds " +
+                      fmt(kPhiWarnFactor) + " (atol + rtol) = " + fmt(phi_limit) +
+                      ": the constraints drifted beyond the tolerance asked (try staggered-projected, or a smaller eps)";
+    return;
+  }
   if (!failed_ && summary_.nonconverged_steps == 0 && summary_.min_h_steps > 0) {
     summary_.status = "ok_with_warnings: " + std::to_string(summary_.min_h_steps) +
                       " steps were accepted at the minimum step with their error estimate above rtol " +
@@ -568,6 +578,7 @@ void Run::controlled_loop() {
   bool after_reject = false;
   std::int64_t k = 0;
   int event_cuts = 0;  // retakes of the step in progress to end at an event
+  std::int64_t attempts_since_output = 0;
   while (t < T) {
     throw_if_interrupted();
     double t_next = t + h;
@@ -604,10 +615,25 @@ void Run::controlled_loop() {
       continue;
     }
     event_cuts = 0;
-    if (!(err <= 1.0)) ++summary_.min_h_steps;
+    if (!(err <= 1.0) && ++summary_.min_h_steps >= kMaxMinHSteps) {
+      throw Error(ErrorCode::solver_failed, std::to_string(kMaxMinHSteps) + " steps at the minimum step " + fmt(h_min) +
+                                                " s with the error estimate above rtol " + fmt(settings_.rtol) +
+                                                ": the motion is not resolved here (an impact or a singular position?)",
+                  k + 1, t_next);
+    }
     ++k;
     v_prev_ = v_;
+    const std::int64_t output_before = next_output_;
     accept(k, t_next, step);
+    // Steps (and their rejections) that make no headway: stop, as IDA's mxstep, instead of crawling on.
+    attempts_since_output = next_output_ != output_before ? 0 : attempts_since_output + 1;
+    if (attempts_since_output > kMaxStepsPerOutput) {
+      throw Error(ErrorCode::solver_failed, std::to_string(kMaxStepsPerOutput) + " steps (the last of " + fmt(h) +
+                                                " s) without reaching the next output time " +
+                                                fmt(kT0 + static_cast<double>(next_output_) * settings_.output_interval) +
+                                                " s: the motion is not resolved here (an impact or a singular position?)",
+                  k, t_next);
+    }
     // After an event (rows or forces changed, v restarted) the v differences begin again.
     h_prev_ = step.commit.events.empty() ? h : 0.0;
     summary_.h_min_used = summary_.h_min_used == 0.0 ? h : std::min(summary_.h_min_used, h);

@@ -54,17 +54,29 @@ ToleranceChoice choose_for_tolerance(const scene_model::Model& model, const Eige
     c.eps_reason = "no constraint rows";
     return c;
   }
-  const Spectrum s = spectrum_of_s(model, q0, t0);
+  // S with the rows active now, and with every row of the scene (those an event may add): dependent
+  // rows after a lock need eps > 0 as much as dependent rows at the start.
+  Spectrum s = spectrum_of_s(model, q0, t0);
+  scene_model::ActiveSet every = model.active();
+  std::fill(every.constraints.begin(), every.constraints.end(), true);
+  const bool more_rows = !(every == model.active());
+  if (more_rows) {
+    scene_model::Model all = model;
+    all.set_active(every);
+    const Spectrum s_all = spectrum_of_s(all, q0, t0);
+    if (!(s_all.lo * s.hi > s.lo * s_all.hi)) s = s_all;  // the worse of the two conditions
+  }
   c.cond_s0 = s.lo > 0.0 ? s.hi / s.lo : std::numeric_limits<double>::infinity();
+  const std::string which = more_rows ? "S (with every row an event may add)" : "S";
   if (c.cond_s0 <= kRegularConditionMax) {
     c.eps = 0.0;
-    c.eps_reason = "S is regular at t0 (cond " + fmt(c.cond_s0) + " <= " + fmt(kRegularConditionMax) +
+    c.eps_reason = which + " is regular at t0 (cond " + fmt(c.cond_s0) + " <= " + fmt(kRegularConditionMax) +
                    "): the exact velocity constraint";
     return c;
   }
   const double delta0 = 0.5 * h0;
   c.eps = 1e-3 * rtol * delta0 * delta0 * std::max(s.hi, 0.0);
-  c.eps_reason = "S is singular at t0 (cond " + fmt(c.cond_s0) + " > " + fmt(kRegularConditionMax) +
+  c.eps_reason = which + " is singular at t0 (cond " + fmt(c.cond_s0) + " > " + fmt(kRegularConditionMax) +
                  "): 1e-3 rtol (h0/2)^2 sigma_max(S) = " + fmt(c.eps);
   return c;
 }

@@ -6,6 +6,9 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <vector>
 #include <string>
 
 #include <gtest/gtest.h>
@@ -85,6 +88,130 @@ TEST(ErrorControl, WhatDoesNotGoWithRtolIsRefused) {
     EXPECT_NE(got.output.find(r.says), std::string::npos) << r.args << ": " << got.output;
   }
   std::filesystem::remove_all(dir);
+}
+
+// The times of the rows whose "events" column names an event, in order.
+std::vector<double> event_times(const std::string& csv) {
+  std::ifstream in(csv);
+  std::string line, cell;
+  std::getline(in, line);
+  std::stringstream header(line);
+  int column = -1;
+  for (int i = 0; std::getline(header, cell, ','); ++i) {
+    if (cell == "events") column = i;
+  }
+  std::vector<double> out;
+  while (std::getline(in, line)) {
+    std::stringstream row(line);
+    std::vector<std::string> cells;
+    while (std::getline(row, cell, ',')) cells.push_back(cell);
+    if (column >= 0 && column < static_cast<int>(cells.size()) && !cells[static_cast<std::size_t>(column)].empty()) {
+      out.push_back(std::strtod(cells[0].c_str(), nullptr));
+    }
+  }
+  return out;
+}
+
+// With rtol alone, eps, tol and max_passes follow the tolerance: the crank (S regular) runs at eps = 0
+// and reaches 2.4e-4 at rtol 1e-6 (its scene's eps 1e-6 capped it at 2.2e-4 after 1 s; measured); the
+// redundant pendulum (S singular) gets eps > 0. What the user gives stays.
+TEST(ErrorControl, EpsAndTolFollowTheTolerance) {
+  const std::string dir = fresh_dir("rtol-choice");
+  const std::string crank = "--scene " + source_path("scenes/slider_crank.pbtxt") + " --reference " +
+                            source_path("tests/reference/ref_slider_crank.csv") + " --transport direct";
+  ASSERT_EQ(run_coordinator(crank + " --rtol 1e-6", dir + "/auto").exit_code, 0);
+  const Summary a(dir + "/auto/summary.json");
+  EXPECT_EQ(a.number("eps"), 0.0);
+  EXPECT_NEAR(a.number("tol"), 1e-9, 1e-24);
+  EXPECT_EQ(a.number("max_passes"), 30);
+  EXPECT_EQ(a.text("eps_choice").rfind("rtol: S is regular at t0", 0), 0u) << a.text("eps_choice");
+  EXPECT_LT(a.number("trajectory_error_max"), 1e-3);  // measured 2.35e-4 (theta reaches 78 rad)
+  EXPECT_EQ(a.text("status"), "ok");
+
+  ASSERT_EQ(run_coordinator(crank + " --rtol 1e-6 --eps 1e-6 --tol 1e-8 --end-time 1", dir + "/given").exit_code, 0);
+  const Summary g(dir + "/given/summary.json");
+  EXPECT_EQ(g.number("eps"), 1e-6);
+  EXPECT_EQ(g.number("tol"), 1e-8);
+  EXPECT_EQ(g.text("eps_choice"), "given");
+  EXPECT_EQ(g.text("tol_choice"), "given");
+
+  const std::string redundant = "--scene " + source_path("scenes/pendulum_redundant.pbtxt") + " --transport direct --end-time 2";
+  ASSERT_EQ(run_coordinator(redundant + " --rtol 1e-6", dir + "/redundant").exit_code, 0);
+  const Summary r(dir + "/redundant/summary.json");
+  EXPECT_GT(r.number("eps"), 0.0);
+  EXPECT_LT(r.number("eps"), 1e-9);  // 1e-3 rtol (h0/2)^2 sigma_max(S): 2e-13
+  EXPECT_EQ(r.text("eps_choice").rfind("rtol: S is singular at t0", 0), 0u) << r.text("eps_choice");
+  EXPECT_LT(r.number("max_constraint_violation"), 1e-4);  // measured 2.1e-6 over 10 s
+  std::filesystem::remove_all(dir);
+}
+
+// The crank at rtol 1e-8: 313192 steps, 4 rejected, error 2.9e-6 (measured). Estimated from the
+// predictor, the error read the trapezoid's undamped oscillation of a as error and the steps fell to
+// 2e-8 s (51 million steps); the divided differences of v do not.
+TEST(ErrorControl, TightToleranceOnTheCrankDoesNotCollapseTheSteps) {
+  const std::string out = fresh_dir("rtol-crank-tight");
+  const CommandResult r = run_coordinator("--scene " + source_path("scenes/slider_crank.pbtxt") + " --reference " +
+                                              source_path("tests/reference/ref_slider_crank.csv") +
+                                              " --transport direct --rtol 1e-8",
+                                          out);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const Summary s(out + "/summary.json");
+  EXPECT_LT(s.number("steps"), 1e6);
+  EXPECT_GT(s.number("h_min_used"), 1e-6);
+  EXPECT_LT(s.number("trajectory_error_max"), 3e-5);
+  std::filesystem::remove_all(out);
+}
+
+// Events inside the step: three-link A's three locks land at the same times whatever the first step
+// (the crossing located by the cubic Hermite of q and the step cut there, to rtol max(1 s, t)), and
+// each lock restarts the step's state (plastic impact), so the steps do not collapse after it
+// (before the restart: 459285 steps at rtol 1e-4 with eps 1e-6, or h = 2e-12 for good with eps 0).
+TEST(ErrorControl, EventsAreLocatedInsideTheStep) {
+  const std::string dir = fresh_dir("rtol-events");
+  const std::string scene = "--scene " + source_path("scenes/three_link_deploy_a.pbtxt") + " --transport direct --rtol 1e-6";
+  std::vector<std::vector<double>> times;
+  for (const char* h : {"0.01", "0.001", "0.0137"}) {
+    const std::string out = dir + "/" + h;
+    const CommandResult r = run_coordinator(scene + " --step " + h, out);
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    const Summary s(out + "/summary.json");
+    EXPECT_LT(s.number("steps"), 5000) << h;  // measured 2153
+    EXPECT_GE(s.number("event_retakes"), 3) << h;
+    times.push_back(event_times(out + "/trajectory.csv"));
+    ASSERT_EQ(times.back().size(), 3u) << h;
+  }
+  // Measured at rtol 1e-8: 0.3672560, 0.7338475, 1.2088235 s; the same with IDA-GGL to 3e-7 s.
+  const double expected[] = {0.3672560, 0.7338475, 1.2088235};
+  for (const auto& run : times) {
+    for (int i = 0; i < 3; ++i) EXPECT_NEAR(run[static_cast<std::size_t>(i)], expected[i], 2e-5) << i;
+  }
+  for (int i = 0; i < 3; ++i) EXPECT_NEAR(times[0][static_cast<std::size_t>(i)], times[1][static_cast<std::size_t>(i)], 1e-5) << i;
+  std::filesystem::remove_all(dir);
+}
+
+// A motion the steps cannot resolve stops and says where, instead of crawling: three-link B at eps 0,
+// whose lock rows are tangent to the pins at the straight configuration (S singular there).
+TEST(ErrorControl, UnresolvedMotionStopsAndSaysWhere) {
+  const std::string out = fresh_dir("rtol-stall");
+  const CommandResult r = run_coordinator("--scene " + source_path("scenes/three_link_deploy_b.pbtxt") +
+                                              " --transport direct --rtol 1e-6 --eps 0",
+                                          out);
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  const std::string status = Summary(out + "/summary.json").text("status");
+  EXPECT_EQ(status.rfind("solver_failed: 100000 steps (the last of ", 0), 0u) << status;
+  EXPECT_NE(status.find("without reaching the next output time 0.37 s"), std::string::npos) << status;
+  EXPECT_NE(status.find("t = 0.367"), std::string::npos) << status;
+  // A given eps that lets the rows drift past the tolerance (the pendulum at eps 1e-2: max |Phi| = 0.138,
+  // measured) is not "ok" either.
+  const std::string drift = fresh_dir("rtol-drift");
+  const CommandResult d = run_coordinator("--scene " + source_path("scenes/pendulum.pbtxt") +
+                                              " --transport direct --rtol 1e-4 --eps 1e-2 --end-time 2",
+                                          drift);
+  EXPECT_EQ(d.exit_code, 3) << d.output;
+  const std::string warned = Summary(drift + "/summary.json").text("status");
+  EXPECT_EQ(warned.rfind("ok_with_warnings: max |Phi| = 0.138 exceeds 100 (atol + rtol) = 0.02", 0), 0u) << warned;
+  std::filesystem::remove_all(out);
+  std::filesystem::remove_all(drift);
 }
 
 }  // namespace
