@@ -214,5 +214,39 @@ TEST(ErrorControl, UnresolvedMotionStopsAndSaysWhere) {
   std::filesystem::remove_all(drift);
 }
 
+// Dense output and the controller on a motion whose steps have no error: a free particle under gravity
+// (the trapezoid is exact for constant a, the divided differences of v read 0). The controller grows
+// h by its limit 5 per step (0.003, 0.015, 0.075, 0.375 s, then the rest to T = 2 s: 5 steps), and the
+// rows at every 0.01 s, between the steps, are the parabola to rounding: the cubic Hermite is exact
+// for polynomials up to degree 3.
+TEST(ErrorControl, DenseOutputBetweenLongStepsIsExactOnAParabola) {
+  const std::string dir = fresh_dir("rtol-dense");
+  const std::string scene = dir + "/free_fall.pbtxt";
+  {
+    std::ofstream out(scene);
+    out << "name: \"free_fall\"\n"
+           "bodies { name: \"ball\" particle { mass: 2.0 } coordinate_names: [\"x\", \"y\"] velocity_names: [\"vx\", \"vy\"]\n"
+           "  initial_position: [0.5, 0.0] initial_velocity: [1.0, 5.0] }\n"
+           "forces { name: \"gravity\" gravity { g { x: 0 y: -9.81 } } }\n"
+           "solver { step: 0.003 end_time: 2.0 output_interval: 0.01 }\n";
+  }
+  const CommandResult r = run_coordinator("--scene " + scene + " --transport direct --rtol 1e-6", dir + "/out");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const Summary s(dir + "/out/summary.json");
+  EXPECT_EQ(s.number("steps"), 5);
+  EXPECT_EQ(s.number("rejected_steps"), 0);
+  EXPECT_NEAR(s.number("h_max_used"), 2.0 - 0.003 * (1 + 5 + 25 + 125), 1e-12);
+  const Csv c(dir + "/out/trajectory.csv");
+  ASSERT_EQ(c.rows(), 201u);
+  for (std::size_t i = 0; i < c.rows(); ++i) {
+    const double t = c.at(i, "t");
+    EXPECT_NEAR(t, 0.01 * static_cast<double>(i), 1e-12);
+    EXPECT_NEAR(c.at(i, "x"), 0.5 + t, 1e-13) << t;
+    EXPECT_NEAR(c.at(i, "y"), 5.0 * t - 4.905 * t * t, 1e-13) << t;
+    EXPECT_NEAR(c.at(i, "vy"), 5.0 - 9.81 * t, 1e-13) << t;
+  }
+  std::filesystem::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace stagger::test
