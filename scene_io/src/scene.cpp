@@ -1,5 +1,6 @@
 #include "scene_io/scene.hpp"
 
+#include <algorithm>
 #include <cctype>
 #include <cerrno>
 #include <cmath>
@@ -180,6 +181,82 @@ LoadedScene loop_scene(int particles) {
 
 namespace {
 
+// A revolute row pair `name` joining point `pa` of body `a` to point `pb` of body `b`.
+void add_pin(scene::Scene& s, const std::string& name, const std::string& a, const std::string& pa,
+             const std::string& b, const std::string& pb) {
+  scene::Constraint* c = s.add_constraints();
+  c->set_name(name);
+  scene::Revolute* r = c->mutable_revolute();
+  r->mutable_a()->set_body(a);
+  r->mutable_a()->set_point(pa);
+  r->mutable_b()->set_body(b);
+  r->mutable_b()->set_point(pb);
+}
+
+scene::Point* add_point(scene::Body* body, const std::string& name, double x, double y) {
+  scene::Point* p = body->add_points();
+  p->set_name(name);
+  p->mutable_local()->set_x(x);
+  p->mutable_local()->set_y(y);
+  return p;
+}
+
+}  // namespace
+
+LoadedScene fourbar_scene(int loops) {
+  if (loops < 1 || loops > kFourBarMaxLoops) {
+    throw Error(ErrorCode::bad_scene, "fourbar:" + std::to_string(loops) + ": N must be 1.." +
+                                          std::to_string(kFourBarMaxLoops) + " four-bar loops");
+  }
+  LoadedScene loaded;
+  loaded.source = "fourbar:" + std::to_string(loops);
+  scene::Scene& s = loaded.scene;
+  s.set_name("fourbar_" + std::to_string(loops));
+  s.set_description("generated N four-bar mechanism (IFToMM benchmark A02)");
+  const double L = 1.0, mass = 1.0, pi = std::acos(-1.0);
+  auto crank = [](int i) { return "crank" + std::to_string(i); };
+  auto coupler = [](int i) { return "coupler" + std::to_string(i); };
+  // Bodies interleaved crank0, coupler1, crank1, ..., couplerN, crankN (a banded B).
+  for (int i = 0; i <= loops; ++i) {
+    if (i > 0) {
+      scene::Body* b = s.add_bodies();  // coupler i: centre (i - 1/2, L), horizontal, moving at +1 m/s
+      b->set_name(coupler(i));
+      b->mutable_planar()->set_mass(mass);
+      b->mutable_planar()->set_inertia(mass * L * L / 12.0);
+      add_point(b, "left", -L / 2, 0.0);
+      add_point(b, "right", L / 2, 0.0);
+      for (double x : {i - 0.5 * L, L, 0.0}) b->add_initial_position(x);
+      for (double xd : {1.0, 0.0, 0.0}) b->add_initial_velocity(xd);
+    }
+    scene::Body* b = s.add_bodies();  // crank i: pivot (i, 0), vertical; tip velocity +1 m/s in x
+    b->set_name(crank(i));
+    scene::Rotor* r = b->mutable_rotor();
+    r->set_inertia(mass * L * L / 3.0);
+    r->mutable_pivot()->set_x(i * L);
+    r->set_mass(mass);
+    r->mutable_com()->set_x(L / 2);
+    add_point(b, "tip", L, 0.0);
+    b->add_initial_position(pi / 2);
+    b->add_initial_velocity(-1.0 / L);
+  }
+  for (int i = 1; i <= loops; ++i) {
+    add_pin(s, "left" + std::to_string(i), crank(i - 1), "tip", coupler(i), "left");
+    add_pin(s, "right" + std::to_string(i), crank(i), "tip", coupler(i), "right");
+  }
+  // The benchmark's 10 s, rows every 0.01 s; cos(pi/2) = 6.1e-17 holds the rows to rounding.
+  // eps: near a singular position (theta = 0 or pi) the self-stress row of each loop has
+  // mu = 3 sin(theta)^2 in S, and a pass enforces it only while delta^2 mu > eps, i.e. outside
+  // |theta| < 2 sqrt(eps/3)/h. eps = 1e-12 keeps that window (1.2e-3 rad) inside one step
+  // (h |theta'| = 5e-3 rad there); with the usual 1e-8 it is 0.12 rad, about 25 steps in which the
+  // cranks move apart unconstrained (docs/limits.md: four-bar).
+  finish_generated(s, 1e-3, 10.0, 1e-12);
+  s.mutable_solver()->set_output_interval(0.01);
+  s.mutable_solver()->set_eps(1e-12);
+  return loaded;
+}
+
+namespace {
+
 // Whether `path` ends in `extension` (lower case), in any case: .json, .JSON, .Json.
 bool has_extension(const std::string& path, std::string_view extension) {
   if (path.size() < extension.size()) return false;
@@ -213,6 +290,15 @@ std::string read_scene_file(const std::string& path) {
 LoadedScene load_scene_file(const std::string& path) {
   if (path.rfind("chain:", 0) == 0) return chain_scene(std::atoi(path.c_str() + 6));
   if (path.rfind("loop:", 0) == 0) return loop_scene(std::atoi(path.c_str() + 5));
+  if (path.rfind("fourbar:", 0) == 0) {
+    const std::string tail = path.substr(8);
+    const bool number = !tail.empty() && tail.size() <= 3 &&
+                        std::all_of(tail.begin(), tail.end(), [](unsigned char c) { return std::isdigit(c) != 0; });
+    if (!number) {
+      throw Error(ErrorCode::bad_scene, path + ": N must be 1.." + std::to_string(kFourBarMaxLoops) + " four-bar loops");
+    }
+    return fourbar_scene(std::stoi(tail));
+  }
   return parse_scene(read_scene_file(path), path, has_extension(path, ".json") ? "json" : "pbtxt");
 }
 

@@ -50,7 +50,24 @@ LoadedScene chain_scene(int links);
 /// degrees of freedom; S is tridiagonal. Name "loop_N". "loop:N" in load_scene_file.
 LoadedScene loop_scene(int particles);
 
-/// Reads and parses a file (format from its extension), or generates "chain:N".
+/// The largest N of fourbar_scene.
+inline constexpr int kFourBarMaxLoops = 40;
+
+/// The generated N four-bar mechanism (IFToMM benchmark A02, Gonzalez, Dopico, Pastorino and
+/// Cuadrado): N parallelograms side by side. N + 1 cranks `crank0..crankN` (rotors of length 1 m,
+/// 1 kg, J = m L^2/3 about the pivot at (i, 0), tip point "tip"), N couplers `coupler1..couplerN`
+/// (planar bodies (x, y, theta), 1 kg, J = m L^2/12, points "left" and "right" 0.5 m from the
+/// centre); revolutes `left<i>` (tip of crank i-1 to coupler i's left end) and `right<i>` (tip of
+/// crank i to its right end), rows in m, lambda in N, eps in m/N. Gravity 9.81 down. At t = 0 every crank is
+/// vertical (theta = pi/2) and every tip moves at +1 m/s in x (thetad = -1 rad/s), the couplers at
+/// y = 1 moving at (1, 0). n = 4N + 1, m = 4N, one degree of freedom; S is singular where all bars
+/// are horizontal (theta = 0 or pi: one x row per loop becomes dependent). 10 s, h = 1e-3, eps = 1e-12
+/// (staggered; rows every 0.01 s).
+/// N = 1..kFourBarMaxLoops. Name "fourbar_N"; "fourbar:N" in load_scene_file.
+LoadedScene fourbar_scene(int loops);
+
+/// Reads and parses a file (format from its extension), or generates "chain:N", "loop:N" or
+/// "fourbar:N".
 /// Throws stagger::Error(bad_scene).
 LoadedScene load_scene_file(const std::string& path);
 
