@@ -1,8 +1,9 @@
 // sweep: runs a grid of configurations through the coordinator and draws work-precision
 // diagrams. One CSV row per run (every summary field plus the error against the reference
 // trajectory of the scene, where tests/reference/ref_<scene>.csv exists), medians over the
-// repetitions in the diagrams. With the IDA peer built (SUNDIALS), `--ida-rtol` adds IDA-GGL
-// runs of the same scenes through the same shared model.
+// repetitions in the diagrams. `--rtol` runs the coordinator with error-controlled steps (docs/method.md
+// 5.10), one curve over rtol. With the IDA peer built (SUNDIALS), `--ida-rtol` adds IDA-GGL runs of the
+// same scenes through the same shared model.
 #include <unistd.h>
 
 #include <algorithm>
@@ -66,11 +67,15 @@ std::string find_gnuplot() {
 struct SweepOptions {
   std::vector<std::string> scenes{"scenes/pendulum.pbtxt"}, methods{"staggered"}, iterations{"fixed-point"},
       transports{"direct"};
-  std::vector<double> steps{0.01}, eps_list{1e-8}, tols{1e-10}, ida_rtols;
+  std::vector<double> steps{0.01}, eps_list{1e-8}, tols{1e-10}, rtols{0.0}, ida_rtols;
   std::vector<int> passes{30}, predictors{1}, extrapolations{0};
   std::optional<double> end_time;
   int repeat = 3;
   std::string out = "results/sweep", reference_dir = "tests/reference";
+  bool ida_trajectories = false;
+  // Given on the command line: with rtol > 0 the coordinator chooses h's first value from the scene and
+  // eps, tol, max_passes from the tolerance unless they are given (docs/method.md 5.10).
+  bool step_given = false, eps_given = false, tol_given = false, passes_given = false;
 };
 
 void add_options(CLI::App& app, SweepOptions& o) {
@@ -97,7 +102,23 @@ void add_options(CLI::App& app, SweepOptions& o) {
         return "must be a number > 0, got " + (text.empty() ? std::string("nothing") : text);
       },
       "FLOAT > 0");
+  const CLI::Validator tolerance(
+      [](std::string& text) -> std::string {
+        char* end = nullptr;
+        const double x = std::strtod(text.c_str(), &end);
+        if (!text.empty() && *end == '\0' && x >= 0.0 && x < 1.0) return {};
+        return "must be a number >= 0 and < 1 (0: fixed steps), got " + (text.empty() ? std::string("nothing") : text);
+      },
+      "FLOAT in [0, 1)");
+  app.add_option("--rtol", o.rtols,
+                 "error-controlled steps at these rtol (0: fixed steps); the first step is the scene's unless --step "
+                 "is given, eps, tol and max passes chosen from rtol unless given; rows every 0.01 s")
+      ->delimiter(',')
+      ->check(tolerance);
   app.add_option("--ida-rtol", o.ida_rtols, "add IDA-GGL runs at these rtol = atol (> 0)")->delimiter(',')->check(positive);
+  app.add_flag("--ida-trajectories", o.ida_trajectories,
+               "write each IDA-GGL run's t, q, v every 0.01 s to OUT/ida-<rtol>/ref_<scene>.csv (the format of "
+               "tests/reference/, a --reference-dir; the first repetition)");
   app.add_option("--out", o.out, "output directory");
 }
 
@@ -107,6 +128,7 @@ struct Config {
   double h, eps, tol;
   int max_passes, predictor;
   int extrapolate;
+  double rtol;  // 0: fixed steps
 };
 
 // The grid: every combination, for every scene.
@@ -121,12 +143,13 @@ std::vector<Config> make_grid(const SweepOptions& o) {
               for (int pr : o.predictors)
                 for (const auto& it : o.iterations)
                   for (const auto& tr : o.transports)
-                    for (int x : o.extrapolations) grid.push_back({sc, m, tr, it, h, e, t, p, pr, x});
+                    for (int x : o.extrapolations)
+                      for (double rt : o.rtols) grid.push_back({sc, m, tr, it, h, e, t, p, pr, x, rt});
   return grid;
 }
 
 // The curve label of each configuration: the method and the dimensions that vary (h is the
-// curve's parameter).
+// curve's parameter; rtol that of an error-controlled curve, whose first step h0 is then named).
 class Labeller {
  public:
   explicit Labeller(const std::vector<Config>& grid) {
@@ -142,6 +165,7 @@ class Labeller {
     pred_ = varies(&Config::predictor);
     it_ = varies(&Config::iteration);
     tr_ = varies(&Config::transport);
+    h_ = varies(&Config::h);
   }
   std::string operator()(const Config& c) const {
     std::string label = c.method;
@@ -152,11 +176,12 @@ class Labeller {
     if (it_) label += " " + c.iteration;
     if (tr_) label += " " + c.transport;
     if (c.extrapolate) label += " extrapolated x" + std::to_string(c.extrapolate);
+    if (c.rtol > 0.0) label += std::string(" error-controlled") + (h_ ? " h0=" + g(c.h) : "");
     return label;
   }
 
  private:
-  bool eps_ = false, tol_ = false, pass_ = false, pred_ = false, it_ = false, tr_ = false;
+  bool eps_ = false, tol_ = false, pass_ = false, pred_ = false, it_ = false, tr_ = false, h_ = false;
 };
 
 class SweepProgress {
@@ -188,15 +213,17 @@ Row run_config(const SweepOptions& o, const Config& c, const scene_model::Loaded
                int repeat, std::size_t index) {
   coordinator::RunOptions r;
   r.scene = scene;
+  const bool controlled = c.rtol > 0.0;
   r.overrides.method = c.method;
-  r.overrides.h = c.h;
-  r.overrides.eps = c.eps;
-  r.overrides.tol = c.tol;
-  r.overrides.max_passes = c.max_passes;
+  if (!controlled || o.step_given) r.overrides.h = c.h;
+  if (!controlled || o.eps_given) r.overrides.eps = c.eps;
+  if (!controlled || o.tol_given) r.overrides.tol = c.tol;
+  if (!controlled || o.passes_given) r.overrides.max_passes = c.max_passes;
+  if (controlled) r.overrides.rtol = c.rtol;
   r.overrides.predictor = c.predictor;
   r.overrides.iteration = c.iteration;
   r.overrides.end_time = o.end_time;
-  r.overrides.output_interval = std::max(c.h, 0.01);
+  r.overrides.output_interval = controlled ? 0.01 : std::max(c.h, 0.01);  // the rows of tests/reference/
   r.transport = c.transport;
   r.extrapolate = c.extrapolate;
   r.reference = reference_for(o, scene.scene.name());
@@ -204,10 +231,16 @@ Row run_config(const SweepOptions& o, const Config& c, const scene_model::Loaded
   r.plot = false;
   r.progress = false;
   coordinator::use_builtin_modules(r);
-  Row row{scene.scene.name(), c.method, c.transport, c.iteration, label, "", c.h, c.eps, c.tol, 0.0,
+  Row row{scene.scene.name(), c.method, c.transport, c.iteration, label, "", c.h, c.eps, c.tol, c.rtol,
           c.max_passes, c.predictor, repeat, {}};
   try {
     row.s = coordinator::run(r);
+    if (controlled) {  // what the run used: the first step, and eps, tol and max passes as chosen from rtol
+      row.h = row.s.h;
+      row.eps = row.s.eps;
+      row.tol = row.s.tol;
+      row.max_passes = row.s.max_passes;
+    }
   } catch (const Error& e) {
     row.s.status = e.what();  // this configuration is refused (e.g. --extrapolate with events); the sweep goes on
   }
@@ -218,8 +251,14 @@ Row run_config(const SweepOptions& o, const Config& c, const scene_model::Loaded
 #ifdef STAGGER_HAVE_IDA
 Row run_ida(const SweepOptions& o, const scene_model::LoadedScene& scene, double rtol, int repeat) {
   ida_peer::Result result;
+  std::string trajectory;
+  if (o.ida_trajectories && repeat == 0) {
+    const std::string dir = o.out + "/ida-" + g(rtol);
+    fs::create_directories(dir);
+    trajectory = dir + "/ref_" + scene.scene.name() + ".csv";
+  }
   try {
-    result = ida_peer::run_ida_ggl(scene, rtol, o.end_time, reference_for(o, scene.scene.name()));
+    result = ida_peer::run_ida_ggl(scene, rtol, o.end_time, reference_for(o, scene.scene.name()), trajectory);
   } catch (const Error& e) {
     result.status = e.what();  // IDA could not be set up for this run; the sweep goes on
   }
@@ -227,6 +266,7 @@ Row run_ida(const SweepOptions& o, const scene_model::LoadedScene& scene, double
           rtol, 0, 0, repeat, {}};
   row.s.status = result.status;
   row.s.steps = result.steps;
+  row.s.rejected_steps = result.failed_steps;
   row.s.wall_time_s = result.wall_time_s;
   row.s.max_constraint_violation = result.max_constraint_violation;
   row.s.max_energy_drift = result.max_energy_drift;
@@ -267,7 +307,8 @@ void write_csv(const std::string& path, const std::vector<Row>& rows) {
   std::ofstream csv(path);
   csv << "scene,method,label,transport,iteration,h,rtol,eps,tol,max_passes,predictor,repeat,status,steps,passes_mean,"
          "passes_max,nonconverged_steps,max_constraint_violation,max_energy_drift,trajectory_error_max,"
-         "trajectory_error_end,wall_time_s,us_per_step,messages,bytes,max_cond_s\n";
+         "trajectory_error_end,wall_time_s,us_per_step,messages,bytes,max_cond_s,rejected_steps,h_min_used,h_max_used,"
+         "min_h_steps\n";
   for (const Row& r : rows) {
     const double us = r.s.steps ? 1e6 * r.s.wall_time_s / static_cast<double>(r.s.steps) : 0.0;
     std::string status = r.status;
@@ -277,7 +318,8 @@ void write_csv(const std::string& path, const std::vector<Row>& rows) {
         << r.repeat << ',' << status << ',' << r.s.steps << ',' << g(r.s.passes_mean) << ',' << r.s.passes_max << ','
         << r.s.nonconverged_steps << ',' << g(r.s.max_constraint_violation) << ',' << opt(r.s.max_energy_drift) << ','
         << opt(r.s.trajectory_error_max) << ',' << opt(r.s.trajectory_error_end) << ',' << g(r.s.wall_time_s) << ','
-        << g(us) << ',' << r.s.messages << ',' << r.s.bytes << ',' << g(r.s.max_cond_s) << '\n';
+        << g(us) << ',' << r.s.messages << ',' << r.s.bytes << ',' << g(r.s.max_cond_s) << ',' << r.s.rejected_steps << ','
+        << g(r.s.h_min_used) << ',' << g(r.s.h_max_used) << ',' << r.s.min_h_steps << '\n';
   }
 }
 
@@ -292,7 +334,7 @@ Curves make_curves(const std::vector<Row>& rows) {
   Curves curves;
   for (const Row& r : rows) {
     if (!coordinator::finished(r.status)) continue;  // with warnings: plotted, and counted below
-    CurvePoint& p = curves[r.scene][r.label][r.method == "ida-ggl" ? r.rtol : r.h];
+    CurvePoint& p = curves[r.scene][r.label][r.rtol > 0.0 ? r.rtol : r.h];
     if (p.wall.empty()) p.first = r;
     p.wall.push_back(r.s.wall_time_s);
   }
@@ -316,7 +358,7 @@ void draw_scene(const SweepOptions& o, const std::string& gnuplot, const std::st
     const std::string sep = gp_error.empty() ? "" : ", ";
     gp_error += sep + "'" + dat + "' using 1:2 with linespoints lw 2 title '" + label + "'";
     gp_phi += sep + "'" + dat + "' using 1:($3 > 0 ? $3 : 1e-16) with linespoints lw 2 title '" + label + "'";
-    if (points.begin()->second.first.method != "ida-ggl") {
+    if (points.begin()->second.first.rtol == 0.0) {  // h on the x axis: not for IDA or error control
       gp_passes += (gp_passes.empty() ? "" : ", ") + std::string("'") + dat + "' using 5:4 with linespoints lw 2 title '" +
                    label + "'";
     }
@@ -352,6 +394,10 @@ int main(int argc, char** argv) {
   SweepOptions o;
   add_options(app, o);
   CLI11_PARSE(app, argc, argv);
+  o.step_given = app.count("--step") > 0;
+  o.eps_given = app.count("--eps") > 0;
+  o.tol_given = app.count("--tol") > 0;
+  o.passes_given = app.count("--max-passes") > 0;
 #ifndef STAGGER_HAVE_IDA
   if (!o.ida_rtols.empty()) {
     std::fprintf(stderr, "sweep: this build has no IDA peer (install libsundials-dev: bash scripts/setup-peer.sh)\n");

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <fstream>
 #include <limits>
 #include <memory>
 #include <set>
@@ -190,6 +192,11 @@ struct Context {
   Context& operator=(const Context&) = delete;
 };
 
+// IDA's counters of one segment.
+struct Counts {
+  long steps = 0, iterations = 0, failures = 0;
+};
+
 // One IDA instance on a fixed active set (a segment between events): vectors, matrix, solver, memory.
 class Session {
  public:
@@ -239,12 +246,16 @@ class Session {
   void* mem() const { return mem_; }
   N_Vector y() const { return yy_; }
   N_Vector yp() const { return yp_; }
-  /// IDA's steps and Newton iterations so far.
-  std::pair<long, long> counts() const {
-    long steps = 0, iterations = 0;
-    IDAGetNumSteps(mem_, &steps);
-    IDAGetNumNonlinSolvIters(mem_, &iterations);
-    return {steps, iterations};
+  /// IDA's steps, Newton iterations and failed steps (error test or Newton convergence) so far.
+  Counts counts() const {
+    Counts c;
+    long error_test_fails = 0, convergence_fails = 0;
+    IDAGetNumSteps(mem_, &c.steps);
+    IDAGetNumNonlinSolvIters(mem_, &c.iterations);
+    IDAGetNumErrTestFails(mem_, &error_test_fails);
+    IDAGetNumNonlinSolvConvFails(mem_, &convergence_fails);
+    c.failures = error_test_fails + convergence_fails;
+    return c;
   }
 
  private:
@@ -334,9 +345,10 @@ std::vector<Trigger> triggers_of(const scene_model::SceneDescription& descriptio
 // A run: the model (its active set changes at events), the monitor, the current segment's IDA.
 class Run {
  public:
-  Run(const scene_model::LoadedScene& scene, double rtol, const std::string& reference)
+  Run(const scene_model::LoadedScene& scene, double rtol, const std::string& reference, const std::string& trajectory)
       : description_(scene.description()), model_(description_), monitor_(description_, model_), rtol_(rtol) {
     if (!reference.empty()) ref_.emplace(reference, model_.coordinate_names());
+    if (!trajectory.empty()) open_trajectory(trajectory);
     q0_ = model_.initial_q();
     v0_ = model_.initial_v();
     if (model_.conservative()) {
@@ -350,6 +362,7 @@ class Run {
     if (!start_segment(0.0, q0_, v0_)) return result_;
     const int n = model_.n();
     q_last_ = q0_;
+    write_row(0.0, q0_, v0_);
     const auto outputs = static_cast<long>(std::llround(T / kOutputInterval));
     for (long k = 1; k <= outputs;) {
       const double tout = kOutputInterval * static_cast<double>(k);
@@ -374,19 +387,25 @@ class Run {
       ++k;
     }
     tally();
+    if (trajectory_.is_open()) {
+      trajectory_.flush();
+      if (!trajectory_) throw Error(ErrorCode::io, "IDA peer: " + trajectory_path_ + ": cannot write");
+    }
     result_.wall_time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     result_.steps = steps_;
+    result_.failed_steps = failures_;
     result_.newton_iterations_per_step = steps_ ? static_cast<double>(iterations_) / static_cast<double>(steps_) : 0.0;
     return result_;
   }
 
  private:
-  long steps_in_segment() const { return session_->counts().first; }
+  long steps_in_segment() const { return session_->counts().steps; }
   void tally() {
     if (!session_) return;
-    const auto [steps, iterations] = session_->counts();
-    steps_ += steps;
-    iterations_ += iterations;
+    const Counts c = session_->counts();
+    steps_ += c.steps;
+    iterations_ += c.iterations;
+    failures_ += c.failures;
   }
 
   // A new IDA on the model's active rows from a state consistent with them.
@@ -443,7 +462,32 @@ class Run {
     return start_segment(t, q, v);
   }
 
+  // The format of tests/reference/ (scene_io/src/reference.cpp): t, the coordinates, the velocities.
+  void open_trajectory(const std::string& path) {
+    trajectory_path_ = path;
+    trajectory_.open(path);
+    if (!trajectory_) throw Error(ErrorCode::io, "IDA peer: " + path + ": cannot open for writing");
+    trajectory_ << 't';
+    for (const auto& name : model_.coordinate_names()) trajectory_ << ',' << name;
+    for (const auto& name : model_.velocity_names()) trajectory_ << ',' << name;
+    trajectory_ << '\n';
+  }
+  void write_row(double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v) {
+    if (!trajectory_.is_open()) return;
+    char cell[32];
+    std::snprintf(cell, sizeof cell, "%.15e", t);
+    trajectory_ << cell;
+    for (const Eigen::VectorXd* x : {&q, &v}) {
+      for (Eigen::Index i = 0; i < x->size(); ++i) {
+        std::snprintf(cell, sizeof cell, ",%.15e", (*x)[i]);
+        trajectory_ << cell;
+      }
+    }
+    trajectory_ << '\n';
+  }
+
   void record(double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v) {
+    write_row(t, q, v);
     if (model_.m()) {
       result_.max_constraint_violation = std::max(result_.max_constraint_violation, model_.phi(q, v, t).cwiseAbs().maxCoeff());
     }
@@ -465,10 +509,12 @@ class Run {
   scene_model::EventMonitor monitor_;
   const double rtol_;
   std::optional<scene_model::Reference> ref_;
+  std::ofstream trajectory_;  // rows at the output times, when asked
+  std::string trajectory_path_;
   Eigen::VectorXd q0_, v0_, q_last_;  // q_last_: q at the last return of IDASolve, before any crossing after it
   double E0_ = 0.0, t_segment_ = 0.0;
   Result result_;
-  long steps_ = 0, iterations_ = 0;  // of the segments before the current one
+  long steps_ = 0, iterations_ = 0, failures_ = 0;  // of the segments before the current one
   Context context_;                  // outlives session_ (declared before it)
   std::vector<Trigger> triggers_;
   std::unique_ptr<Ggl> ggl_;
@@ -479,12 +525,12 @@ class Run {
 }  // namespace
 
 Result run_ida_ggl(const scene_model::LoadedScene& scene, double rtol, std::optional<double> end_time,
-                   const std::string& reference) {
+                   const std::string& reference, const std::string& trajectory) {
   if (!(rtol > 0.0) || !std::isfinite(rtol)) {
     throw std::invalid_argument("run_ida_ggl: rtol is " + std::to_string(rtol) + ", expected a finite value > 0");
   }
   const double T = end_time ? *end_time : scene.scene.solver().end_time();
-  Run run(scene, rtol, reference);
+  Run run(scene, rtol, reference, trajectory);
   return run.run(T);
 }
 

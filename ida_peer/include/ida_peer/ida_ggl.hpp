@@ -62,6 +62,7 @@ struct EventRecord {
 struct Result {
   std::string status = "ok";
   std::int64_t steps = 0;                  // IDA's internal steps, over every segment between events
+  std::int64_t failed_steps = 0;           // steps IDA retook: error test and Newton convergence failures
   double newton_iterations_per_step = 0;
   double wall_time_s = 0;                  // from the first IDA set-up to the end, without reading the scene
   double max_constraint_violation = 0;     // max abs Phi at the output times (every 0.01 s)
@@ -71,9 +72,12 @@ struct Result {
 };
 
 /// Runs the scene to `end_time` (default: the scene's) at rtol = atol = `rtol`, with its events.
+/// With `trajectory` a path, writes t, q (n) and v (n) at t = 0 and every output time (0.01 s), named
+/// as the scene names them (%.15e): the CSV format of tests/reference/ (a reference for `sweep`).
 /// A failure of IDA is in `status` (its message, flag and t). Throws std::invalid_argument for
-/// rtol <= 0 or not finite, stagger::Error(bad_scene) for a reference that cannot be read.
+/// rtol <= 0 or not finite, stagger::Error(bad_scene) for a reference that cannot be read,
+/// stagger::Error(io) for a trajectory that cannot be written.
 Result run_ida_ggl(const scene_model::LoadedScene& scene, double rtol, std::optional<double> end_time,
-                   const std::string& reference);
+                   const std::string& reference, const std::string& trajectory = {});
 
 }  // namespace stagger::ida_peer

@@ -172,6 +172,30 @@ TEST(IdaGgl, ThreeLinkLocksFireAsInTheEngine) {
   }
 }
 
+// The trajectory it writes is a reference sweep can read (the format of tests/reference/): a row at t = 0
+// and every 0.01 s, t then the coordinates then the velocities; read back as the reference of the same
+// (deterministic) run, the error is that of printing 16 digits, |q| <= 1 here: at most 1e-15, bound 4e-15.
+TEST(IdaGgl, WritesItsTrajectoryAsAReference) {
+  const scene_model::LoadedScene loaded = scene("pendulum");
+  const std::string path = test::fresh_dir("ida-trajectory") + "/ref_pendulum.csv";
+  const Result written = run_ida_ggl(loaded, 1e-8, 0.5, "", path);
+  ASSERT_EQ(written.status, "ok");
+  std::ifstream in(path);
+  std::string line;
+  std::getline(in, line);
+  EXPECT_EQ(line, "t,x,y,vx,vy");
+  int rows = 0;
+  while (std::getline(in, line)) ++rows;
+  EXPECT_EQ(rows, 51);  // t = 0, 0.01, ..., 0.5
+  const Result again = run_ida_ggl(loaded, 1e-8, 0.5, path);
+  ASSERT_EQ(again.status, "ok");
+  ASSERT_TRUE(again.trajectory_error_max.has_value()) << "the rows written were not matched";
+  EXPECT_LE(*again.trajectory_error_max, 4e-15);
+  EXPECT_EQ(again.steps, written.steps);
+  EXPECT_GE(written.failed_steps, 0);
+  EXPECT_LT(written.failed_steps, written.steps);
+}
+
 // Dependent rows make the GGL iteration matrix singular: pendulum_redundant (the rod twice, rank 1 of 2)
 // is refused before IDA starts, saying so, rather than failing with IDA_CONV_FAIL (as it did before).
 TEST(IdaGgl, RefusesDependentRows) {
