@@ -201,6 +201,7 @@ class Run {
   Eigen::VectorXd q_before_, v_before_, lambda_before_;
   Eigen::VectorXd v_prev_;  // v^{n-1} for the error estimate, with h_prev_ = t_n - t_{n-1} (0: none)
   double h_prev_ = 0.0;
+  double first_nonconverged_t_ = -1.0;  // its t in this process (-1: before a resume, from the step count)
   std::int64_t next_output_ = 1;
   Progress progress_;
   bool failed_ = false;
@@ -524,7 +525,10 @@ void Run::accept(std::int64_t k, double t, const core::StepResult& step) {
 // or, with --on-nonconverged fail, the run stops here.
 void Run::nonconverged(std::int64_t k, double t, const core::StepResult& step) {
   ++summary_.nonconverged_steps;
-  if (summary_.first_nonconverged_step == 0) summary_.first_nonconverged_step = k;
+  if (summary_.first_nonconverged_step == 0) {
+    summary_.first_nonconverged_step = k;
+    first_nonconverged_t_ = t;
+  }
   if (options_.on_nonconverged == "fail") {
     throw Error(ErrorCode::solver_failed, "the passes did not converge: " + std::to_string(step.passes) +
                                               " passes (max_passes " + std::to_string(settings_.max_passes) +
@@ -555,7 +559,9 @@ void Run::judge() {
                     std::to_string(summary_.steps) + " steps did not converge within max_passes " +
                     std::to_string(settings_.max_passes) + " (tol " + fmt(settings_.tol) + ")" +
                     (first > 0 ? ", the first at step " + std::to_string(first) + ", t = " +
-                                     fmt(kT0 + static_cast<double>(first) * settings_.h) + " s"
+                                     fmt(first_nonconverged_t_ >= 0.0 ? first_nonconverged_t_
+                                                                        : kT0 + static_cast<double>(first) * settings_.h) +
+                                     " s"
                                : std::string()) +
                     ": their results are not the scheme's solution (raise max_passes or tol, lower h, or "
                     "--on-nonconverged fail to stop at the first)";

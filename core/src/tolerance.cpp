@@ -68,16 +68,13 @@ ToleranceChoice choose_for_tolerance(const scene_model::Model& model, const Eige
   }
   c.cond_s0 = s.lo > 0.0 ? s.hi / s.lo : std::numeric_limits<double>::infinity();
   const std::string which = more_rows ? "S (with every row an event may add)" : "S";
-  if (c.cond_s0 <= kRegularConditionMax) {
-    c.eps = 0.0;
-    c.eps_reason = which + " is regular at t0 (cond " + fmt(c.cond_s0) + " <= " + fmt(kRegularConditionMax) +
-                   "): the exact velocity constraint";
-    return c;
-  }
+  const std::string state = c.cond_s0 <= kRegularConditionMax ? " is regular at t0 (cond " + fmt(c.cond_s0) + ")"
+                                                              : " is singular at t0 (cond " + fmt(c.cond_s0) + ")";
+  // Not 0 even where S is regular at t0: a singular position later (fourbar:1 at t = 3.14 s) then
+  // stalls the steps at eps = 0 and at eps 1e-14, where this choice (7.5e-13 at rtol 1e-6) runs it.
   const double delta0 = 0.5 * h0;
-  c.eps = 1e-3 * rtol * delta0 * delta0 * std::max(s.hi, 0.0);
-  c.eps_reason = which + " is singular at t0 (cond " + fmt(c.cond_s0) + " > " + fmt(kRegularConditionMax) +
-                 "): 1e-3 rtol (h0/2)^2 sigma_max(S) = " + fmt(c.eps);
+  c.eps = rtol * delta0 * delta0 * std::max(s.hi, 0.0);
+  c.eps_reason = which + state + ": rtol (h0/2)^2 sigma_max(S) = " + fmt(c.eps);
   return c;
 }
 

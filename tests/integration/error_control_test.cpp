@@ -112,16 +112,17 @@ std::vector<double> event_times(const std::string& csv) {
   return out;
 }
 
-// With rtol alone, eps, tol and max_passes follow the tolerance: the crank (S regular) runs at eps = 0
-// and reaches 2.4e-4 at rtol 1e-6 (its scene's eps 1e-6 capped it at 2.2e-4 after 1 s; measured); the
-// redundant pendulum (S singular) gets eps > 0. What the user gives stays.
+// With rtol alone, eps, tol and max_passes follow the tolerance: the crank runs at eps = 1.5e-10 and
+// reaches 2.3e-4 at rtol 1e-6 (its scene's eps 1e-6 capped it at 2.2e-4 after 1 s; measured); the
+// redundant pendulum (S singular) the same way. What the user gives stays.
 TEST(ErrorControl, EpsAndTolFollowTheTolerance) {
   const std::string dir = fresh_dir("rtol-choice");
   const std::string crank = "--scene " + source_path("scenes/slider_crank.pbtxt") + " --reference " +
                             source_path("tests/reference/ref_slider_crank.csv") + " --transport direct";
   ASSERT_EQ(run_coordinator(crank + " --rtol 1e-6", dir + "/auto").exit_code, 0);
   const Summary a(dir + "/auto/summary.json");
-  EXPECT_EQ(a.number("eps"), 0.0);
+  EXPECT_GT(a.number("eps"), 1e-11);  // rtol (h0/2)^2 sigma_max(S): 1.48e-10
+  EXPECT_LT(a.number("eps"), 1e-9);
   EXPECT_NEAR(a.number("tol"), 1e-9, 1e-24);
   EXPECT_EQ(a.number("max_passes"), 30);
   EXPECT_EQ(a.text("eps_choice").rfind("rtol: S is regular at t0", 0), 0u) << a.text("eps_choice");
@@ -139,7 +140,7 @@ TEST(ErrorControl, EpsAndTolFollowTheTolerance) {
   ASSERT_EQ(run_coordinator(redundant + " --rtol 1e-6", dir + "/redundant").exit_code, 0);
   const Summary r(dir + "/redundant/summary.json");
   EXPECT_GT(r.number("eps"), 0.0);
-  EXPECT_LT(r.number("eps"), 1e-9);  // 1e-3 rtol (h0/2)^2 sigma_max(S): 2e-13
+  EXPECT_LT(r.number("eps"), 1e-9);  // rtol (h0/2)^2 sigma_max(S): 2e-10
   EXPECT_EQ(r.text("eps_choice").rfind("rtol: S is singular at t0", 0), 0u) << r.text("eps_choice");
   EXPECT_LT(r.number("max_constraint_violation"), 1e-4);  // measured 2.1e-6 over 10 s
   std::filesystem::remove_all(dir);

@@ -153,7 +153,10 @@ TEST(FourBar, ErrorControlledOneLoopFollowsTheBranch) {
   // Measured: ok, 21143 steps, none rejected, h from 1.1e-4 to 1.4e-3 s, max crank error 2.0e-4 rad
   // (bound 3.1e-3).
   const double bound = controlled_bound(1, 1e-6);
-  const Outcome o = run_fourbar("fourbar-rtol-1", 1, "--rtol 1e-6", bound);
+  // eps as the scene's (1e-12): the one chosen from rtol (1.5e-12) also follows the branch, but its
+  // error control chases the constraint oscillation at the singular positions: 4.1 million steps,
+  // 268078 rejected, 30 s in-process (measured), too long over ipc for a test.
+  const Outcome o = run_fourbar("fourbar-rtol-1", 1, "--rtol 1e-6 --eps 1e-12", bound);
   expect_branch_or_where(o, bound);
   EXPECT_EQ(o.status, "ok");
 }
@@ -162,9 +165,9 @@ TEST(FourBar, ErrorControlledOneLoopFollowsTheBranch) {
 // singular positions (frequency sqrt(mu/eps), 1.7e6 rad/s at eps = 1e-12) and the step collapses:
 // measured over direct, N = 40 took 2.2 million steps (h down to 4.8e-8 s) to reach t = 0.92 s in 150 s,
 // N = 2 24.9 million steps to t = 1.38 s; at eps = 1e-8, N = 10 finished in 876 s (9.8 million steps,
-// h down to 2.0e-7 s), status "ok", 0.56 rad off. DISABLED: it ends only by the harness's timeout,
-// because the coordinator has no bound on the step's collapse (nor on the run's step count) and
-// controls no regularization error; see docs/limits.md (four-bar).
+// h down to 2.0e-7 s), status "ok", 0.56 rad off. With the stall guard (docs/method.md 5.12) and eps
+// chosen from rtol it now stops and says where (measured: "100000 steps (the last of 3.77e-10 s) without
+// reaching the next output time 2.69 s", after 140 s over ipc): DISABLED for that run time.
 TEST(FourBar, DISABLED_ErrorControlledFortyLoopsFollowsTheBranchOrSaysWhere) {
   const double bound = controlled_bound(40, 1e-6);
   const Outcome o = run_fourbar("fourbar-rtol-40", 40, "--rtol 1e-6", bound);

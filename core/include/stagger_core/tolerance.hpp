@@ -23,10 +23,10 @@ struct ToleranceChoice {
 
 /// The choice for the staggered family of constraint solvers (their eps enters only the lambda equation
 /// eps lambda' = B v, so eps = 0 is the exact velocity constraint):
-///   eps = 0 where S(q0) is regular (cond(S) <= kRegularConditionMax), with the rows active at the
-///         start and with every row of the scene (those an event may add), else
-///   eps = 1e-3 rtol delta0^2 sigma_max(S(q0)), delta0 = h0 / 2: the regularization changes the
-///         iteration matrix eps I + delta0^2 S by 1e-3 rtol of its norm at the first step;
+///   eps = rtol delta0^2 sigma_max(S(q0)), delta0 = h0 / 2, S with the rows active at the start and with
+///         every row of the scene (those an event may add), the worse: the regularization changes the
+///         iteration matrix eps I + delta0^2 S by rtol of its norm at the first step. Not 0 where S is
+///         regular at t0: S may turn singular later (fourbar:N's singular positions stall eps = 0);
 ///   tol = max(1e-3 min(rtol, atol), 1e-13): the passes stop far below the local error allowed;
 ///   max_passes = 30 (a step whose passes do not converge is retaken smaller).
 /// h0: the first step (s). For m > kDenseMaxRows the condition is the ratio of the largest to the

@@ -17,10 +17,12 @@ scene_model::Model model_of(const char* scene) {
   return scene_model::Model(scene_model::load_scene_file(test::source_path(scene)).description());
 }
 
-TEST(Tolerance, RegularSGivesEpsZero) {
+TEST(Tolerance, EpsTolAndPassesFollowTheTolerance) {
   const scene_model::Model m = model_of("scenes/slider_crank.pbtxt");
   const ToleranceChoice c = choose_for_tolerance(m, m.initial_q(), 0.0, 1e-6, 1e-6, 0.01);
-  EXPECT_EQ(c.eps, 0.0);
+  const Eigen::MatrixXd S = scene_model::schur(m, m.B(m.initial_q(), 0.0));
+  const double sigma_max = S.selfadjointView<Eigen::Lower>().eigenvalues().maxCoeff();
+  EXPECT_NEAR(c.eps, 1e-6 * 0.005 * 0.005 * sigma_max, 1e-9 * c.eps);  // measured 1.48e-10
   EXPECT_NEAR(c.tol, 1e-9, 1e-24);
   EXPECT_EQ(c.max_passes, 30);
   EXPECT_GT(c.cond_s0, 1.0);
@@ -32,14 +34,14 @@ TEST(Tolerance, RegularSGivesEpsZero) {
 }
 
 TEST(Tolerance, SingularSGivesARegularizationScaledToTheTolerance) {
-  // Dependent rows: S is singular at the start; eps follows 1e-3 rtol (h0/2)^2 sigma_max(S).
+  // Dependent rows: S is singular at the start; eps follows rtol (h0/2)^2 sigma_max(S) all the same.
   const scene_model::Model m = model_of("scenes/pendulum_redundant.pbtxt");
   const ToleranceChoice c = choose_for_tolerance(m, m.initial_q(), 0.0, 1e-6, 1e-6, 0.01);
   EXPECT_TRUE(std::isinf(c.cond_s0) || c.cond_s0 > kRegularConditionMax) << c.cond_s0;
   const double delta0 = 0.005;
   const Eigen::MatrixXd S = scene_model::schur(m, m.B(m.initial_q(), 0.0));
   const double sigma_max = S.selfadjointView<Eigen::Lower>().eigenvalues().maxCoeff();
-  EXPECT_NEAR(c.eps, 1e-3 * 1e-6 * delta0 * delta0 * sigma_max, 1e-6 * c.eps);
+  EXPECT_NEAR(c.eps, 1e-6 * delta0 * delta0 * sigma_max, 1e-6 * c.eps);
   EXPECT_GT(c.eps, 0.0);
   EXPECT_EQ(c.eps_reason.rfind("S is singular at t0", 0), 0u) << c.eps_reason;
 }
