@@ -631,7 +631,7 @@ void Run::controlled_loop() {
     v_prev_ = v_;
     const std::int64_t output_before = next_output_;
     accept(k, t_next, step);
-    // Steps (and their rejections) that make no headway: stop, as IDA's mxstep, instead of crawling on.
+    // Accepted steps that make no headway: stop, as IDA's mxstep does, instead of crawling on.
     attempts_since_output = next_output_ != output_before ? 0 : attempts_since_output + 1;
     if (attempts_since_output > kMaxStepsPerOutput) {
       throw Error(ErrorCode::solver_failed, std::to_string(kMaxStepsPerOutput) + " steps (the last of " + fmt(h) +
