@@ -39,8 +39,7 @@ std::vector<std::string> EventMonitor::update(const Eigen::VectorXd& q_prev, con
   std::vector<std::string> fired;
   for (Entry& e : events_) {
     if (e.fired) continue;
-    auto r = [&](const Eigen::VectorXd& x) { return (e.ib >= 0 ? x[e.ib] : 0.0) - (e.ia >= 0 ? x[e.ia] : 0.0) - e.value; };
-    const double before = r(q_prev), after = r(q);
+    const double before = residual(e, q_prev), after = residual(e, q);
     if ((before > 0.0 && after <= 0.0) || (before < 0.0 && after >= 0.0)) {
       e.fired = true;
       model.set_active(model.changed(e.add_constraints, e.release_constraints, e.add_forces, e.remove_forces));
@@ -55,8 +54,7 @@ double EventMonitor::first_crossing(const Eigen::VectorXd& q0, const Eigen::Vect
   double first = -1.0;
   for (const Entry& e : events_) {
     if (e.fired) continue;
-    auto at = [&](const Eigen::VectorXd& x) { return (e.ib >= 0 ? x[e.ib] : 0.0) - (e.ia >= 0 ? x[e.ia] : 0.0); };
-    const double r0 = at(q0) - e.value, r1 = at(q1) - e.value, d0 = h * at(v0), d1 = h * at(v1);
+    const double r0 = residual(e, q0), r1 = residual(e, q1), d0 = h * relative(e, v0), d1 = h * relative(e, v1);
     if (r0 == 0.0) continue;  // update() fires only on leaving a nonzero sign
     // r(s) = h00 r0 + h10 d0 + h01 r1 + h11 d1 (cubic Hermite, s in [0, 1]).
     auto r = [&](double x) {

@@ -126,14 +126,13 @@ class Ggl {
   double rtol_, atol_;
 };
 
-// The trigger of one unfired event: the relative angle q[ib] - q[ia] - value (the formula of
-// EventMonitor::update, which decides; this only tells IDA where to stop).
+// The trigger of one unfired event: its residual, as EventMonitor::residual computes it (the
+// monitor decides what fires; this only tells IDA where to stop).
 struct Trigger {
   int event = 0;  // index in the scene's events
-  int ia = -1, ib = -1;
-  double value = 0.0;
+  const scene_model::EventMonitor* monitor = nullptr;
   double operator()(const Eigen::Ref<const Eigen::VectorXd>& q) const {
-    return (ib >= 0 ? q[ib] : 0.0) - (ia >= 0 ? q[ia] : 0.0) - value;
+    return monitor->residual(static_cast<std::size_t>(event), q);
   }
 };
 
@@ -324,20 +323,14 @@ void project(const scene_model::Model& model, double t, Eigen::VectorXd& q, Eige
     const Eigen::MatrixXd S = Bh * Minv.asDiagonal() * Bh.transpose();
     q -= Minv.asDiagonal() * (Bh.transpose() * S.completeOrthogonalDecomposition().solve(phi));
   }
-  if (model.m() == 0) return;
-  const Eigen::MatrixXd B = model.B(q, t);
-  const Eigen::MatrixXd S = B * Minv.asDiagonal() * B.transpose();
-  v -= Minv.asDiagonal() * (B.transpose() * S.completeOrthogonalDecomposition().solve(B * v + model.phi_t(q, t)));
+  v += scene_model::impact_velocity_change(model, q, v, t);  // the engine's restart does the same (method.md 5.12)
 }
 
-std::vector<Trigger> triggers_of(const scene_model::SceneDescription& description, const scene_model::Model& model,
-                                 const std::vector<bool>& fired) {
+std::vector<Trigger> triggers_of(const scene_model::EventMonitor& monitor) {
   std::vector<Trigger> out;
-  for (std::size_t i = 0; i < description.events.size(); ++i) {
-    if (fired[i]) continue;
-    const auto& crossing = *description.events[i].when_angle_crosses;  // EventMonitor checked it is set
-    out.push_back({static_cast<int>(i), model.angle_coordinate(crossing.body_a, {}),
-                   model.angle_coordinate(crossing.body_b, {}), crossing.value});
+  const std::vector<bool> fired = monitor.fired();
+  for (std::size_t i = 0; i < fired.size(); ++i) {
+    if (!fired[i]) out.push_back({static_cast<int>(i), &monitor});
   }
   return out;
 }
@@ -423,7 +416,7 @@ class Run {
       }
     }
     ggl_ = std::make_unique<Ggl>(model_, rtol_, rtol_);
-    triggers_ = triggers_of(description_, model_, monitor_.fired());
+    triggers_ = triggers_of(monitor_);
     const Start s = consistent_start(model_, *ggl_, q, v, t, rtol_, rtol_);
     cb_.ggl = ggl_.get();
     cb_.triggers = &triggers_;

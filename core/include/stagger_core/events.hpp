@@ -23,6 +23,12 @@ class EventMonitor {
   /// (Model::set_active; its elements stay as they are), and returns the names of the events fired.
   std::vector<std::string> update(const Eigen::VectorXd& q_prev, const Eigen::VectorXd& q, Model& model);
 
+  /// The residual of event `event` (in the scene's order) at q: the relative angle q[b] - q[a] - value,
+  /// whose change of sign fires it.
+  double residual(std::size_t event, const Eigen::Ref<const Eigen::VectorXd>& q) const {
+    return residual(events_.at(event), q);
+  }
+
   /// Event location (error-controlled steps, docs/method.md 5.12): for the step of size h from (q0, v0)
   /// to (q1, v1), the earliest fraction s in (0, 1] of the step at which the residual of an event not
   /// yet fired, interpolated by the cubic Hermite of q (v its derivative), leaves the sign it had at
@@ -44,6 +50,11 @@ class EventMonitor {
     std::vector<std::string> add_constraints, release_constraints, add_forces, remove_forces;
     bool fired = false;
   };
+  // The relative angle q[b] - q[a] (or its rate, of v), and the residual.
+  static double relative(const Entry& e, const Eigen::Ref<const Eigen::VectorXd>& x) {
+    return (e.ib >= 0 ? x[e.ib] : 0.0) - (e.ia >= 0 ? x[e.ia] : 0.0);
+  }
+  static double residual(const Entry& e, const Eigen::Ref<const Eigen::VectorXd>& q) { return relative(e, q) - e.value; }
   std::vector<Entry> events_;
 };
 
