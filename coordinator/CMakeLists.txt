@@ -1,4 +1,28 @@
-add_library(coordinator src/run.cpp src/interrupt.cpp src/module_link.cpp src/modules.cpp src/ports.cpp src/checkpoint.cpp src/extrapolate.cpp src/settings.cpp src/output.cpp src/process.cpp)
+# report.html's page (report/): its own JavaScript and CSS, and the libraries of report/package-lock.json
+# (uPlot) fetched with npm at build time by scripts/report-libs, which never fails: without npm, offline, or
+# with STAGGER_REPORT_NPM=OFF the page draws its own SVG plots. All of it is embedded into the executables
+# (report/embed.cmake), so a report is one file.
+option(STAGGER_REPORT_NPM "fetch uPlot from the npm registry for report.html (without it: the page's own SVG plots)" ON)
+set(REPORT_DIR ${PROJECT_SOURCE_DIR}/report)
+set(REPORT_LIBS_DIR ${CMAKE_BINARY_DIR}/report-libs)
+set(REPORT_SOURCES ${REPORT_DIR}/plot.js ${REPORT_DIR}/run_report.js ${REPORT_DIR}/sweep_report.js ${REPORT_DIR}/errors.js
+  ${REPORT_DIR}/report.css)
+if(STAGGER_REPORT_NPM)
+  set(REPORT_NPM_MODE on)
+else()
+  set(REPORT_NPM_MODE off)
+endif()
+add_custom_command(OUTPUT ${REPORT_LIBS_DIR}/stamp
+  COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/report-libs ${REPORT_DIR} ${REPORT_LIBS_DIR} ${REPORT_NPM_MODE}
+  DEPENDS ${REPORT_DIR}/package.json ${REPORT_DIR}/package-lock.json ${PROJECT_SOURCE_DIR}/scripts/report-libs
+  COMMENT "report.html: the libraries of report/package-lock.json (npm ci; optional)" VERBATIM)
+add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/report_assets.cpp
+  COMMAND ${CMAKE_COMMAND} -DREPORT_DIR=${REPORT_DIR} -DLIBS_DIR=${REPORT_LIBS_DIR}
+    -DOUT=${CMAKE_CURRENT_BINARY_DIR}/report_assets.cpp -P ${REPORT_DIR}/embed.cmake
+  DEPENDS ${REPORT_LIBS_DIR}/stamp ${REPORT_SOURCES} ${REPORT_DIR}/embed.cmake
+  COMMENT "report.html: embedding its scripts" VERBATIM)
+
+add_library(coordinator src/report.cpp ${CMAKE_CURRENT_BINARY_DIR}/report_assets.cpp src/run.cpp src/interrupt.cpp src/module_link.cpp src/modules.cpp src/ports.cpp src/checkpoint.cpp src/extrapolate.cpp src/settings.cpp src/output.cpp src/process.cpp)
 target_include_directories(coordinator PUBLIC include)
 target_link_libraries(coordinator PUBLIC stagger_core scene_io stagger_proto PRIVATE stagger_warnings)
 

@@ -8,6 +8,7 @@
 
 #include "coordinator/builtin_modules.hpp"
 #include "coordinator/run.hpp"
+#include "report.hpp"
 #include "stagger/cli_checks.hpp"
 #include "stagger_core/error.hpp"
 
@@ -71,6 +72,9 @@ int main(int argc, char** argv) {
   app.add_option("--dynamics-public-key", options.dynamics_public_key, "CURVE: the dynamics module's public key file");
   app.add_option("--constraint-public-key", options.constraint_public_key, "CURVE: the constraint module's public key file");
   app.add_flag("--no-plot", no_plot, "do not draw constraint_violation.png");
+  bool report = true;
+  app.add_flag("--report,!--no-report", report,
+               "write OUT/report.html (default): the mechanism animated with its plots, one file that opens offline");
   app.add_option("--extrapolate", options.extrapolate,
                  "Richardson extrapolation over L = 2..4 runs at h, h/2, ... (Romberg; order 2L for smooth solutions; "
                  "2: (4 y_{h/2} - y_h)/3); the runs in OUT/h, OUT/h2, ...")
@@ -122,6 +126,7 @@ int main(int argc, char** argv) {
     }
     coordinator::check_trace(options);  // before anything is written
     const coordinator::Summary s = coordinator::run(options);
+    const std::string report_path = coordinator::report_after_run(report, options.scene, s);
     std::fprintf(stderr, "%s %s (%s): %lld steps, max|Phi| %.3g, passes %.2f (max %d), %.3f s, %llu messages -> %s\n",
                  s.scene.c_str(), s.method.c_str(), s.transport.c_str(), static_cast<long long>(s.steps),
                  s.max_constraint_violation, s.passes_mean, s.passes_max, s.wall_time_s,
@@ -137,6 +142,7 @@ int main(int argc, char** argv) {
     }
     std::fprintf(stderr, "  results: %s/trajectory.csv, %s/summary.json\n  plot: %s\n", s.out_dir.c_str(),
                  s.out_dir.c_str(), s.plot.c_str());
+    if (!report_path.empty()) std::fprintf(stderr, "  report: %s\n", report_path.c_str());
     return 0;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "coordinator: %s\n", e.what());

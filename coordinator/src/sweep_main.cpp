@@ -23,6 +23,7 @@
 #include "coordinator/builtin_modules.hpp"
 #include "coordinator/process.hpp"
 #include "coordinator/run.hpp"
+#include "report.hpp"
 #include "stagger/cli_checks.hpp"
 #include "stagger_core/error.hpp"
 #ifdef STAGGER_HAVE_IDA
@@ -73,6 +74,7 @@ struct SweepOptions {
   int repeat = 3;
   std::string out = "results/sweep", reference_dir = "tests/reference";
   bool ida_trajectories = false;
+  bool report = true;  // OUT/report.html: the diagrams, interactive
   // Given on the command line: with rtol > 0 the coordinator chooses h's first value from the scene and
   // eps, tol, max_passes from the tolerance unless they are given (docs/method.md 5.10).
   bool step_given = false, eps_given = false, tol_given = false, passes_given = false;
@@ -120,6 +122,8 @@ void add_options(CLI::App& app, SweepOptions& o) {
                "write each IDA-GGL run's t, q, v every 0.01 s to OUT/ida-<rtol>/ref_<scene>.csv (the format of "
                "tests/reference/, a --reference-dir; the first repetition)");
   app.add_option("--out", o.out, "output directory");
+  app.add_flag("--report,!--no-report", o.report,
+               "write OUT/report.html (default): the work-precision diagrams, a point's configuration on hover, offline");
 }
 
 // One configuration of the grid.
@@ -417,6 +421,13 @@ int main(int argc, char** argv) {
   for (const auto& [scene, labels] : make_curves(rows)) draw_scene(o, gnuplot, scene, labels);
   std::fprintf(stderr, "sweep: %zu runs -> %s/sweep.csv%s\n", rows.size(), o.out.c_str(),
                gnuplot.empty() ? " (no gnuplot: no diagrams)" : " and the diagrams wp_*.png, passes_*.png");
+  if (o.report) {
+    try {
+      std::fprintf(stderr, "sweep: report %s\n", coordinator::write_sweep_report(o.out).c_str());
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "sweep: warning: no report.html: %s (sweep.csv and the diagrams stand)\n", e.what());
+    }
+  }
   const auto warned = std::count_if(rows.begin(), rows.end(), [](const Row& r) { return coordinator::has_warnings(r.status); });
   if (warned > 0) {
     std::fprintf(stderr, "sweep: %lld of %zu runs finished with non-converged steps (status ok_with_warnings, column "

@@ -310,6 +310,12 @@ int Model::angle_coordinate(const std::string& body, const FieldPath& path) cons
   return elements_->layout->angle_index(body, path);
 }
 
+Eigen::Vector2d Model::point_position(const desc::PointRef& point, const Eigen::VectorXd& q, const FieldPath& path) const {
+  require_state("Model::point_position", q);
+  const Layout& layout = *elements_->layout;
+  return layout.position(layout.point(point, path), q);
+}
+
 void Model::require_state(const char* where, const Eigen::VectorXd& q) const {
   require_size(where, "q", q.size(), n_);
 }

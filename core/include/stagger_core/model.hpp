@@ -96,6 +96,10 @@ class Model {
   bool has_force(const std::string& name) const;
   /// Index of a body's angle in q; -1 for "" or "ground". Throws SceneError (at `path`) otherwise.
   int angle_coordinate(const std::string& body, const FieldPath& path) const;
+  /// World position (m, 2) at q (n) of a point as the scene names it: a body's named point, the body's
+  /// origin (point "": a rotor's pivot, a planar body's or particle's centre of mass) or a ground point
+  /// (`at`); the same point kinematics as Phi and B. Throws SceneError (at `path`) for an unknown body or point.
+  Eigen::Vector2d point_position(const desc::PointRef& point, const Eigen::VectorXd& q, const FieldPath& path = {}) const;
 
  private:
   struct ConstraintEntry {

@@ -743,3 +743,45 @@ TEST(ActiveSet, IsAValueBesideTheConstantElements) {
 
 }  // namespace
 }  // namespace stagger::scene_model
+
+namespace stagger::scene_model {
+namespace {
+
+// Model::point_position (the report's geometry) against the crank's closed form (scenes/slider_crank.pbtxt:
+// crank pin at r (cos theta, sin theta), r = 0.1 m, pivot at the origin; rod ends at (x, y) -/+ 0.2 (cos phi, sin phi)),
+// at an arbitrary q; the ground point is its `at`; unknown names are refused naming them.
+TEST(PointPosition, MatchesTheCranksClosedForm) {
+  const LoadedScene loaded = load_scene_file(test::source_path("scenes/slider_crank.pbtxt"));
+  const Model model(loaded.description());
+  const VectorXd q = (VectorXd(4) << 0.7, -0.3, 0.25, 0.04).finished();  // theta, phi, x, y
+  auto at = [&](const std::string& body, const std::string& point) {
+    desc::PointRef ref;
+    ref.body = body;
+    ref.point = point;
+    return model.point_position(ref, q);
+  };
+  const Vector2d pin = at("crank", "pin"), pivot = at("crank", "");
+  const Vector2d crank_end = at("rod", "crank_end"), slider_end = at("rod", "slider_end"), com = at("rod", "");
+  EXPECT_LE((pin - Vector2d(0.1 * std::cos(0.7), 0.1 * std::sin(0.7))).norm(), kExactRel) << pin.transpose();
+  EXPECT_LE(pivot.norm(), kExactRel) << pivot.transpose();
+  const Vector2d half(0.2 * std::cos(-0.3), 0.2 * std::sin(-0.3));
+  EXPECT_LE((crank_end - (Vector2d(0.25, 0.04) - half)).norm(), kExactRel) << crank_end.transpose();
+  EXPECT_LE((slider_end - (Vector2d(0.25, 0.04) + half)).norm(), kExactRel) << slider_end.transpose();
+  EXPECT_LE((com - Vector2d(0.25, 0.04)).norm(), kExactRel) << com.transpose();
+  desc::PointRef ground;
+  ground.at = desc::Vec2{1.5, -2.0};
+  EXPECT_EQ(model.point_position(ground, q), Vector2d(1.5, -2.0));  // a ground point is its `at`, exactly
+  desc::PointRef bad;
+  bad.body = "rod";
+  bad.point = "nowhere";
+  try {
+    (void)model.point_position(bad, q);
+    ADD_FAILURE() << "an unknown point was accepted";
+  } catch (const SceneError& e) {
+    EXPECT_NE(std::string(e.what()).find("nowhere"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW((void)model.point_position(ground, VectorXd::Zero(3)), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace stagger::scene_model
