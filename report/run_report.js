@@ -1,7 +1,8 @@
 // A run's report: the mechanism drawn from the world positions the coordinator computed per row
 // (STAGGER_DATA.frames.xy, in the order of STAGGER_DATA.points), play, pause, a time slider with the
 // events marked, speed, and plots against time linked to the slider. URL hash: #t=0.5 shows the frame
-// nearest t = 0.5 s, paused; #plain=1 draws the plots with the page's own SVG even where uPlot is inlined.
+// nearest t = 0.5 s, paused; #plain=1 draws the plots with the page's own SVG even where uPlot is inlined;
+// #view=1 shows the picture alone.
 // After each frame the drawn coordinates, read back from the SVG, are written into #drawn (for tests).
 (function () {
   const D = STAGGER_DATA;
@@ -9,6 +10,8 @@
   const N = F.t.length;
   const params = new URLSearchParams(location.hash.replace(/^#/, ''));
   const useUplot = typeof uPlot !== 'undefined' && params.get('plain') !== '1';
+  // #view=1: the picture alone (the browser test's screenshots compare only the drawing).
+  if (params.get('view') === '1') document.body.classList.add('view-only');
   const el = StaggerPlot.el;
   const nc = D.constraints.length;
 
@@ -168,6 +171,13 @@
     }
     return lo > 0 && Math.abs(F.t[lo - 1] - t) <= Math.abs(F.t[lo] - t) ? lo - 1 : lo;
   };
+  // At most 7 decades on a log axis (uPlot's own splits put 9 lines in each).
+  const decades = (lo, hi) => {
+    const a = Math.floor(Math.log10(lo)), b = Math.ceil(Math.log10(hi)), every = Math.max(1, Math.ceil((b - a) / 6));
+    const out = [];
+    for (let e = a; e <= b; e += every) out.push(Math.pow(10, e));
+    return out;
+  };
   for (const spec of specs) {
     if (useUplot) {
       const box = document.createElement('div');
@@ -179,8 +189,9 @@
         title: spec.title, width: 560, height: 230,
         scales: {x: {time: false}, y: spec.log ? {distr: 3, log: 10} : {}},
         series: [{label: 't (s)'}].concat(spec.series.map((s, k) => ({label: s.name, stroke: StaggerPlot.palette[k % 9], width: 1.5}))),
-        axes: [{label: 't (s)'}, {label: spec.ylabel, size: 64,
-                values: (u, splits) => splits.map(v => (v === null ? '' : StaggerPlot.fmt(v)))}],
+        axes: [{label: 't (s)'}, Object.assign({label: spec.ylabel, size: 64,
+                values: (u, splits) => splits.map(v => (v === null ? '' : StaggerPlot.fmt(v)))},
+                spec.log ? {splits: (u, i, lo, hi) => decades(lo, hi)} : {})],
       }, data, box);
       const line = document.createElement('div');
       line.className = 'tcursor';

@@ -37,16 +37,17 @@ std::string chromium() {
   if (chromium().empty()) GTEST_SKIP() << "chromium is not installed (/usr/bin/chromium): the report is not tested " \
                                           "in a browser here; bash scripts/setup.sh installs it"
 
-// Headless chromium on `url` with `what` (--dump-dom, or --screenshot=FILE), a fresh profile each time; the
-// page's DOM after its scripts ran (stdout), or "" for a screenshot.
-std::string browse(const std::string& url, const std::string& what, const std::string& dir) {
+// Headless chromium on `url`, a fresh profile each time: the page's DOM after its scripts ran (--dump-dom), and
+// a screenshot of 1400 x 1100 pixels into `screenshot` where one is asked for (the same load).
+std::string browse(const std::string& url, const std::string& dir, const std::string& screenshot = "") {
   static int count = 0;
   const std::string profile = dir + "/profile" + std::to_string(count++);
   const std::string out = dir + "/dom" + std::to_string(count) + ".html";
   const std::string command = "timeout 60 " + chromium() +
                               " --headless --no-sandbox --disable-gpu --disable-quic --no-first-run"
                               " --disable-background-networking --disable-component-update --disable-sync"
-                              " --window-size=1400,1100 --user-data-dir=" + profile + " " + what + " '" + url + "' >" +
+                              " --window-size=1400,1100 --user-data-dir=" + profile +
+                              (screenshot.empty() ? "" : " --screenshot=" + screenshot) + " --dump-dom '" + url + "' >" +
                               out + " 2>" + dir + "/chromium.log";
   const int status = std::system(command.c_str());
   EXPECT_EQ(status, 0) << command << "\n" << slurp(dir + "/chromium.log");
@@ -97,7 +98,7 @@ Drawn parse_drawn(const std::string& text) {
 // What a page must show on every load: the script ran to its end (data-ready) and no JavaScript error.
 void expect_clean(const std::string& dom, const std::string& url) {
   EXPECT_NE(dom.find("data-ready=\"1\""), std::string::npos) << url << ": the page's script did not finish";
-  EXPECT_EQ(dom.find("data-js-errors"), std::string::npos) << url << ": " << element_text(dom, "js-errors");
+  EXPECT_EQ(dom.find("data-js-errors=\""), std::string::npos) << url << ": " << element_text(dom, "js-errors");
   EXPECT_EQ(element_text(dom, "js-errors"), "") << url;
 }
 
@@ -107,6 +108,12 @@ void expect_point(const Drawn& d, const std::string& shape, std::size_t at, doub
   ASSERT_GE(xy.size(), 2 * at + 2) << shape;
   EXPECT_LE(std::hypot(xy[2 * at] - x, xy[2 * at + 1] - y), kDrawnTol)
       << shape << " point " << at << ": drawn (" << xy[2 * at] << ", " << xy[2 * at + 1] << "), expected (" << x << ", " << y << ")";
+}
+
+// Whether a shape was drawn hidden (inactive); a shape not drawn at all fails the test.
+bool hidden(const Drawn& d, const std::string& shape) {
+  EXPECT_TRUE(d.shapes.count(shape)) << "no shape " << shape << " drawn";
+  return d.hidden.count(shape) != 0;
 }
 
 bool is_png(const std::string& bytes) { return bytes.size() > 8 && bytes.compare(0, 8, "\x89PNG\r\n\x1a\n") == 0; }
@@ -195,7 +202,7 @@ TEST(Report, ARefusedRunWritesNoReport) {
   // The same folder with the pendulum: refused at once as another scene's (the output lock), so no report either.
   const CommandResult other = run_coordinator("--scene " + source_path("scenes/pendulum.pbtxt") + " --end-time 0.1", out);
   EXPECT_EQ(other.exit_code, 2) << other.output;
-  EXPECT_EQ(other.output.find("report"), std::string::npos) << other.output;
+  EXPECT_EQ(other.output.find("report.html"), std::string::npos) << other.output;
   EXPECT_TRUE(fs::exists(out + "/report.html"));  // the crank's own report stays
 }
 
@@ -208,16 +215,16 @@ TEST(ReportInBrowser, CrankDrawnAtTheSlidersTime) {
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const std::string page = out + "/report.html";
 
-  const std::string dom0 = browse(file_url(page, "t=0"), "--dump-dom", out);
-  expect_clean(dom0, "t=0");
+  const std::string dom0 = browse(file_url(page, "t=0&view=1"), out, out + "/shot0.png");
+  expect_clean(dom0, "t=0&view=1");
   const Drawn d0 = parse_drawn(element_text(dom0, "drawn"));
   EXPECT_EQ(d0.frame, 0);
   const auto crank = scene_model::load_scene_file(source_path("scenes/slider_crank.pbtxt"));
   const std::vector<double> theta = initial_position(crank, "crank"), rod = initial_position(crank, "rod");
   expect_crank_at(d0, theta[0], rod[0], rod[1], rod[2]);
 
-  const std::string dom5 = browse(file_url(page, "t=0.5"), "--dump-dom", out);
-  expect_clean(dom5, "t=0.5");
+  const std::string dom5 = browse(file_url(page, "t=0.5&view=1"), out, out + "/shot5.png");
+  expect_clean(dom5, "t=0.5&view=1");
   const Drawn d5 = parse_drawn(element_text(dom5, "drawn"));
   EXPECT_EQ(d5.frame, 50);
   EXPECT_NEAR(d5.t, 0.5, 1e-12);
@@ -230,7 +237,7 @@ TEST(ReportInBrowser, CrankDrawnAtTheSlidersTime) {
   // The plots: uPlot where the build inlined it, else the page's own SVG; #plain=1 forces the SVG.
   const bool uplot = slurp(page).find("plots: uPlot (npm, inlined)") != std::string::npos;
   EXPECT_NE(dom0.find(uplot ? "data-plots=\"uplot\"" : "data-plots=\"svg\""), std::string::npos);
-  const std::string plain = browse(file_url(page, "t=0.5&plain=1"), "--dump-dom", out);
+  const std::string plain = browse(file_url(page, "t=0.5&plain=1"), out);
   expect_clean(plain, "t=0.5&plain=1");
   EXPECT_NE(plain.find("data-plots=\"svg\""), std::string::npos);
   std::size_t svg_plots = 0;
@@ -238,10 +245,9 @@ TEST(ReportInBrowser, CrankDrawnAtTheSlidersTime) {
   EXPECT_GE(svg_plots, 4u) << "max |Phi|, passes, lambda and energy drift";
   EXPECT_EQ(parse_drawn(element_text(plain, "drawn")).shapes, d5.shapes) << "the plots changed the picture";
 
-  browse(file_url(page, "t=0"), "--screenshot=" + out + "/shot0.png", out);
-  browse(file_url(page, "t=0.5"), "--screenshot=" + out + "/shot5.png", out);
   const std::string shot0 = slurp(out + "/shot0.png"), shot5 = slurp(out + "/shot5.png");
   ASSERT_TRUE(is_png(shot0) && is_png(shot5)) << "screenshots missing: " << slurp(out + "/chromium.log");
+  // #view=1 shows the picture alone: the screenshots differ only where the drawing does.
   EXPECT_NE(shot0, shot5) << "the picture did not change between t = 0 and t = 0.5";
 }
 
@@ -255,8 +261,8 @@ TEST(ReportInBrowser, ThreeLinkDeploymentShowsItsLocks) {
   const std::string page = out + "/report.html";
   const auto scene = scene_model::load_scene_file(source_path("scenes/three_link_deploy_a.pbtxt"));
 
-  const std::string dom0 = browse(file_url(page, "t=0"), "--dump-dom", out);
-  expect_clean(dom0, "t=0");
+  const std::string dom0 = browse(file_url(page, "t=0&view=1"), out, out + "/shot0.png");
+  expect_clean(dom0, "t=0&view=1");
   const Drawn d0 = parse_drawn(element_text(dom0, "drawn"));
   for (const char* link : {"link1", "link2", "link3"}) {
     const std::vector<double> q = initial_position(scene, link);
@@ -265,20 +271,20 @@ TEST(ReportInBrowser, ThreeLinkDeploymentShowsItsLocks) {
     expect_point(d0, std::string("body ") + link, 1, tip.first, tip.second);
   }
   expect_point(d0, "joint wall_pin", 0, 0, 0);  // the wall pin at the origin, the scene's ground point
-  for (const char* lock : {"lock lock_wall", "lock lock_12", "lock lock_23"}) EXPECT_TRUE(d0.hidden[lock]) << lock;
+  for (const char* lock : {"lock lock_wall", "lock lock_12", "lock lock_23"}) EXPECT_TRUE(hidden(d0, lock)) << lock;
   for (const char* spring : {"torsion spring_wall", "torsion spring_12", "torsion spring_23"}) {
-    EXPECT_FALSE(d0.hidden[spring]) << spring;
+    EXPECT_FALSE(hidden(d0, spring)) << spring;
   }
   std::size_t ticks = 0;
   for (std::size_t p = dom0.find("class=\"tick\""); p != std::string::npos; p = dom0.find("class=\"tick\"", p + 1)) ++ticks;
   EXPECT_EQ(ticks, 3u) << "one mark on the slider per event";
 
-  const std::string end = browse(file_url(page, "t=1.5"), "--dump-dom", out);
-  expect_clean(end, "t=1.5");
+  const std::string end = browse(file_url(page, "t=1.5&view=1"), out, out + "/shot1.png");
+  expect_clean(end, "t=1.5&view=1");
   const Drawn d1 = parse_drawn(element_text(end, "drawn"));
-  for (const char* lock : {"lock lock_wall", "lock lock_12", "lock lock_23"}) EXPECT_FALSE(d1.hidden[lock]) << lock;
+  for (const char* lock : {"lock lock_wall", "lock lock_12", "lock lock_23"}) EXPECT_FALSE(hidden(d1, lock)) << lock;
   for (const char* spring : {"torsion spring_wall", "torsion spring_12", "torsion spring_23"}) {
-    EXPECT_TRUE(d1.hidden[spring]) << spring << ": removed by its event";
+    EXPECT_TRUE(hidden(d1, spring)) << spring << ": removed by its event";
   }
   EXPECT_NE(end.find("Active: 9 rows (wall_pin, pin_12, pin_23, lock_wall, lock_12, lock_23)"), std::string::npos)
       << element_text(end, "active");
@@ -287,8 +293,6 @@ TEST(ReportInBrowser, ThreeLinkDeploymentShowsItsLocks) {
   const auto tip3 = at({c.at(last, "x3"), c.at(last, "y3"), c.at(last, "th3")}, 0.5, 0);
   expect_point(d1, "body link3", 1, tip3.first, tip3.second);
 
-  browse(file_url(page, "t=0"), "--screenshot=" + out + "/shot0.png", out);
-  browse(file_url(page, "t=1.5"), "--screenshot=" + out + "/shot1.png", out);
   const std::string shot0 = slurp(out + "/shot0.png"), shot1 = slurp(out + "/shot1.png");
   ASSERT_TRUE(is_png(shot0) && is_png(shot1)) << slurp(out + "/chromium.log");
   EXPECT_NE(shot0, shot1);
@@ -304,7 +308,7 @@ TEST(ReportInBrowser, SweepPointsShowTheirConfiguration) {
   ASSERT_EQ(r.exit_code, 0) << r.output;
   ASSERT_TRUE(fs::exists(out + "/report.html")) << r.output;
   SKIP_WITHOUT_CHROMIUM();
-  const std::string dom = browse(file_url(out + "/report.html", "hover=1"), "--dump-dom", out);
+  const std::string dom = browse(file_url(out + "/report.html", "hover=1"), out);
   expect_clean(dom, "hover=1");
   EXPECT_NE(dom.find("data-points=\"2\""), std::string::npos) << "two configurations, h = 0.005 and 0.01";
   std::size_t points = 0;

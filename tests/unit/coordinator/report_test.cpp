@@ -55,8 +55,8 @@ TEST(ReadCsv, ARaggedRowIsNamedByFileAndLine) {
 // and (0, 0.1) (closed form: r = 0.1 m), the points in the order they were tracked.
 TEST(RunReportJson, FramesHoldThePointsWorldPositions) {
   const scene_model::LoadedScene crank = scene_model::load_scene_file(test::source_path("scenes/slider_crank.pbtxt"));
-  const std::string header = "t,theta,phi,x,y,dtheta,dphi,dx,dy,lambda_crank_pin_x,lambda_crank_pin_y,lambda_slider,"
-                             "phi_crank_pin_x,phi_crank_pin_y,phi_slider,max_abs_phi,passes,active_rows,cond_s,events,energy\n";
+  const std::string header = "t,theta,phi,x,y,dtheta,dphi,dx,dy,lambda_crank_pin.1,lambda_crank_pin.2,lambda_slider,"
+                             "phi_crank_pin.1,phi_crank_pin.2,phi_slider,max_abs_phi,passes,active_rows,cond_s,events,energy\n";
   const std::string path = write_text("frames", header + "0,0,0,0.3,0,0,0,0,0,0,0,0,0,0,0,0,0,3,0,,1\n" +
                                                     "0.5,1.5707963267948966,0,0.2,0.1,0,0,0,0,0,0,0,0,0,0,0,2,3,0,,1.5\n");
   const CsvTable table = read_csv(path, {"events"});
