@@ -184,22 +184,25 @@
       box.className = 'plot';
       box.setAttribute('data-title', spec.title);
       plotsEl.appendChild(box);
+      // uPlot lays the chart out after its constructor returns: the cursor is placed again on each draw.
+      const line = document.createElement('div');
+      line.className = 'tcursor';
+      let cursorT = F.t[0];
+      const place = u => { line.style.left = u.valToPos(cursorT, 'x') + 'px'; };
       const data = [F.t].concat(spec.series.map(s => (spec.log ? s.y.map(v => (v > 0 ? v : null)) : s.y)));
       const chart = new uPlot({
-        title: spec.title, width: 560, height: 230,
+        title: spec.title, width: 560, height: 230, hooks: {draw: [place]},
         scales: {x: {time: false}, y: spec.log ? {distr: 3, log: 10} : {}},
         series: [{label: 't (s)'}].concat(spec.series.map((s, k) => ({label: s.name, stroke: StaggerPlot.palette[k % 9], width: 1.5}))),
         axes: [{label: 't (s)'}, Object.assign({label: spec.ylabel, size: 64,
                 values: (u, splits) => splits.map(v => (v === null ? '' : StaggerPlot.fmt(v)))},
                 spec.log ? {splits: (u, i, lo, hi) => decades(lo, hi)} : {})],
       }, data, box);
-      const line = document.createElement('div');
-      line.className = 'tcursor';
       chart.over.appendChild(line);
       chart.over.addEventListener('click', () => {
         if (chart.cursor.left >= 0) seek(nearest(chart.posToVal(chart.cursor.left, 'x')));
       });
-      plots.push({setCursor: t => { line.style.left = chart.valToPos(t, 'x') + 'px'; }});
+      plots.push({setCursor: t => { cursorT = t; place(chart); }});
     } else {
       plots.push(StaggerPlot.create(plotsEl, {title: spec.title, xlabel: 't (s)', ylabel: spec.ylabel, ylog: spec.log,
         series: spec.series.map(s => ({name: s.name, x: F.t, y: s.y})), onClick: t => seek(nearest(t))}));

@@ -13,6 +13,7 @@
 #include <map>
 #include <regex>
 #include <sstream>
+#include <tuple>
 
 #include "scene_io/scene.hpp"
 #include "test_support.hpp"
@@ -237,12 +238,31 @@ TEST(ReportInBrowser, CrankDrawnAtTheSlidersTime) {
   // The plots: uPlot where the build inlined it, else the page's own SVG; #plain=1 forces the SVG.
   const bool uplot = slurp(page).find("plots: uPlot (npm, inlined)") != std::string::npos;
   EXPECT_NE(dom0.find(uplot ? "data-plots=\"uplot\"" : "data-plots=\"svg\""), std::string::npos);
+  if (uplot) {
+    // The plots' cursors follow the slider: at t = 0 on the left edge of each plot, at 0.5 s (T = 1 s) far from it.
+    const std::regex cursor("class=\"tcursor\" style=\"left: ([-0-9.e]+)px");
+    for (const auto& [dom, lo, hi] : {std::tuple{&dom0, -1.0, 1.0}, std::tuple{&dom5, 100.0, 1000.0}}) {
+      std::size_t count = 0;
+      for (std::sregex_iterator it(dom->begin(), dom->end(), cursor), end; it != end; ++it, ++count) {
+        const double left = std::stod((*it)[1].str());
+        EXPECT_TRUE(left >= lo && left <= hi) << "a uPlot cursor at " << left << " px, expected " << lo << " to " << hi;
+      }
+      EXPECT_GE(count, 4u);
+    }
+  }
   const std::string plain = browse(file_url(page, "t=0.5&plain=1"), out);
   expect_clean(plain, "t=0.5&plain=1");
   EXPECT_NE(plain.find("data-plots=\"svg\""), std::string::npos);
   std::size_t svg_plots = 0;
   for (std::size_t p = plain.find("class=\"svgplot\""); p != std::string::npos; p = plain.find("class=\"svgplot\"", p + 1)) ++svg_plots;
   EXPECT_GE(svg_plots, 4u) << "max |Phi|, passes, lambda and energy drift";
+  // Each SVG plot's cursor at t = 0.5 s of 0..1 s: halfway across its frame (to 1 %; the x axis spans the run).
+  const std::regex frame("<rect x=\"([0-9.]+)\" y=\"[0-9.]+\" width=\"([0-9.]+)\" height=\"[0-9.]+\" class=\"frame\"");
+  const std::regex cursor("<line x1=\"([-0-9.e]+)\" x2=\"[-0-9.e]+\" y1=\"[0-9.]+\" y2=\"[0-9.]+\" class=\"cursor\"");
+  std::smatch f, at_cursor;
+  ASSERT_TRUE(std::regex_search(plain, f, frame) && std::regex_search(plain, at_cursor, cursor)) << "no plot frame or cursor";
+  const double fraction = (std::stod(at_cursor[1].str()) - std::stod(f[1].str())) / std::stod(f[2].str());
+  EXPECT_NEAR(fraction, 0.5, 0.01) << "the plot's cursor is not at t = 0.5 s";
   EXPECT_EQ(parse_drawn(element_text(plain, "drawn")).shapes, d5.shapes) << "the plots changed the picture";
 
   const std::string shot0 = slurp(out + "/shot0.png"), shot5 = slurp(out + "/shot5.png");
