@@ -29,6 +29,7 @@
     points.get(key).push(r);
   }
   const app = document.getElementById('app');
+  document.body.classList.add('sweep');
   const details = document.createElement('div');
   details.id = 'details';
   details.textContent = 'Hover a point to see its configuration.';
