@@ -20,7 +20,7 @@ inline coordinator::RunOptions options_for(scene_model::LoadedScene scene, const
   options.plot = false;
   options.progress = false;
   options.out_dir = (std::filesystem::temp_directory_path() / ("stagger-bench-" + name + "-" + transport)).string();
-  if (transport == "ipc" || transport == "tcp") {  // module processes (inproc and direct run the built-in ones)
+  if (transport == "ipc" || transport == "shm" || transport == "tcp") {  // module processes (inproc and direct run the built-in ones)
     options.dynamics_exe = std::string(STAGGER_BIN_DIR) + "/dynamics_module";
     options.constraint_exe = std::string(STAGGER_BIN_DIR) + "/constraint_module";
   }

@@ -3,24 +3,31 @@
 //    (a DynPoint of the crank is about 180 bytes) to an echo thread; tcp-curve is tcp with CURVE, as
 //    every launched tcp run has it since issue 12 (per-run keys);
 //  - BM_StaggerPass/<transport>: the coordinator with both modules (threads for inproc, child
-//    processes for ipc and tcp) on the crank, 1 s at h = 0.01, reported per pass (counter
+//    processes for ipc, shm and tcp) on the crank, 1 s at h = 0.01, reported per pass (counter
 //    us_per_pass) and per step.
+//  - BM_ShmRoundTrip/<spin|futex>/<bytes>, BM_PipeRoundTrip: the floor between two processes.
 // Run: build/bin/messaging_bench --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 #include <benchmark/benchmark.h>
 
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstring>
 #include <filesystem>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <zmq.hpp>
 
 #include "bench_run.hpp"
 #include "scene_io/scene.hpp"
 #include "stagger/security.hpp"
+#include "stagger/shm.hpp"
 
 namespace {
 
-const char* kTransports[] = {"inproc", "ipc", "tcp", "direct", "tcp-curve"};
+const char* kTransports[] = {"inproc", "ipc", "tcp", "direct", "tcp-curve", "shm"};
 
 void BM_RawRoundTrip(benchmark::State& state) {
   const std::string transport = kTransports[state.range(0)];
@@ -71,6 +78,92 @@ void BM_RawRoundTrip(benchmark::State& state) {
 }
 BENCHMARK(BM_RawRoundTrip)->ArgsProduct({{0, 1, 2, 4}, {64, 256, 1024}})->Unit(benchmark::kMicrosecond);
 
+// The floor of transport shm: a round trip of `bytes` between this process and a forked echo process
+// through one link of a segment, with Stagger's own wait (stagger/shm.hpp): spin 50 us then futex
+// (range 0 = 0), or the futex alone (range 0 = 1).
+void BM_ShmRoundTrip(benchmark::State& state) {
+  namespace shm = stagger::wire::shm;
+  const bool futex_only = state.range(0) == 1;
+  const auto bytes = static_cast<std::uint32_t>(state.range(1));
+  const shm::SpinPolicy policy{futex_only ? std::chrono::nanoseconds(0) : shm::SpinPolicy{}.spin};
+  const std::string name = shm::new_segment_name("bench");
+  shm::Segment segment = shm::Segment::create(name, 1, 4096, 1);
+  shm::Segment::unlink(name);
+  shm::LinkHeader& link = segment.header().link[0];
+  const auto forever = std::chrono::steady_clock::now() + std::chrono::hours(1);
+  const pid_t echo = ::fork();
+  if (echo == 0) {
+    std::uint32_t seen = 0;
+    for (;;) {
+      if (!shm::wait_change(link.request.seq, link.request.sleepers, seen, forever, policy, {})) _exit(1);
+      seen = link.request.seq.load();
+      const std::uint32_t size = link.request.size;
+      std::memcpy(segment.frame(link.reply), segment.frame(link.request), size);
+      shm::publish(link.reply, size);
+      if (size == 0) _exit(0);
+    }
+  }
+  std::vector<char> payload(bytes, 'x');
+  std::vector<char> back(bytes);
+  for (auto _ : state) {
+    const std::uint32_t seen = link.reply.seq.load();
+    std::memcpy(segment.frame(link.request), payload.data(), bytes);
+    shm::publish(link.request, bytes);
+    (void)shm::wait_change(link.reply.seq, link.reply.sleepers, seen, forever, policy, {});
+    std::memcpy(back.data(), segment.frame(link.reply), link.reply.size);
+  }
+  const std::uint32_t seen = link.reply.seq.load();
+  shm::publish(link.request, 0);
+  (void)shm::wait_change(link.reply.seq, link.reply.sleepers, seen, forever, policy, {});
+  int status = 0;
+  ::waitpid(echo, &status, 0);
+  state.SetLabel(futex_only ? "shm-futex" : "shm-spin");
+}
+BENCHMARK(BM_ShmRoundTrip)->ArgsProduct({{0, 1}, {64, 256, 1024}})->Unit(benchmark::kMicrosecond);
+
+// A pipe pair to a forked echo process: the round trip of the kernel's own wake-up, for the table.
+void BM_PipeRoundTrip(benchmark::State& state) {
+  const auto bytes = static_cast<std::size_t>(state.range(0));
+  int to[2], from[2];
+  if (::pipe(to) != 0 || ::pipe(from) != 0) {
+    state.SkipWithError("pipe");
+    return;
+  }
+  const pid_t echo = ::fork();
+  if (echo == 0) {
+    ::close(to[1]);  // else its own write end keeps the read from ever seeing the end
+    ::close(from[0]);
+    std::vector<char> buf(bytes);
+    for (;;) {
+      std::size_t got = 0;
+      while (got < bytes) {
+        const ssize_t r = ::read(to[0], buf.data() + got, bytes - got);
+        if (r <= 0) _exit(0);
+        got += static_cast<std::size_t>(r);
+      }
+      if (::write(from[1], buf.data(), bytes) != static_cast<ssize_t>(bytes)) _exit(1);
+    }
+  }
+  ::close(to[0]);
+  ::close(from[1]);
+  std::vector<char> buf(bytes, 'x');
+  for (auto _ : state) {
+    if (::write(to[1], buf.data(), bytes) != static_cast<ssize_t>(bytes)) break;
+    std::size_t got = 0;
+    while (got < bytes) {
+      const ssize_t r = ::read(from[0], buf.data() + got, bytes - got);
+      if (r <= 0) break;
+      got += static_cast<std::size_t>(r);
+    }
+  }
+  ::close(to[1]);
+  ::close(from[0]);
+  int status = 0;
+  ::waitpid(echo, &status, 0);
+  state.SetLabel("pipe");
+}
+BENCHMARK(BM_PipeRoundTrip)->Arg(256)->Unit(benchmark::kMicrosecond);
+
 void BM_StaggerPass(benchmark::State& state) {
   using namespace stagger;
   coordinator::RunOptions options = bench::options_for(
@@ -87,7 +180,7 @@ void BM_StaggerPass(benchmark::State& state) {
   state.counters["passes_per_step"] = totals.passes / totals.steps;
   state.SetLabel(options.transport);
 }
-BENCHMARK(BM_StaggerPass)->DenseRange(0, 3)->Unit(benchmark::kMillisecond)->Iterations(3);
+BENCHMARK(BM_StaggerPass)->Arg(0)->Arg(1)->Arg(2)->Arg(3)->Arg(5)->Unit(benchmark::kMillisecond)->Iterations(3);
 
 }  // namespace
 

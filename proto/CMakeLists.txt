@@ -7,7 +7,8 @@ add_library(stagger_proto
   src/serve.cpp
   src/fault.cpp
   src/record.cpp
-  src/security.cpp)
+  src/security.cpp
+  src/shm.cpp)
 protobuf_generate(TARGET stagger_proto LANGUAGE cpp
   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR}/gen/stagger_proto)

@@ -30,6 +30,9 @@ class Session {
       : model_(loaded.description()), events_(loaded.description(), model_), digest_(scene_model::scene_digest(loaded.scene)),
         ctx_(ctx), security_(std::move(security)) {}
 
+  /// The shared-memory segment once a Hello opened one (transport shm), else null.
+  wire::shm::Segment* segment() { return segment_.get(); }
+
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;
     handle_into(request, reply);
@@ -71,24 +74,20 @@ class Session {
         } catch (const std::invalid_argument& e) {
           throw Error(ErrorCode::handshake, std::string("constraint module: Hello.solver: ") + e.what());
         }
+        segment_.reset();
+        if (!hello.shm_segment().empty()) {
+          segment_ = wire::open_module_segment(hello.shm_segment(), hello.shm_token(), "constraint");
+          reply.mutable_hello()->set_shm(true);
+        }
         if (!hello.peer_endpoint().empty()) {
-          if (!ctx_) throw Error(ErrorCode::handshake, "constraint module: Hello.peer_endpoint needs a socket transport");
-          std::optional<wire::CurveClient> curve;
-          if (!hello.peer_server_key().empty()) {
-            if (!security_) {
-              throw Error(ErrorCode::handshake, "constraint module: Hello.peer_server_key: this module has no CURVE key (--curve-key)");
-            }
-            curve = wire::CurveClient{security_->key, hello.peer_server_key()};
-          } else if (!wire::is_private_endpoint(hello.peer_endpoint())) {
-            throw Error(ErrorCode::handshake, "constraint module: Hello.peer_endpoint " + hello.peer_endpoint() +
-                                                  " is off loopback: the pass link needs CURVE (Hello.peer_server_key)");
-          }
-          pass_link_ = std::make_unique<PassLinkDynamics>(*ctx_, n, hello.peer_endpoint(),
-                                                          std::chrono::milliseconds(hello.peer_timeout_ms()), curve,
-                                                          hello.peer_session());
+          open_pass_link(hello, n);
           stepper_ = std::make_unique<core::Stepper>(model_, *pass_link_, local_, core::StepperSettings::of(config, false));
           reply.mutable_hello()->set_pass_link(true);
         }
+        // The last process of the run to map its segments: their names go now, so no crash of any
+        // process can leave them in /dev/shm (the coordinator unlinks them too).
+        if (segment_) wire::shm::Segment::unlink(segment_->name());
+        if (peer_segment_) wire::shm::Segment::unlink(peer_segment_->name());
         return;
       }
       case wire::Request::kInit: {
@@ -293,6 +292,31 @@ class Session {
     core::PassForce force_;
   };
 
+  // The pass link of Hello.peer_endpoint: a socket to the dynamics module's, or link 1 of its
+  // shared-memory segment ("shm://NAME").
+  void open_pass_link(const wire::Hello& hello, int n) {
+    const std::chrono::milliseconds timeout(hello.peer_timeout_ms());
+    peer_segment_.reset();
+    if (hello.peer_endpoint().rfind(wire::kShmScheme, 0) == 0) {
+      peer_segment_ = wire::open_module_segment(hello.peer_endpoint().substr(wire::kShmScheme.size()), hello.shm_token(),
+                                                "constraint", "Hello.peer_endpoint", false);
+      pass_link_ = std::make_unique<PassLinkDynamics>(peer_segment_, n, timeout, hello.peer_session());
+      return;
+    }
+    if (!ctx_) throw Error(ErrorCode::handshake, "constraint module: Hello.peer_endpoint needs a socket transport");
+    std::optional<wire::CurveClient> curve;
+    if (!hello.peer_server_key().empty()) {
+      if (!security_) {
+        throw Error(ErrorCode::handshake, "constraint module: Hello.peer_server_key: this module has no CURVE key (--curve-key)");
+      }
+      curve = wire::CurveClient{security_->key, hello.peer_server_key()};
+    } else if (!wire::is_private_endpoint(hello.peer_endpoint())) {
+      throw Error(ErrorCode::handshake, "constraint module: Hello.peer_endpoint " + hello.peer_endpoint() +
+                                            " is off loopback: the pass link needs CURVE (Hello.peer_server_key)");
+    }
+    pass_link_ = std::make_unique<PassLinkDynamics>(*ctx_, n, hello.peer_endpoint(), timeout, curve, hello.peer_session());
+  }
+
   // One pass of METHOD.md section 1 on the pass link: core::Stepper, with this module's solver as
   // its constraint port and the dynamics module behind the pass-link socket as its dynamics port.
   void run_step(const wire::Step& st, wire::StepDone* done) {
@@ -324,6 +348,8 @@ class Session {
   zmq::context_t* ctx_;
   std::shared_ptr<wire::ModuleSecurity> security_;
   std::unique_ptr<PassLinkDynamics> pass_link_;  // the dynamics module, when the handshake set one up
+  std::shared_ptr<wire::shm::Segment> segment_;       // this module's (transport shm)
+  std::shared_ptr<wire::shm::Segment> peer_segment_;  // the dynamics module's, for the pass link over shm
   LocalConstraint local_{*this};
   std::unique_ptr<core::Stepper> stepper_;       // the steps of the pass link
   core::StepResult step_;

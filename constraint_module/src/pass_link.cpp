@@ -11,6 +11,12 @@ PassLinkDynamics::PassLinkDynamics(zmq::context_t& ctx, int n, const std::string
   client_.set_session(session);  // the dynamics module's session (Hello.peer_session)
 }
 
+PassLinkDynamics::PassLinkDynamics(std::shared_ptr<wire::shm::Segment> segment, int n, std::chrono::milliseconds timeout,
+                                   std::uint64_t session)
+    : client_("dynamics module (pass link)", std::move(segment), 1, timeout), n_(n) {
+  client_.set_session(session);
+}
+
 const core::PassPoint& PassLinkDynamics::predict(std::int64_t k, double t, double h, int predictor,
                                                  const core::Commit* previous) {
   k_ = k;

@@ -52,8 +52,9 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"fixed-point", "newton"}));
   optional_option(app, "--output-interval", options.overrides.output_interval, "time between trajectory rows (s)");
   app.add_option("--transport", options.transport,
-                 "ipc (private directory) | tcp (127.0.0.1) | inproc (threads) | direct (calls, no sockets)")
-      ->check(CLI::IsMember({"ipc", "tcp", "inproc", "direct"}));
+                 "ipc (private directory) | shm (shared memory after an ipc handshake: the fastest between processes on "
+                 "one host) | tcp (127.0.0.1) | inproc (threads) | direct (calls, no sockets)")
+      ->check(CLI::IsMember({"ipc", "shm", "tcp", "inproc", "direct"}));
   app.add_option("--out", options.out_dir, "output directory (default results/<scene>-<method>)");
   app.add_option("--reference", options.reference, "reference trajectory CSV for the error (columns t and q names)");
   app.add_flag("--record", options.record,

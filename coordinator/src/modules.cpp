@@ -77,6 +77,15 @@ wire::Reply hello_call(ModuleLink& link, wire::Request& request, const Handshake
   }
 }
 
+// Transport shm: the names and token of the run's segments (created in the handshake, when their
+// size is known); the segments of coordinators that are gone are removed first.
+void name_segments(SharedMemory& shm) {
+  wire::shm::Segment::remove_stale();
+  shm.dyn_name = wire::shm::new_segment_name("dynamics");
+  shm.con_name = wire::shm::new_segment_name("constraint");
+  shm.token = wire::shm::random_token();
+}
+
 void launch(const RunOptions& options, CurveSetup& curve, const std::string& scene_path, ModuleSet& s) {
   ModuleLink& dyn = s.dyn;
   ModuleLink& con = s.con;
@@ -86,6 +95,7 @@ void launch(const RunOptions& options, CurveSetup& curve, const std::string& sce
     }
     dyn.open(s.ctx, options.dynamics_endpoint, false, options.timeout, curve.dynamics);
     con.open(s.ctx, options.constraint_endpoint, false, options.timeout, curve.constraint);
+    if (options.transport == "shm") name_segments(s.shm);  // modules of this host: shm_open fails elsewhere
   } else if (options.transport == "direct") {
     if (!options.direct_dynamics || !options.direct_constraint) {
       throw Error(ErrorCode::bad_scene, "transport direct is not available in this program");
@@ -102,15 +112,16 @@ void launch(const RunOptions& options, CurveSetup& curve, const std::string& sce
     con.open(s.ctx, "inproc://stagger-constraint-" + id, true, options.timeout);
     dyn.launch_thread(options.inproc_dynamics, s.ctx, dyn.endpoint(), scene_path);
     con.launch_thread(options.inproc_constraint, s.ctx, con.endpoint(), scene_path);
-  } else if (options.transport == "ipc" || options.transport == "tcp") {
+  } else if (options.transport == "ipc" || options.transport == "shm" || options.transport == "tcp") {
     remove_stale_run_dirs();
+    if (options.transport == "shm") name_segments(s.shm);
     char tmpl[] = "/tmp/stagger-XXXXXX";  // mkdtemp: mode 0700, private to this user
     if (!::mkdtemp(tmpl)) throw Error(ErrorCode::io, "cannot create a private run directory in /tmp");
     s.ipc_dir.path = tmpl;
     std::ofstream(s.ipc_dir.path + "/owner") << ::getpid() << "\n";  // for remove_stale_run_dirs
     std::string dyn_ep = "tcp://127.0.0.1:*", con_ep = "tcp://127.0.0.1:*";
     std::vector<std::string> dyn_keys, con_keys;
-    if (options.transport == "ipc") {
+    if (options.transport != "tcp") {  // shm: its handshake over ipc
       dyn_ep = "ipc://" + s.ipc_dir.path + "/dynamics";
       con_ep = "ipc://" + s.ipc_dir.path + "/constraint";
     } else {
@@ -128,7 +139,7 @@ void launch(const RunOptions& options, CurveSetup& curve, const std::string& sce
     con.launch_process(options.constraint_exe.empty() ? dir + "/constraint_module" : options.constraint_exe, con.endpoint(),
                        scene_path, con_keys);
   } else {
-    throw Error(ErrorCode::bad_scene, "--transport: '" + options.transport + "' is not one of ipc, tcp, inproc, direct");
+    throw Error(ErrorCode::bad_scene, "--transport: '" + options.transport + "' is not one of ipc, shm, tcp, inproc, direct");
   }
 }
 
@@ -141,6 +152,7 @@ void start_modules(const RunOptions& options, CurveSetup& curve, const std::stri
   if (pass_link) {
     if (!options.dynamics_endpoint.empty()) s.peer_endpoint = pass_endpoint_beside(options.dynamics_endpoint);
     else if (options.transport == "ipc") s.peer_endpoint = "ipc://" + s.ipc_dir.path + "/pass";
+    else if (options.transport == "shm") s.peer_endpoint = wire::kShmScheme + s.shm.dyn_name;
     else if (options.transport == "tcp") s.peer_endpoint = "tcp://127.0.0.1:*";
     else s.peer_endpoint = "inproc://" + s.dyn.endpoint().substr(std::string("inproc://").size()) + "-pass";
     if (s.peer_endpoint.empty()) pass_link = false;
@@ -148,8 +160,21 @@ void start_modules(const RunOptions& options, CurveSetup& curve, const std::stri
   }
 }
 
+namespace {
+
+// Transport shm: the two segments of the run, before the Hellos that name them.
+void create_segments(SharedMemory& shm, const HandshakeData& d) {
+  const std::size_t capacity = static_cast<std::size_t>(wire::max_message_bytes(d.n, d.all_rows));
+  shm.dyn = std::make_shared<wire::shm::Segment>(wire::shm::Segment::create(shm.dyn_name, 2, capacity, shm.token));
+  shm.con = std::make_shared<wire::shm::Segment>(wire::shm::Segment::create(shm.con_name, 1, capacity, shm.token));
+}
+
+}  // namespace
+
 bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
   const Settings& settings = *d.settings;
+  const bool shm = !s.shm.dyn_name.empty();
+  if (shm) create_segments(s.shm, d);
   std::uint64_t dynamics_session = 0;  // for the constraint module's requests on the pass link
   for (ModuleLink* link : {&s.dyn, &s.con}) {
     const bool dynamics = link == &s.dyn;
@@ -173,8 +198,17 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
     }
     hello->set_client(client_name());
     if (!dynamics) hello->set_peer_session(dynamics_session);
+    if (shm) {
+      hello->set_shm_segment(dynamics ? s.shm.dyn_name : s.shm.con_name);
+      hello->set_shm_token(s.shm.token);
+    }
     const wire::Reply reply = hello_call(*link, request, d);
     const wire::HelloReply& r = reply.hello();
+    if (shm && !r.shm()) {
+      throw Error(ErrorCode::handshake, link->describe() + ": does not serve shared memory (HelloReply.shm is false): "
+                                                            "use --transport ipc with a module of one's own");
+    }
+    if (shm) link->attach_shm(dynamics ? s.shm.dyn : s.shm.con, 0);
     link->set_session(r.session());  // every later request of this run carries it
     if (dynamics) dynamics_session = r.session();
     if (dynamics && !s.peer_endpoint.empty()) {
@@ -195,6 +229,7 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
                                             "', protocol " + std::to_string(r.protocol_version()) + ", n " +
                                             std::to_string(r.n()) + ", m " + std::to_string(r.m()) + ")");
     }
+    if (shm && !dynamics) s.shm.unlink();  // both modules mapped both segments
     wire::Request init_request;
     wire::Init* in = init_request.mutable_init();
     wire::put(d.q, in->mutable_q());

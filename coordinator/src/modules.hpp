@@ -10,6 +10,7 @@
 
 #include "coordinator/run.hpp"
 #include "module_link.hpp"
+#include "stagger/shm.hpp"
 #include "stagger_proto/messages.pb.h"
 
 namespace stagger::coordinator {
@@ -23,10 +24,27 @@ struct TempDir {
   ~TempDir();
 };
 
+// Transport shm: the run's segments (docs/protocol.md, "Shared memory"). Their names are unlinked
+// once both modules mapped them, and at the latest when this goes.
+struct SharedMemory {
+  std::string dyn_name, con_name;  // "stagger-<pid>-<random>-<role>"
+  std::uint64_t token = 0;
+  std::shared_ptr<wire::shm::Segment> dyn, con;
+  SharedMemory() = default;
+  SharedMemory(const SharedMemory&) = delete;
+  SharedMemory& operator=(const SharedMemory&) = delete;
+  ~SharedMemory() { unlink(); }
+  void unlink() {
+    wire::shm::Segment::unlink(dyn_name);
+    wire::shm::Segment::unlink(con_name);
+  }
+};
+
 struct ModuleSet {
   zmq::context_t ctx{1};
   ModuleLink dyn{"dynamics"}, con{"constraint"};
   TempDir ipc_dir;
+  SharedMemory shm;           // transport shm only
   std::string peer_endpoint;  // where the dynamics module binds the pass link ("" none)
 };
 
@@ -40,6 +58,7 @@ void start_modules(const RunOptions& options, CurveSetup& curve, const std::stri
 struct HandshakeData {
   std::uint64_t digest = 0;
   int n = 0, m = 0;
+  int all_rows = 0;  // every row an event may switch on (the size of the largest message)
   double h = 0.0, t0 = 0.0;
   const Settings* settings = nullptr;
   std::chrono::milliseconds timeout{0};

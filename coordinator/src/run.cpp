@@ -382,6 +382,7 @@ void Run::start() {
   data.digest = digest_;
   data.n = model_.n();
   data.m = model_.m();
+  data.all_rows = static_cast<int>(model_.all_row_names().size());
   data.h = settings_.h;
   data.t0 = kT0;
   data.settings = &settings_;
@@ -826,7 +827,8 @@ void Run::finish() {
 
 bool use_pass_link(const RunOptions& options, const Settings& settings) {
   const bool connected = !options.dynamics_endpoint.empty() && !options.constraint_endpoint.empty();
-  const bool sockets = options.transport == "ipc" || options.transport == "tcp" || options.transport == "inproc";
+  const bool sockets = options.transport == "ipc" || options.transport == "shm" || options.transport == "tcp" ||
+                       options.transport == "inproc";
   // A recording needs every message to pass the coordinator.
   return options.pass_link && (connected || sockets) && !settings.newton && !options.record;
 }

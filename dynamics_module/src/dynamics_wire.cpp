@@ -29,6 +29,8 @@ class Session {
 
   /// The pass-link socket once the handshake bound it (served by the same loop), else null.
   zmq::socket_t* peer() { return peer_ ? &*peer_ : nullptr; }
+  /// The shared-memory segment once a Hello opened one (transport shm), else null.
+  wire::shm::Segment* segment() { return segment_.get(); }
 
   wire::Reply handle(const wire::Request& request) {
     wire::Reply reply;
@@ -50,7 +52,21 @@ class Session {
       case wire::Request::kHello:
         *reply.mutable_hello() = wire::answer_hello(request.hello(), "dynamics", digest_, n, model_.m());
         integrator_ = std::make_unique<Integrator>(model_, request.hello().h(), request.hello().t0());
-        if (!request.hello().peer_endpoint().empty()) {
+        segment_.reset();
+        if (!request.hello().shm_segment().empty()) {
+          segment_ = wire::open_module_segment(request.hello().shm_segment(), request.hello().shm_token(), "dynamics");
+          reply.mutable_hello()->set_shm(true);
+        }
+        if (request.hello().peer_endpoint().rfind(wire::kShmScheme, 0) == 0) {
+          // The pass link on link 1 of this module's own segment: nothing to bind.
+          const std::string& peer = request.hello().peer_endpoint();
+          if (!segment_ || peer.substr(wire::kShmScheme.size()) != segment_->name() || segment_->links() < 2) {
+            throw Error(ErrorCode::handshake, "dynamics module: Hello.peer_endpoint " + peer +
+                                                  " is not link 1 of this module's segment (Hello.shm_segment)");
+          }
+          peer_.reset();
+          reply.mutable_hello()->set_peer_endpoint(peer);
+        } else if (!request.hello().peer_endpoint().empty()) {
           if (!ctx_) throw Error(ErrorCode::handshake, "dynamics module: Hello.peer_endpoint needs a socket transport");
           const std::string& client_key = request.hello().peer_client_key();
           if (!client_key.empty()) {
@@ -179,6 +195,7 @@ class Session {
   zmq::context_t* ctx_;
   std::shared_ptr<wire::ModuleSecurity> security_;
   std::optional<zmq::socket_t> peer_;
+  std::shared_ptr<wire::shm::Segment> segment_;
   Eigen::VectorXd f_;  // Apply.f, its storage reused
   std::unique_ptr<Integrator> integrator_;
 };

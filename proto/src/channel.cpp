@@ -35,6 +35,66 @@ Client::Client(zmq::context_t& ctx, std::string name, const std::string& endpoin
 Client::Client(std::string name, InPlaceHandler handler)
     : direct_(std::move(handler)), name_(std::move(name)), endpoint_("direct"), timeout_(0) {}
 
+Client::Client(std::string name, std::shared_ptr<shm::Segment> segment, int link, std::chrono::milliseconds timeout,
+               shm::SpinPolicy policy)
+    : name_(std::move(name)), endpoint_("shm://" + segment->name()), timeout_(timeout) {
+  attach_shm(std::move(segment), link, policy);
+}
+
+void Client::attach_shm(std::shared_ptr<shm::Segment> segment, int link, shm::SpinPolicy policy) {
+  if (link < 0 || link >= segment->links()) {
+    throw Error(ErrorCode::handshake, name_ + ": shared memory " + segment->name() + " has no link " + std::to_string(link));
+  }
+  segment_ = std::move(segment);
+  link_ = link;
+  policy_ = policy;
+}
+
+void Client::tick() {
+  if (liveness_) liveness_();
+  if (monitor_) {
+    if (const std::string failure = monitor_->failure(); !failure.empty()) {
+      throw Error(ErrorCode::handshake, name_ + ": " + failure);
+    }
+  }
+}
+
+bool Client::call_shm(Request& request, Reply& reply) {
+  shm::SegmentHeader& header = segment_->header();
+  shm::LinkHeader& link = header.link[link_];
+  const std::size_t size = request.ByteSizeLong();
+  if (size > segment_->capacity()) {
+    throw Error(ErrorCode::bad_message, name_ + ": request of " + std::to_string(size) + " bytes does not fit the " +
+                                            std::to_string(segment_->capacity()) + "-byte frame of shared memory " +
+                                            segment_->name());
+  }
+  request.SerializeWithCachedSizesToArray(segment_->frame(link.request));
+  std::uint32_t seen = link.reply.seq.load(std::memory_order_acquire);
+  shm::publish(link.request, static_cast<std::uint32_t>(size));
+  shm::ring(header);
+  stats_.messages += 1;
+  stats_.bytes += size;
+  const auto deadline = std::chrono::steady_clock::now() + timeout_;
+  for (;;) {
+    if (!shm::wait_change(link.reply.seq, link.reply.sleepers, seen, deadline, policy_, [this] {
+          tick();
+          return true;
+        })) {
+      return false;
+    }
+    seen = link.reply.seq.load(std::memory_order_acquire);
+    const std::uint32_t in = link.reply.size;
+    if (in > segment_->capacity() || !reply.ParseFromArray(segment_->frame(link.reply), static_cast<int>(in))) {
+      throw Error(ErrorCode::bad_message, name_ + ": reply of " + std::to_string(in) +
+                                              " bytes does not parse as stagger.wire.Reply (shared memory)");
+    }
+    stats_.messages += 1;
+    stats_.bytes += in;
+    if (reply.seq() == request.seq()) return true;
+    // The late reply to a request abandoned after its timeout: wait on for this one's.
+  }
+}
+
 bool Client::wait_for(short events, std::chrono::steady_clock::time_point deadline) {
   zmq::pollitem_t item{socket_.handle(), 0, events, 0};
   for (;;) {
@@ -42,12 +102,7 @@ bool Client::wait_for(short events, std::chrono::steady_clock::time_point deadli
     if (left.count() <= 0) return false;
     // Poll in slices so that a dead peer process is noticed long before the timeout.
     if (zmq::poll(&item, 1, std::min(left, std::chrono::milliseconds(50))) > 0) return true;
-    if (liveness_) liveness_();
-    if (monitor_) {
-      if (const std::string failure = monitor_->failure(); !failure.empty()) {
-        throw Error(ErrorCode::handshake, name_ + ": " + failure);
-      }
-    }
+    tick();
   }
 }
 
@@ -66,6 +121,7 @@ bool Client::call_into(Request& request, Reply& reply) {
     stats_.bytes += request.ByteSizeLong() + reply.ByteSizeLong();
     return true;
   }
+  if (segment_) return call_shm(request, reply);
   const std::string out = request.SerializeAsString();
   const auto deadline = std::chrono::steady_clock::now() + timeout_;
   // A REQ socket without a connected peer cannot send: wait for one, watching the peer process.

@@ -4,7 +4,9 @@
 #include <ctime>
 #include <memory>
 #include <random>
+#include <cstring>
 #include <exception>
+#include <optional>
 
 #include "stagger/channel.hpp"
 #include "stagger_core/error.hpp"
@@ -139,22 +141,103 @@ std::string handle_bytes(const Handler& handler, const void* data, std::size_t s
   return reply.SerializeAsString();
 }
 
-ServeResult serve(zmq::socket_t& socket, const Handler& handler, std::chrono::milliseconds idle_timeout,
-                  const std::function<zmq::socket_t*()>& extra) {
+namespace {
+
+// One request from a socket that polled readable: handled, answered. False when it was a Shutdown.
+bool serve_one(zmq::socket_t& s, const Handler& handler, bool& failed) {
+  zmq::message_t in;
+  if (!s.recv(in, zmq::recv_flags::dontwait)) return true;
+  bool stop = false;
+  const std::string out = handle_bytes(handler, in.data(), in.size(), &stop);
+  if (!s.send(zmq::buffer(out), zmq::send_flags::none)) failed = true;
+  return !stop;
+}
+
+// Polls the sockets for `timeout` and serves what arrived. idle_timeout / shutdown / nullopt (go on).
+std::optional<ServeResult> serve_sockets(zmq::socket_t& socket, const Handler& handler, std::chrono::milliseconds timeout,
+                                         const std::function<zmq::socket_t*()>& extra, bool* any) {
+  zmq::socket_t* second = extra ? extra() : nullptr;
+  zmq::pollitem_t items[2] = {{socket.handle(), 0, ZMQ_POLLIN, 0}, {second ? second->handle() : nullptr, 0, ZMQ_POLLIN, 0}};
+  const int ready = zmq::poll(items, second ? 2 : 1, timeout);
+  if (any) *any = ready > 0;
+  for (int i = 0; i < (second ? 2 : 1); ++i) {
+    if (!(items[i].revents & ZMQ_POLLIN)) continue;
+    bool failed = false;
+    if (!serve_one(i == 0 ? socket : *second, handler, failed)) return ServeResult::shutdown;
+    if (failed) return ServeResult::idle_timeout;
+  }
+  return std::nullopt;
+}
+
+// Answers one frame of a shared-memory link (the same bytes a socket would carry). False: Shutdown.
+bool serve_frame(shm::Segment& segment, shm::LinkHeader& link, const Handler& handler) {
+  const std::uint32_t size = link.request.size;
+  bool stop = false;
+  std::string out;
+  if (size > segment.capacity()) {
+    Reply reply;
+    reply.mutable_error()->set_message("request of " + std::to_string(size) + " bytes exceeds the shared-memory frame");
+    out = reply.SerializeAsString();
+  } else {
+    out = handle_bytes(handler, segment.frame(link.request), size, &stop);
+  }
+  if (out.size() > segment.capacity()) {
+    Reply reply;
+    reply.mutable_error()->set_message("reply of " + std::to_string(out.size()) + " bytes exceeds the shared-memory frame of " +
+                                       std::to_string(segment.capacity()) + " bytes");
+    out = reply.SerializeAsString();
+    stop = false;
+  }
+  std::memcpy(segment.frame(link.reply), out.data(), out.size());
+  shm::publish(link.reply, static_cast<std::uint32_t>(out.size()));
+  return !stop;
+}
+
+// Transport shm: serves every link of `segment` until Shutdown or the idle timeout; the sockets in
+// between (strangers' Hellos are refused there, as before).
+ServeResult serve_shared(shm::Segment& segment, zmq::socket_t& socket, const Handler& handler,
+                         std::chrono::milliseconds idle_timeout, const std::function<zmq::socket_t*()>& extra) {
+  shm::SegmentHeader& header = segment.header();
+  // A segment is new with its session: every request on it is still to be answered, even one that
+  // arrived before this loop began (the coordinator sends Init as soon as the Hello is answered).
+  std::uint32_t seen[shm::kMaxLinks] = {};
+  auto idle_end = std::chrono::steady_clock::now() + idle_timeout;
+  std::optional<ServeResult> from_sockets;
+  const auto between_waits = [&] {
+    bool any = false;
+    from_sockets = serve_sockets(socket, handler, std::chrono::milliseconds(0), extra, &any);
+    return !from_sockets;  // the sockets ended the session: stop waiting
+  };
   for (;;) {
-    zmq::socket_t* second = extra ? extra() : nullptr;
-    zmq::pollitem_t items[2] = {{socket.handle(), 0, ZMQ_POLLIN, 0}, {second ? second->handle() : nullptr, 0, ZMQ_POLLIN, 0}};
-    if (zmq::poll(items, second ? 2 : 1, idle_timeout) == 0) return ServeResult::idle_timeout;
-    for (int i = 0; i < (second ? 2 : 1); ++i) {
-      if (!(items[i].revents & ZMQ_POLLIN)) continue;
-      zmq::socket_t& s = i == 0 ? socket : *second;
-      zmq::message_t in;
-      if (!s.recv(in, zmq::recv_flags::dontwait)) continue;
-      bool stop = false;
-      const std::string out = handle_bytes(handler, in.data(), in.size(), &stop);
-      if (!s.send(zmq::buffer(out), zmq::send_flags::none)) return ServeResult::idle_timeout;
-      if (stop) return ServeResult::shutdown;
+    const std::uint32_t bell = header.doorbell.load(std::memory_order_acquire);
+    bool served = false;
+    for (int i = 0; i < segment.links(); ++i) {
+      shm::LinkHeader& link = header.link[i];
+      const std::uint32_t s = link.request.seq.load(std::memory_order_acquire);
+      if (s == seen[i]) continue;
+      seen[i] = s;
+      served = true;
+      if (!serve_frame(segment, link, handler)) return ServeResult::shutdown;
     }
+    if (served) {
+      idle_end = std::chrono::steady_clock::now() + idle_timeout;
+      continue;
+    }
+    if (!shm::wait_change(header.doorbell, header.doorbell_sleepers, bell, idle_end, shm::SpinPolicy{}, between_waits)) {
+      return from_sockets ? *from_sockets : ServeResult::idle_timeout;
+    }
+  }
+}
+
+}  // namespace
+
+ServeResult serve(zmq::socket_t& socket, const Handler& handler, std::chrono::milliseconds idle_timeout,
+                  const std::function<zmq::socket_t*()>& extra, const std::function<shm::Segment*()>& shared) {
+  for (;;) {
+    if (shm::Segment* segment = shared ? shared() : nullptr) return serve_shared(*segment, socket, handler, idle_timeout, extra);
+    bool any = false;
+    if (auto end = serve_sockets(socket, handler, idle_timeout, extra, &any)) return *end;
+    if (!any) return ServeResult::idle_timeout;
   }
 }
 
@@ -194,6 +277,17 @@ std::string hex_digest(std::uint64_t digest) {
   char text[19];
   std::snprintf(text, sizeof text, "0x%016llx", static_cast<unsigned long long>(digest));
   return text;
+}
+
+std::shared_ptr<shm::Segment> open_module_segment(const std::string& name, std::uint64_t token, const std::string& role,
+                                                  const std::string& field, bool server) {
+  try {
+    auto segment = std::make_shared<shm::Segment>(shm::Segment::open(name, token));
+    if (server) segment->header().server_pid = ::getpid();
+    return segment;
+  } catch (const Error& e) {
+    throw Error(ErrorCode::handshake, role + " module: " + field + ": " + e.what());
+  }
 }
 
 HelloReply answer_hello(const Hello& hello, const std::string& role, std::uint64_t scene_digest, int n, int m) {

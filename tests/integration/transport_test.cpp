@@ -15,11 +15,11 @@ namespace {
 const std::string kCrankOneSecond = "--scene " + source_path("scenes/slider_crank.pbtxt") +
                                     " --end-time 1 --step 0.01 --eps 1e-6 --tol 1e-10 --max-passes 10";
 
-// direct (calls), inproc (threads), ipc and tcp run the same code on the same messages: the trajectories must
-// agree bit for bit (the CSV prints every double with 17 significant digits).
-TEST(Transport, DirectInprocIpcTcpBitIdentical) {
+// direct (calls), inproc (threads), ipc, shm and tcp run the same code on the same messages: the trajectories
+// must agree bit for bit (the CSV prints every double with 17 significant digits).
+TEST(Transport, DirectInprocIpcShmTcpBitIdentical) {
   std::string first;
-  for (const char* transport : {"direct", "inproc", "ipc", "tcp"}) {
+  for (const char* transport : {"direct", "inproc", "ipc", "shm", "tcp"}) {
     const std::string out = fresh_dir(std::string("bits-") + transport);
     const CommandResult r = run_coordinator(kCrankOneSecond + " --transport " + transport, out);
     ASSERT_EQ(r.exit_code, 0) << r.output;

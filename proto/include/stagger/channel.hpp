@@ -11,6 +11,7 @@
 #include <zmq.hpp>
 
 #include "stagger/security.hpp"
+#include "stagger/shm.hpp"
 #include "stagger_core/error.hpp"
 #include "stagger_proto/messages.pb.h"
 
@@ -62,6 +63,16 @@ class Client {
   Client(zmq::context_t& ctx, std::string name, const std::string& endpoint, bool bind,
          std::chrono::milliseconds timeout, const std::optional<CurveClient>& curve = std::nullopt);
 
+  /// Transport shm: no socket; requests go through link `link` of `segment` (the module's doorbell
+  /// rung with each), replies are awaited there (stagger/shm.hpp).
+  Client(std::string name, std::shared_ptr<shm::Segment> segment, int link, std::chrono::milliseconds timeout,
+         shm::SpinPolicy policy = {});
+
+  /// From now on every request goes through link `link` of `segment` instead of the socket (after
+  /// the handshake over the socket: the data plane of transport shm).
+  void attach_shm(std::shared_ptr<shm::Segment> segment, int link, shm::SpinPolicy policy = {});
+  bool shared_memory() const { return segment_ != nullptr; }
+
   /// The endpoint actually bound or connected (with the OS-chosen port resolved).
   const std::string& endpoint() const { return endpoint_; }
   const std::string& name() const { return name_; }
@@ -88,6 +99,8 @@ class Client {
 
  private:
   bool wait_for(short events, std::chrono::steady_clock::time_point deadline);
+  bool call_shm(Request& request, Reply& reply);
+  void tick();  // the liveness check and the handshake monitor, between waits
 
   zmq::socket_t socket_;
   std::unique_ptr<HandshakeMonitor> monitor_;
@@ -99,6 +112,9 @@ class Client {
   std::uint64_t seq_ = 0;
   std::uint64_t session_ = 0;
   ChannelStats stats_;
+  std::shared_ptr<shm::Segment> segment_;  // transport shm
+  int link_ = 0;
+  shm::SpinPolicy policy_;
 };
 
 /// Handles one serialized request: parses it, calls the handler (an exception becomes an
@@ -152,9 +168,13 @@ using ServerFn = std::function<int(zmq::context_t&, const ServeOptions&)>;
 /// an ErrorReply naming the problem; the loop goes on.
 /// `extra` (may be empty or return null) names a second socket served by the same handler: the
 /// dynamics module's pass link, bound during the handshake.
+/// `shared` (may be empty or return null) names the session's shared-memory segment once its Hello
+/// opened one (transport shm): from then on the loop serves every link of that segment, and the
+/// sockets only between waits (a stranger's Hello still gets its refusal).
 [[nodiscard]] ServeResult serve(zmq::socket_t& socket, const Handler& handler,
                                 std::chrono::milliseconds idle_timeout,
-                                const std::function<zmq::socket_t*()>& extra = {});
+                                const std::function<zmq::socket_t*()>& extra = {},
+                                const std::function<shm::Segment*()>& shared = {});
 
 /// Opens a module's REP socket: connect to (or bind) `endpoint`. A bound socket off loopback
 /// needs `security` (a CURVE server whose clients its Authenticator checks); without it the bind
@@ -179,5 +199,14 @@ namespace stagger::wire {
 /// A module's answer to Hello: checks protocol version, role, scene digest and sizes, and
 /// throws stagger::Error(handshake) naming the first mismatch.
 HelloReply answer_hello(const Hello& hello, const std::string& role, std::uint64_t scene_digest, int n, int m);
+
+/// Hello.peer_endpoint "shm://NAME": the pass link on link 1 of segment NAME.
+inline const std::string kShmScheme = "shm://";
+
+/// Maps the segment a Hello names (`name`, `token`: Hello.shm_segment, .shm_token; `field` says which
+/// for errors) for the module `role`, and records the module's pid in it if it serves the segment.
+/// Throws Error(handshake) naming the field and the segment when it is not this run's.
+std::shared_ptr<shm::Segment> open_module_segment(const std::string& name, std::uint64_t token, const std::string& role,
+                                                  const std::string& field = "Hello.shm_segment", bool server = true);
 
 }  // namespace stagger::wire

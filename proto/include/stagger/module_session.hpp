@@ -35,7 +35,8 @@ InPlaceHandler make_direct_handler(const std::string& role, const std::string& s
 }
 
 /// Serves a Session on `endpoint` until Shutdown (0) or the idle timeout (3). `extra` returns a
-/// second socket of the session to serve too (the dynamics module's pass link), or null.
+/// second socket of the session to serve too (the dynamics module's pass link), or null;
+/// Session::segment() its shared-memory segment once a Hello opened one (transport shm), or null.
 template <class Session>
 int serve_session(const std::string& role, zmq::context_t& ctx, const ServeOptions& options,
                   const std::function<zmq::socket_t*(Session&)>& extra = {}) {
@@ -45,7 +46,8 @@ int serve_session(const std::string& role, zmq::context_t& ctx, const ServeOptio
                                             session->max_message_bytes());
   std::function<zmq::socket_t*()> second;
   if (extra) second = [session = session, extra] { return extra(*session); };
-  return serve(socket, handler, options.idle_timeout, second) == ServeResult::shutdown ? 0 : 3;
+  const std::function<shm::Segment*()> shared = [session = session] { return session->segment(); };
+  return serve(socket, handler, options.idle_timeout, second, shared) == ServeResult::shutdown ? 0 : 3;
 }
 
 }  // namespace stagger::wire

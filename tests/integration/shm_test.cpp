@@ -1,0 +1,118 @@
+// Transport shm through the real processes: the same bits as direct on a scene with lock events,
+// with and without the pass link, with rollbacks of rejected steps; a module killed or stopped
+// while the other side waits on shared memory stops the run within the fault tests' bounds, naming
+// it; and no segment is left in /dev/shm after any of the three processes is killed.
+#include <gtest/gtest.h>
+
+#include <dirent.h>
+#include <signal.h>
+
+#include <chrono>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "test_support.hpp"
+
+namespace stagger::test {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+const std::string kThreeLink = "--scene " + source_path("scenes/three_link_deploy_a.pbtxt") + " --end-time 1.5";
+const std::string kPendulum = "--scene " + source_path("scenes/pendulum.pbtxt") + " --step 0.01 --end-time 10";
+
+// Entries of /dev/shm that a coordinator of pid `pid` made ("stagger-<pid>-...").
+std::vector<std::string> segments_of(long pid) {
+  std::vector<std::string> found;
+  const std::string prefix = "stagger-" + std::to_string(pid) + "-";
+  DIR* dir = ::opendir("/dev/shm");
+  if (!dir) return found;
+  while (dirent* e = ::readdir(dir)) {
+    if (std::string(e->d_name).rfind(prefix, 0) == 0) found.emplace_back(e->d_name);
+  }
+  ::closedir(dir);
+  return found;
+}
+
+long coordinator_pid(const std::string& out) {
+  std::ifstream in(out + "/pids");
+  std::string role;
+  long pid = 0;
+  while (in >> role >> pid) {
+    if (role == "coordinator") return pid;
+  }
+  return 0;
+}
+
+TEST(ShmTransport, BitIdenticalToDirectThroughEventsRollbacksAndWithoutThePassLink) {
+  struct Case {
+    std::string label, args;
+  };
+  const std::vector<Case> cases = {
+      {"three-link A, locks", kThreeLink},
+      {"three-link A, rtol 1e-5", kThreeLink + " --rtol 1e-5"},
+      {"crank, every 7th step rejected", "--scene " + source_path("scenes/slider_crank.pbtxt") + " --end-time 1"},
+  };
+  for (const auto& c : cases) {
+    std::string first;
+    for (const std::string transport : {"direct", "shm --pass-link off", "shm"}) {
+      const std::string out = fresh_dir("shm-bits");
+      const std::string env = c.label.find("rejected") != std::string::npos ? "env STAGGER_REJECT_EVERY=7 " : "";
+      const CommandResult r = run_command(env + bin_path("coordinator") + " --no-plot --out " + out + " --transport " +
+                                          transport + " " + c.args);
+      ASSERT_EQ(r.exit_code, 0) << c.label << ", " << transport << ": " << r.output;
+      const std::string csv = slurp(out + "/trajectory.csv");
+      ASSERT_GT(csv.size(), 1000u) << c.label;
+      if (first.empty()) first = csv;
+      EXPECT_EQ(csv, first) << c.label << ": " << transport << " differs from direct";
+      EXPECT_TRUE(segments_of(coordinator_pid(out)).empty()) << c.label;
+    }
+  }
+}
+
+// Each fault while the other side waits on shared memory: named, within the bounds of
+// Faults.ModuleFailuresStopTheRunCleanly, and /dev/shm clean afterwards.
+TEST(ShmTransport, FaultsAreNamedAndLeaveNoSegment) {
+  struct Case {
+    const char* fault;
+    const char* code;
+    std::vector<std::string> expected;
+    double seconds;
+  };
+  const std::vector<Case> cases = {
+      {"dynamics:kill:50", "peer_failed", {"dynamics module (pid ", "killed by signal 9 (SIGKILL)", "step 50, t = 0.5 s"}, 2.0},
+      {"constraint:kill:50", "peer_failed", {"constraint module (pid ", "killed by signal 9 (SIGKILL)", "step 50, t = 0.5 s"}, 2.0},
+      {"constraint:exit:20", "peer_failed", {"constraint module (pid ", "exited with status 42", "step 20, t = 0.2 s"}, 2.0},
+      {"dynamics:stop:50", "timeout", {"dynamics module (pid ", "step 50, t = 0.5 s"}, 3.5},
+      {"constraint:stop:70", "timeout", {"constraint module (pid ", "did not answer Step within 2000 ms", "step 70, t = 0.7 s"}, 3.5},
+  };
+  for (const auto& c : cases) {
+    const std::string out = fresh_dir(std::string("shm-fault-") + c.fault);
+    const auto start = Clock::now();
+    const CommandResult r = run_command(std::string("env STAGGER_FAULT_INJECT=") + c.fault + " " + bin_path("coordinator") +
+                                        " --no-plot --timeout-ms 1000 --transport shm --out " + out + " " + kPendulum);
+    const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
+    EXPECT_EQ(r.exit_code, 1) << c.fault << ": " << r.output;
+    EXPECT_LT(seconds, c.seconds) << c.fault;
+    const Summary s(out + "/summary.json");
+    EXPECT_EQ(s.text("status").rfind(c.code, 0), 0u) << c.fault << ": " << s.text("status");
+    EXPECT_EQ(s.text("transport"), "shm");
+    for (const auto& want : c.expected) {
+      EXPECT_NE(r.output.find(want), std::string::npos) << c.fault << ": expected '" << want << "' in " << r.output;
+    }
+    EXPECT_TRUE(segments_of(coordinator_pid(out)).empty()) << c.fault;
+  }
+  // The coordinator itself killed mid-run (SIGKILL: no destructor runs): its segments' names went
+  // when both modules had mapped them, so nothing is left either.
+  const std::string out = fresh_dir("shm-fault-coordinator");
+  const CommandResult r = run_command("env STAGGER_FAULT_INJECT=coordinator:kill:300 " + bin_path("coordinator") +
+                                      " --no-plot --transport shm --out " + out + " " + kPendulum);
+  EXPECT_EQ(r.exit_code, 128 + SIGKILL) << r.output;
+  const long pid = coordinator_pid(out);
+  ASSERT_GT(pid, 0);
+  EXPECT_TRUE(segments_of(pid).empty());
+}
+
+}  // namespace
+}  // namespace stagger::test
