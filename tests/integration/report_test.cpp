@@ -318,6 +318,38 @@ TEST(ReportInBrowser, ThreeLinkDeploymentShowsItsLocks) {
   EXPECT_NE(shot0, shot1);
 }
 
+// The other kinds of shape, each where a shipped scene has it: particles as dots, a distance row as a segment,
+// a spring as a zigzag between its points (scenes/stiff_spring.pbtxt at t = 0: bob (1, 0), ball (1.5, 0), the
+// rod to the ground point (0, 0)); a knife edge as a blade through the body's origin along its angle
+// (scenes/knife_edge.pbtxt at t = 0.5 s: trajectory.csv's x, y, theta there).
+TEST(ReportInBrowser, ParticlesSpringsAndAKnifeEdge) {
+  SKIP_WITHOUT_CHROMIUM();
+  const std::string out = fresh_dir("report-shapes");
+  ASSERT_EQ(run_coordinator("--scene " + source_path("scenes/stiff_spring.pbtxt") + " --end-time 0.1", out + "/spring").exit_code, 0);
+  const std::string spring_dom = browse(file_url(out + "/spring/report.html", "t=0"), out);
+  expect_clean(spring_dom, "stiff_spring t=0");
+  const Drawn spring = parse_drawn(element_text(spring_dom, "drawn"));
+  expect_point(spring, "body bob", 0, 1, 0);
+  expect_point(spring, "body ball", 0, 1.5, 0);
+  expect_point(spring, "distance rod", 0, 1, 0);
+  expect_point(spring, "distance rod", 1, 0, 0);
+  const std::vector<double> zigzag = spring.shapes.count("spring stiff") ? spring.shapes.at("spring stiff") : std::vector<double>{};
+  ASSERT_GE(zigzag.size(), 8u);
+  EXPECT_LE(std::hypot(zigzag[0] - 1, zigzag[1]), kDrawnTol);
+  EXPECT_LE(std::hypot(zigzag[zigzag.size() - 2] - 1.5, zigzag.back()), kDrawnTol);
+
+  ASSERT_EQ(run_coordinator("--scene " + source_path("scenes/knife_edge.pbtxt") + " --end-time 0.5", out + "/knife").exit_code, 0);
+  const std::string knife_dom = browse(file_url(out + "/knife/report.html", "t=0.5"), out);
+  expect_clean(knife_dom, "knife_edge t=0.5");
+  const std::vector<double> blade = parse_drawn(element_text(knife_dom, "drawn")).shapes["knife no_side_slip"];
+  ASSERT_EQ(blade.size(), 4u);
+  const Csv c(out + "/knife/trajectory.csv");
+  const std::size_t last = c.rows() - 1;
+  EXPECT_LE(std::hypot(0.5 * (blade[0] + blade[2]) - c.at(last, "x"), 0.5 * (blade[1] + blade[3]) - c.at(last, "y")), kDrawnTol);
+  // The report keeps the angle to 6 digits (%.6g): 1e-6 rad relative, here about 1 rad.
+  EXPECT_NEAR(std::atan2(blade[3] - blade[1], blade[2] - blade[0]), c.at(last, "theta"), 2e-6);
+}
+
 // A sweep's report: one point per configuration in the work-precision diagrams; hovering one (#hover=K)
 // shows its settings.
 TEST(ReportInBrowser, SweepPointsShowTheirConfiguration) {
