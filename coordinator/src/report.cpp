@@ -9,7 +9,6 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <set>
 #include <sstream>
 
 #include <Eigen/Core>
@@ -545,7 +544,8 @@ std::string report_page(const std::string& title, const std::string& header_html
   page += script(report_asset("errors.js"));
   page += "<header>" + header_html + "</header>\n<main id=\"app\"></main>\n";
   page += "<footer>Made by Stagger's " + std::string(sweep ? "sweep" : "coordinator") + "; plots: " +
-          (report_has_uplot() ? "uPlot (npm, inlined)" : "the page's own SVG") + ". One file, no network.</footer>\n";
+          (report_has_uplot() ? "uPlot (npm, inlined)" : "the page's own SVG") + ". One file, no network. The build's libraries: " +
+          html_escape(report_libs_note()) + "</footer>\n";
   page += "<pre id=\"drawn\" hidden></pre>\n";
   if (report_has_uplot()) page += script(report_asset("uPlot.iife.min.js"));
   page += "<script>\nconst STAGGER_DATA = " + data_json + ";\n</script>\n";

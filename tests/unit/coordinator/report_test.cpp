@@ -97,7 +97,7 @@ TEST(ReportPage, DataAndNamesCannotEndTheScript) {
   for (std::size_t p = page.find("<script"); p != std::string::npos; p = page.find("<script", p + 1)) ++opened;
   for (std::size_t p = page.find("</script"); p != std::string::npos; p = page.find("</script", p + 1)) ++closed;
   EXPECT_EQ(opened, closed);
-  EXPECT_EQ(page.find("alert(1)\"}") != std::string::npos, true);  // the name is there, as data
+  EXPECT_NE(page.find("\\u003cscript\\u003ealert(1)\"}"), std::string::npos);  // the name is there, as data
   EXPECT_FALSE(report_asset("run_report.js").empty());
   EXPECT_FALSE(report_libs_note().empty()) << "the build says whether npm fetched uPlot";
 }
