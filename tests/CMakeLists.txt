@@ -55,3 +55,7 @@ add_test(NAME function_size COMMAND python3 ${PROJECT_SOURCE_DIR}/scripts/check-
 add_test(NAME function_size_selftest COMMAND bash -c
   "d=$(mktemp -d) && mkdir $d/x && { echo 'int f(int a) {'; for i in $(seq 149); do echo '  a += 1;'; done; echo '  return a; }'; } > $d/x/f.cpp && ! python3 ${PROJECT_SOURCE_DIR}/scripts/check-function-size $d x 2>/dev/null && rm -rf $d")
 set_tests_properties(function_size function_size_selftest PROPERTIES LABELS unit)
+
+# report.html's libraries are optional: without npm, or offline, the build goes on (scripts/report-libs).
+add_test(NAME report_libs_without_npm COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/report_libs_test.sh ${PROJECT_SOURCE_DIR})
+set_tests_properties(report_libs_without_npm PROPERTIES LABELS unit)
