@@ -282,7 +282,12 @@
   }
   playButton.addEventListener('click', () => setPlaying(!playing));
   slider.addEventListener('input', () => seek(Number(slider.value)));
-  seek(params.has('t') ? nearest(Number(params.get('t'))) : 0);
+  seek(0);
+  if (params.has('t')) {
+    // As a user would: the slider moved, its own input handler draws the frame.
+    slider.value = nearest(Number(params.get('t')));
+    slider.dispatchEvent(new Event('input'));
+  }
   setPlaying(playing);
   document.body.setAttribute('data-ready', '1');
 })();

@@ -106,8 +106,9 @@
   app.appendChild(table);
   const params = new URLSearchParams(location.hash.replace(/^#/, ''));
   if (params.has('hover')) {
-    const k = Number(params.get('hover'));
-    showConfig(k, document.querySelector('.sweep-point[data-index="' + k + '"]'));
+    // As the mouse would: the point's own mouseenter handler shows it.
+    const node = document.querySelector('.sweep-point[data-index="' + Number(params.get('hover')) + '"]');
+    if (node) node.dispatchEvent(new MouseEvent('mouseenter'));
   }
   document.body.setAttribute('data-points', configs.length);
   document.body.setAttribute('data-ready', '1');

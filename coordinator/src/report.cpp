@@ -420,17 +420,18 @@ std::string run_report_json(const scene_model::LoadedScene& scene, const Summary
   for (const auto& c : description.constraints) constraint_names.push_back(c.name);
   for (const auto& f : description.forces) force_names.push_back(f.name);
   auto quoted = [](const std::string& x) { return json_quote(x); };
-  return "{\"kind\":\"run\",\"summary\":" + summary_fields(s) + ",\"rows_total\":" + std::to_string(trajectory.numbers.size()) +
-         ",\"rows_kept\":" + std::to_string(kept.size()) + ",\"points\":" + json_array(pic.labels, quoted) +
-         ",\"shapes\":[" + [&] {
-           std::string out;
-           for (const auto& shape : pic.shapes) out += (out.empty() ? "" : ",") + shape;
-           return out;
-         }() + "],\"constraints\":" + json_array(constraint_names, quoted) + ",\"forces\":" + json_array(force_names, quoted) +
-         ",\"sets\":" + json_array(sets.sets, [](const std::vector<bool>& v) { return json_array(v, [](bool b) { return std::string(b ? "1" : "0"); }); }) +
-         ",\"box\":[" + num(box[0], 9) + "," + num(box[1], 9) + "," + num(box[2], 9) + "," + num(box[3], 9) + "]" +
-         ",\"frames\":" + frames + ",\"events\":" + event_list + "]" + ",\"angles\":" + knife_angles(description, model, columns, trajectory, kept) +
-         ",\"series\":" + series_json(trajectory, columns, kept, model) + "}";
+  auto bits = [](const std::vector<bool>& v) { return json_array(v, [](bool b) { return std::string(b ? "1" : "0"); }); };
+  std::string json = "{\"kind\":\"run\",\"summary\":" + summary_fields(s);
+  json += ",\"rows_total\":" + std::to_string(trajectory.numbers.size()) + ",\"rows_kept\":" + std::to_string(kept.size());
+  json += ",\"points\":" + json_array(pic.labels, quoted);
+  json += ",\"shapes\":" + json_array(pic.shapes, [](const std::string& shape) { return shape; });
+  json += ",\"constraints\":" + json_array(constraint_names, quoted) + ",\"forces\":" + json_array(force_names, quoted);
+  json += ",\"sets\":" + json_array(sets.sets, bits);
+  json += ",\"box\":[" + num(box[0], 9) + "," + num(box[1], 9) + "," + num(box[2], 9) + "," + num(box[3], 9) + "]";
+  json += ",\"frames\":" + frames + ",\"events\":" + event_list + "]";
+  json += ",\"angles\":" + knife_angles(description, model, columns, trajectory, kept);
+  json += ",\"series\":" + series_json(trajectory, columns, kept, model) + "}";
+  return json;
 }
 
 std::string summary_in_words(const scene_model::LoadedScene& scene, const Summary& s) {

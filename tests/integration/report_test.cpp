@@ -40,7 +40,8 @@ std::string chromium() {
 
 // Headless chromium on `url`, a fresh profile each time: the page's DOM after its scripts ran (--dump-dom), and
 // a screenshot of 1400 x 1100 pixels into `screenshot` where one is asked for (the same load).
-std::string browse(const std::string& url, const std::string& dir, const std::string& screenshot = "") {
+std::string browse(const std::string& url, const std::string& dir, const std::string& screenshot = "",
+                   const std::string& flags = "") {
   static int count = 0;
   const std::string profile = dir + "/profile" + std::to_string(count++);
   const std::string out = dir + "/dom" + std::to_string(count) + ".html";
@@ -48,7 +49,7 @@ std::string browse(const std::string& url, const std::string& dir, const std::st
                               " --headless --no-sandbox --disable-gpu --disable-quic --no-first-run"
                               " --disable-background-networking --disable-component-update --disable-sync"
                               " --window-size=1400,1100 --user-data-dir=" + profile +
-                              (screenshot.empty() ? "" : " --screenshot=" + screenshot) + " --dump-dom '" + url + "' >" +
+                              (screenshot.empty() ? "" : " --screenshot=" + screenshot) + " " + flags + " --dump-dom '" + url + "' >" +
                               out + " 2>" + dir + "/chromium.log";
   const int status = std::system(command.c_str());
   EXPECT_EQ(status, 0) << command << "\n" << slurp(dir + "/chromium.log");
@@ -269,6 +270,20 @@ TEST(ReportInBrowser, CrankDrawnAtTheSlidersTime) {
   ASSERT_TRUE(is_png(shot0) && is_png(shot5)) << "screenshots missing: " << slurp(out + "/chromium.log");
   // #view=1 shows the picture alone: the screenshots differ only where the drawing does.
   EXPECT_NE(shot0, shot5) << "the picture did not change between t = 0 and t = 0.5";
+}
+
+// Opened without a time, the report plays: after 2 s of the browser's virtual time (rendering frames run on it)
+// the frame has moved on from t = 0 and the button offers to pause.
+TEST(ReportInBrowser, PlaysWhenOpened) {
+  SKIP_WITHOUT_CHROMIUM();
+  const std::string out = fresh_dir("report-play");
+  ASSERT_EQ(run_coordinator("--end-time 1", out).exit_code, 0);
+  const std::string dom = browse("file://" + out + "/report.html", out, "", "--virtual-time-budget=2000");
+  expect_clean(dom, "no hash");
+  const Drawn d = parse_drawn(element_text(dom, "drawn"));
+  EXPECT_GT(d.frame, 0) << "the animation did not advance";
+  EXPECT_GT(d.t, 0.0);
+  EXPECT_NE(dom.find(">Pause</button>"), std::string::npos);
 }
 
 // The three-link deployment A: the folded start as the scene gives it, no lock drawn; at the end the three
