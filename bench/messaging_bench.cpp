@@ -93,28 +93,28 @@ void BM_ShmRoundTrip(benchmark::State& state) {
   const auto forever = std::chrono::steady_clock::now() + std::chrono::hours(1);
   const pid_t echo = ::fork();
   if (echo == 0) {
-    std::uint32_t seen = 0;
     for (;;) {
-      if (!shm::wait_change(link.request.seq, link.request.sleepers, seen, forever, policy, {})) _exit(1);
-      seen = link.request.seq.load();
-      const std::uint32_t size = link.request.size;
-      std::memcpy(segment.frame(link.reply), segment.frame(link.request), size);
-      shm::publish(link.reply, size);
+      const std::uint32_t at = link.request.read.load();
+      if (!shm::wait_change(link.request.seq, link.request.sleepers, at, forever, policy, {})) _exit(1);
+      const std::uint32_t size = segment.frame_size(link.request, at);
+      std::memcpy(segment.frame(link.reply, link.reply.seq.load()), segment.frame(link.request, at), size);
+      shm::consume(link.request);
+      shm::publish(segment, link.reply, size);
       if (size == 0) _exit(0);
     }
   }
   std::vector<char> payload(bytes, 'x');
   std::vector<char> back(bytes);
-  for (auto _ : state) {
-    const std::uint32_t seen = link.reply.seq.load();
-    std::memcpy(segment.frame(link.request), payload.data(), bytes);
-    shm::publish(link.request, bytes);
-    (void)shm::wait_change(link.reply.seq, link.reply.sleepers, seen, forever, policy, {});
-    std::memcpy(back.data(), segment.frame(link.reply), link.reply.size);
-  }
-  const std::uint32_t seen = link.reply.seq.load();
-  shm::publish(link.request, 0);
-  (void)shm::wait_change(link.reply.seq, link.reply.sleepers, seen, forever, policy, {});
+  const auto round_trip = [&](std::uint32_t size) {
+    std::memcpy(segment.frame(link.request, link.request.seq.load()), payload.data(), size);
+    shm::publish(segment, link.request, size);
+    const std::uint32_t at = link.reply.read.load();
+    (void)shm::wait_change(link.reply.seq, link.reply.sleepers, at, forever, policy, {});
+    std::memcpy(back.data(), segment.frame(link.reply, at), segment.frame_size(link.reply, at));
+    shm::consume(link.reply);
+  };
+  for (auto _ : state) round_trip(bytes);
+  round_trip(0);
   int status = 0;
   ::waitpid(echo, &status, 0);
   state.SetLabel(futex_only ? "shm-futex" : "shm-spin");

@@ -68,6 +68,7 @@ class Session {
         }
         const Settings settings = Settings::of(config, hello.h(), hello.t0());
         hello_h_ = h_ = hello.h();
+        t0_ = hello.t0();
         restart_at_events_ = config.restart_at_events;
         try {
           solver_ = make_solver(model_, settings);
@@ -111,7 +112,8 @@ class Session {
         return;
       }
       case wire::Request::kStep:
-        run_step(request.step(), wire::fresh(reply.mutable_step_done()));
+        if (request.step().count() > 1) run_batch(request.step(), reply);
+        else run_step(request.step(), wire::fresh(reply.mutable_step_done()));
         return;
       case wire::Request::kRollback:
         rollback(request.rollback().step());
@@ -336,6 +338,31 @@ class Session {
     done->set_bytes(pass_link_->stats().bytes - stats0.bytes);
   }
 
+  // Step.count > 1 (transport shm): the steps one after another, each one's StepDone sent as it is
+  // done (wire::Emitter), the last as this request's reply. A new request of the coordinator stops it.
+  void run_batch(const wire::Step& st, wire::Reply& reply) {
+    wire::Emitter* emitter = wire::current_emitter();
+    if (!emitter) throw Error(ErrorCode::bad_message, "Step.count > 1 needs transport shm (a reply per step)");
+    const double h = st.h() == 0.0 ? hello_h_ : st.h();
+    wire::Step one = st;
+    for (int j = 0; j < st.count(); ++j) {
+      if (j > 0) {
+        const std::int64_t k = st.step() + j;
+        if (emitter->cancelled()) break;
+        fault::at_step("constraint", k);
+        one.set_step(k);
+        one.set_t(t0_ + static_cast<double>(k) * h);  // as the coordinator's fixed steps: t0 + k h
+        one.set_commit_previous(true);
+      }
+      run_step(one, wire::fresh(reply.mutable_step_done()));
+      if (j + 1 < st.count() && !emitter->emit(reply)) break;
+    }
+    if (emitter->cancelled()) {  // nobody waits for these any more
+      reply.Clear();
+      reply.mutable_error()->set_message("constraint module: the rest of the Step batch was cancelled by a new request");
+    }
+  }
+
   Solver& require_solver(const char* what) {
     if (!solver_) throw Error(ErrorCode::bad_message, std::string(what) + " before Hello");
     return *solver_;
@@ -358,6 +385,7 @@ class Session {
   Eigen::VectorXd q_prev_;
   std::int64_t committed_step_ = 0;
   double hello_h_ = 0.0, h_ = 0.0;  // Hello.h; the step size the solver has now
+  double t0_ = 0.0;                 // Hello.t0
   bool restart_at_events_ = false;   // Hello.solver.restart_at_events
   struct BeforeCommit {          // the state before the last commit (Rollback)
     std::int64_t of_step = -1;   // the commit it precedes (-1: none to undo)

@@ -90,6 +90,22 @@ void ModuleLink::call_into(wire::Request& request, wire::Reply& reply, wire::Rep
                  req_field ? req_field->name().c_str() : "?", req.ByteSizeLong(),
                  rep_field ? rep_field->name().c_str() : "?", rep.ByteSizeLong());
   }
+  check_reply(answered, reply, expected, what, step, t);
+}
+
+void ModuleLink::receive_into(std::uint64_t seq, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
+                              std::int64_t step, double t) {
+  bool answered = false;
+  try {
+    answered = client_->receive_into(seq, reply);
+  } catch (const Error& e) {
+    throw Error(e.code(), std::string(e.what()) + " during " + what, step, t);
+  }
+  check_reply(answered, reply, expected, what, step, t);
+}
+
+void ModuleLink::check_reply(bool answered, const wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
+                             std::int64_t step, double t) {
   if (!answered) {
     if (child_) child_->require_alive();
     throw Error(ErrorCode::timeout, describe() + " did not answer " + what + " within " +

@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <memory>
 #include <optional>
 #include <string>
@@ -121,6 +122,11 @@ class ModuleLink {
   void call_into(wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
                  std::int64_t step, double t);
 
+  /// Transport shm: the next of the replies to the request of sequence number `seq` (a Step batch),
+  /// checked as call_into checks its reply.
+  void receive_into(std::uint64_t seq, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
+                    std::int64_t step, double t);
+
   std::string describe() const {
     return child_ ? role_ + " module (pid " + std::to_string(child_->pid()) + ")" : role_ + " module";
   }
@@ -148,6 +154,10 @@ class ModuleLink {
   std::FILE* trace_ = nullptr;
   wire::Recorder* recorder_ = nullptr;
   ModuleLink* peer_ = nullptr;  // the other module, on the pass link (watch_also)
+
+  // What call_into and receive_into do with the answer: a timeout, an ErrorReply, the wrong type.
+  void check_reply(bool answered, const wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
+                   std::int64_t step, double t);
 };
 
 }  // namespace stagger::coordinator

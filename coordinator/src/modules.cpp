@@ -162,11 +162,15 @@ void start_modules(const RunOptions& options, CurveSetup& curve, const std::stri
 
 namespace {
 
+// The ring of the constraint module's replies to the coordinator: how many StepDone of a batch may
+// wait for the coordinator (which may sleep) before the constraint module waits for it.
+constexpr int kStepRing = 16;
+
 // Transport shm: the two segments of the run, before the Hellos that name them.
 void create_segments(SharedMemory& shm, const HandshakeData& d) {
   const std::size_t capacity = static_cast<std::size_t>(wire::max_message_bytes(d.n, d.all_rows));
   shm.dyn = std::make_shared<wire::shm::Segment>(wire::shm::Segment::create(shm.dyn_name, 2, capacity, shm.token));
-  shm.con = std::make_shared<wire::shm::Segment>(wire::shm::Segment::create(shm.con_name, 1, capacity, shm.token));
+  shm.con = std::make_shared<wire::shm::Segment>(wire::shm::Segment::create(shm.con_name, 1, capacity, shm.token, kStepRing));
 }
 
 }  // namespace

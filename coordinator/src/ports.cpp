@@ -2,6 +2,8 @@
 // (constraint); Step (the pass link). Each call names its request, step and t when it fails.
 #include "ports.hpp"
 
+#include <algorithm>
+
 #include "stagger_core/error.hpp"
 #include "stagger/fault.hpp"
 #include "stagger/points.hpp"
@@ -96,17 +98,25 @@ void WireConstraint::commit(std::int64_t k, double t, double h, const Eigen::Vec
 }
 
 void PassLinkRunner::step(std::int64_t k, double t, double h, core::StepResult& out) {
-  wire::Request request;
-  wire::Step* st = request.mutable_step();
-  st->set_step(k);
-  st->set_t(t);
-  st->set_h(h);
-  st->set_commit_previous(has_pending_);
-  st->set_report_prediction(report_prediction_);
   // A failure of the dynamics module on the pass link comes back with ErrorReply.origin "dynamics":
   // the link names that module (con_.watch_also(dyn_)).
-  const wire::Reply reply = con_.call(request, wire::Reply::kStepDone, "Step", k, t);
-  const wire::StepDone& done = reply.step_done();
+  if (batch_seq_ != 0 && k == batch_next_ && k <= batch_last_) {
+    con_.receive_into(batch_seq_, reply_, wire::Reply::kStepDone, "Step", k, t);
+  } else {
+    const std::int64_t count = max_batch_ > 1 && planned_last_ > k ? std::min<std::int64_t>(max_batch_, planned_last_ - k + 1) : 1;
+    wire::Step* st = wire::fresh(request_.mutable_step());
+    st->set_step(k);
+    st->set_t(t);
+    st->set_h(h);
+    st->set_commit_previous(has_pending_);
+    st->set_report_prediction(report_prediction_);
+    if (count > 1) st->set_count(static_cast<int>(count));
+    con_.call_into(request_, reply_, wire::Reply::kStepDone, "Step", k, t);
+    batch_seq_ = count > 1 ? request_.seq() : 0;
+    batch_last_ = k + count - 1;
+  }
+  batch_next_ = k + 1;
+  const wire::StepDone& done = reply_.step_done();
   const int n = model_.n();
   wire::get_into(done.q(), n, "StepDone.q", out.q);
   wire::get_into(done.v(), n, "StepDone.v", out.v);
@@ -140,6 +150,7 @@ void WireConstraint::rollback(std::int64_t k) { send_rollback(link_, k, 0.0); }
 void PassLinkRunner::rollback(std::int64_t k) {
   send_rollback(con_, k, t_);
   has_pending_ = false;
+  batch_seq_ = 0;
 }
 
 void PassLinkRunner::flush() {

@@ -69,6 +69,11 @@ class PassLinkRunner final : public core::StepRunner {
   void rollback(std::int64_t k) override;
   /// Ask for the predictor's q with every step (the error estimate of --rtol).
   void report_prediction(bool on) { report_prediction_ = on; }
+  /// Transport shm: up to `count` steps per Step request (Step.count), each StepDone read as it comes.
+  void allow_batches(int count) { max_batch_ = count; }
+  /// The steps from the next one to `last` will be asked in order, at the fixed h, at t = t0 + k h and
+  /// without a rollback: they may go to the constraint module in batches. 0: no such promise.
+  void plan(std::int64_t last) { planned_last_ = last; }
   /// Counted by the constraint module on the pass link.
   const wire::ChannelStats& pass_link_stats() const { return stats_; }
 
@@ -82,6 +87,12 @@ class PassLinkRunner final : public core::StepRunner {
   double t_ = 0.0;
   bool report_prediction_ = false;
   wire::ChannelStats stats_;
+  int max_batch_ = 1;
+  std::int64_t planned_last_ = 0;
+  std::uint64_t batch_seq_ = 0;  // the Step request of the batch in progress (0: none)
+  std::int64_t batch_next_ = 0, batch_last_ = 0;
+  wire::Request request_;
+  wire::Reply reply_;
 };
 
 /// The coordinator's fault injection for the fault tests (STAGGER_FAULT_INJECT=coordinator:ACTION:STEP):

@@ -157,6 +157,7 @@ class Run {
   static constexpr int kMaxEventCuts = 20;
   static constexpr std::int64_t kMaxStepsPerOutput = 100000;  // accepted steps between two output times
   static constexpr std::int64_t kMaxMinHSteps = 100;  // accepted at the minimum h: then the run stops
+  static constexpr int kShmBatch = 64;  // fixed steps per Step request over shm (Step.count)
   static constexpr double kPhiWarnFactor = 100.0;     // with rtol: max |Phi| above this x (atol + rtol) warns
   static constexpr double kRoundingUlps = 8.0;  // the rounding allowed in q - q_predicted (local_error)
   double local_error(const core::StepResult& step) const;
@@ -407,6 +408,7 @@ void Run::start() {
     modules_.con.set_timeout(2 * options_.timeout);
     auto runner = std::make_unique<PassLinkRunner>(modules_.con, *dynamics_port_, model_);
     runner->report_prediction(controlled_);
+    if (options_.transport == "shm") runner->allow_batches(kShmBatch);
     pass_link_runner_ = runner.get();
     runner_ = std::move(runner);
   } else {
@@ -461,6 +463,11 @@ void Run::step_loop() {
                          : kT0 + static_cast<double>(k) * settings_.h;
     const double h = !vary ? settings_.h : odd ? settings_.h * 2.0 / 3.0 : settings_.h * 4.0 / 3.0;
     throw_if_interrupted();
+    if (pass_link_runner_ && !vary && reject_every == 0) {
+      // The steps to the next checkpoint (or the end) go as they are: in batches over shm.
+      const std::int64_t every = options_.checkpoint_every;
+      pass_link_runner_->plan(every > 0 ? std::min(settings_.steps, (k + every - 1) / every * every) : settings_.steps);
+    }
     runner_->step(k, t, h, step);
     if (reject_every > 0 && k % reject_every == 0) {
       runner_->rollback(k);

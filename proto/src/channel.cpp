@@ -68,31 +68,51 @@ bool Client::call_shm(Request& request, Reply& reply) {
                                             std::to_string(segment_->capacity()) + "-byte frame of shared memory " +
                                             segment_->name());
   }
-  request.SerializeWithCachedSizesToArray(segment_->frame(link.request));
-  std::uint32_t seen = link.reply.seq.load(std::memory_order_acquire);
-  shm::publish(link.request, static_cast<std::uint32_t>(size));
+  const auto deadline = std::chrono::steady_clock::now() + timeout_;
+  const auto check = [this] {
+    tick();
+    return true;
+  };
+  // The module has not taken the last request yet (only after a timeout): wait for it, bounded.
+  if (!shm::wait_room(link.request, deadline, policy_, check)) return false;
+  const std::uint32_t index = link.request.seq.load(std::memory_order_relaxed);
+  request.SerializeWithCachedSizesToArray(segment_->frame(link.request, index));
+  shm::publish(*segment_, link.request, static_cast<std::uint32_t>(size));
   shm::ring(header);
   stats_.messages += 1;
   stats_.bytes += size;
-  const auto deadline = std::chrono::steady_clock::now() + timeout_;
+  return receive_shm(request.seq(), reply, deadline);
+}
+
+bool Client::receive_shm(std::uint64_t seq, Reply& reply, std::chrono::steady_clock::time_point deadline) {
+  shm::LinkHeader& link = segment_->header().link[link_];
   for (;;) {
-    if (!shm::wait_change(link.reply.seq, link.reply.sleepers, seen, deadline, policy_, [this] {
+    const std::uint32_t index = link.reply.read.load(std::memory_order_relaxed);
+    if (!shm::wait_change(link.reply.seq, link.reply.sleepers, index, deadline, policy_, [this] {
           tick();
           return true;
         })) {
       return false;
     }
-    seen = link.reply.seq.load(std::memory_order_acquire);
-    const std::uint32_t in = link.reply.size;
-    if (in > segment_->capacity() || !reply.ParseFromArray(segment_->frame(link.reply), static_cast<int>(in))) {
+    const std::uint32_t in = segment_->frame_size(link.reply, index);
+    const bool parsed = in <= segment_->capacity() &&
+                        reply.ParseFromArray(segment_->frame(link.reply, index), static_cast<int>(in));
+    shm::consume(link.reply);
+    if (!parsed) {
       throw Error(ErrorCode::bad_message, name_ + ": reply of " + std::to_string(in) +
                                               " bytes does not parse as stagger.wire.Reply (shared memory)");
     }
     stats_.messages += 1;
     stats_.bytes += in;
-    if (reply.seq() == request.seq()) return true;
-    // The late reply to a request abandoned after its timeout: wait on for this one's.
+    if (reply.seq() == seq) return true;
+    // A late reply to a request abandoned after its timeout, or a step of a batch that was cancelled:
+    // wait on for this request's own.
   }
+}
+
+bool Client::receive_into(std::uint64_t seq, Reply& reply) {
+  if (!segment_) throw Error(ErrorCode::bad_message, name_ + ": more replies to one request need transport shm");
+  return receive_shm(seq, reply, std::chrono::steady_clock::now() + timeout_);
 }
 
 bool Client::wait_for(short events, std::chrono::steady_clock::time_point deadline) {

@@ -169,38 +169,94 @@ std::optional<ServeResult> serve_sockets(zmq::socket_t& socket, const Handler& h
   return std::nullopt;
 }
 
-// Answers one frame of a shared-memory link (the same bytes a socket would carry). False: Shutdown.
-bool serve_frame(shm::Segment& segment, shm::LinkHeader& link, const Handler& handler) {
-  const std::uint32_t size = link.request.size;
-  bool stop = false;
-  std::string out;
+thread_local Emitter* current = nullptr;
+
+// Writes `reply` as the next frame of the link's replies, once there is room (bounded by `deadline`;
+// `tick` may stop the wait). A reply larger than the frame becomes an ErrorReply saying so.
+bool write_reply(shm::Segment& segment, shm::LinkHeader& link, Reply& reply, std::chrono::steady_clock::time_point deadline,
+                 const std::function<bool()>& tick) {
+  if (!shm::wait_room(link.reply, deadline, shm::SpinPolicy{}, tick)) return false;
+  std::size_t size = reply.ByteSizeLong();
   if (size > segment.capacity()) {
-    Reply reply;
-    reply.mutable_error()->set_message("request of " + std::to_string(size) + " bytes exceeds the shared-memory frame");
-    out = reply.SerializeAsString();
-  } else {
-    out = handle_bytes(handler, segment.frame(link.request), size, &stop);
-  }
-  if (out.size() > segment.capacity()) {
-    Reply reply;
-    reply.mutable_error()->set_message("reply of " + std::to_string(out.size()) + " bytes exceeds the shared-memory frame of " +
+    const std::uint64_t seq = reply.seq();
+    reply.Clear();
+    reply.set_seq(seq);
+    reply.mutable_error()->set_message("reply of " + std::to_string(size) + " bytes exceeds the shared-memory frame of " +
                                        std::to_string(segment.capacity()) + " bytes");
-    out = reply.SerializeAsString();
-    stop = false;
+    size = reply.ByteSizeLong();
   }
-  std::memcpy(segment.frame(link.reply), out.data(), out.size());
-  shm::publish(link.reply, static_cast<std::uint32_t>(out.size()));
+  const std::uint32_t index = link.reply.seq.load(std::memory_order_relaxed);
+  reply.SerializeWithCachedSizesToArray(segment.frame(link.reply, index));
+  shm::publish(segment, link.reply, static_cast<std::uint32_t>(size));
+  return true;
+}
+
+class LinkEmitter final : public Emitter {
+ public:
+  LinkEmitter(shm::Segment& segment, shm::LinkHeader& link, std::uint64_t seq, std::chrono::milliseconds patience)
+      : segment_(segment), link_(link), seq_(seq), patience_(patience) {}
+  bool emit(Reply& reply) override {
+    reply.set_seq(seq_);
+    // A full ring waits for the client to read (it may sleep); a new request of its ends the wait.
+    return !cancelled() && write_reply(segment_, link_, reply, std::chrono::steady_clock::now() + patience_,
+                                       [this] { return !cancelled(); });
+  }
+  bool cancelled() const override {
+    return link_.request.seq.load(std::memory_order_acquire) != link_.request.read.load(std::memory_order_relaxed);
+  }
+
+ private:
+  shm::Segment& segment_;
+  shm::LinkHeader& link_;
+  std::uint64_t seq_;
+  std::chrono::milliseconds patience_;
+};
+
+// Answers the next request of a shared-memory link (the same bytes a socket would carry). False:
+// it was the session's Shutdown.
+bool serve_frame(shm::Segment& segment, shm::LinkHeader& link, const Handler& handler, std::chrono::milliseconds patience) {
+  const std::uint32_t index = link.request.read.load(std::memory_order_relaxed);
+  const std::uint32_t size = segment.frame_size(link.request, index);
+  Request request;
+  Reply reply;
+  const bool parsed = size <= segment.capacity() && request.ParseFromArray(segment.frame(link.request, index), static_cast<int>(size));
+  shm::consume(link.request);  // taken: a new request from here on cancels a batch of replies
+  bool stop = false;
+  if (!parsed) {
+    reply.mutable_error()->set_message("request of " + std::to_string(size) + " bytes does not parse as stagger.wire.Request");
+  } else {
+    LinkEmitter emitter(segment, link, request.seq(), patience);
+    current = &emitter;
+    reply = handle_request(handler, request);
+    current = nullptr;
+    stop = request.has_shutdown() && !reply.has_error();
+  }
+  reply.set_seq(request.seq());
+  if (reply.has_error() && reply.error().message().find("__garbage__") != std::string::npos) {
+    // Fault injection (tests only): a reply that is not a message.
+    static const char garbage[] = "\xff\xfe not a protobuf message";
+    const std::uint32_t at = link.reply.seq.load(std::memory_order_relaxed);
+    if (shm::wait_room(link.reply, std::chrono::steady_clock::now() + patience, shm::SpinPolicy{}, {})) {
+      std::memcpy(segment.frame(link.reply, at), garbage, sizeof garbage - 1);
+      shm::publish(segment, link.reply, sizeof garbage - 1);
+    }
+    return true;
+  }
+  (void)write_reply(segment, link, reply, std::chrono::steady_clock::now() + patience, {});
   return !stop;
 }
+
+}  // namespace
+
+Emitter* current_emitter() { return current; }
+
+namespace {
 
 // Transport shm: serves every link of `segment` until Shutdown or the idle timeout; the sockets in
 // between (strangers' Hellos are refused there, as before).
 ServeResult serve_shared(shm::Segment& segment, zmq::socket_t& socket, const Handler& handler,
                          std::chrono::milliseconds idle_timeout, const std::function<zmq::socket_t*()>& extra) {
   shm::SegmentHeader& header = segment.header();
-  // A segment is new with its session: every request on it is still to be answered, even one that
-  // arrived before this loop began (the coordinator sends Init as soon as the Hello is answered).
-  std::uint32_t seen[shm::kMaxLinks] = {};
   auto idle_end = std::chrono::steady_clock::now() + idle_timeout;
   std::optional<ServeResult> from_sockets;
   const auto between_waits = [&] {
@@ -212,12 +268,12 @@ ServeResult serve_shared(shm::Segment& segment, zmq::socket_t& socket, const Han
     const std::uint32_t bell = header.doorbell.load(std::memory_order_acquire);
     bool served = false;
     for (int i = 0; i < segment.links(); ++i) {
+      // Every request not yet taken, even one that came before this loop began (the coordinator sends
+      // Init as soon as the Hello is answered).
       shm::LinkHeader& link = header.link[i];
-      const std::uint32_t s = link.request.seq.load(std::memory_order_acquire);
-      if (s == seen[i]) continue;
-      seen[i] = s;
+      if (link.request.seq.load(std::memory_order_acquire) == link.request.read.load(std::memory_order_relaxed)) continue;
       served = true;
-      if (!serve_frame(segment, link, handler)) return ServeResult::shutdown;
+      if (!serve_frame(segment, link, handler, idle_timeout)) return ServeResult::shutdown;
     }
     if (served) {
       idle_end = std::chrono::steady_clock::now() + idle_timeout;

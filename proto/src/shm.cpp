@@ -64,10 +64,11 @@ std::string new_segment_name(const std::string& role) {
   return text;
 }
 
-Segment Segment::create(const std::string& name, int links, std::size_t capacity, std::uint64_t token) {
-  if (links < 1 || links > kMaxLinks) throw Error(ErrorCode::io, "shared memory " + name + ": bad number of links");
+Segment Segment::create(const std::string& name, int links, std::size_t capacity, std::uint64_t token, int ring) {
+  if (links < 1 || links > kMaxLinks || ring < 1) throw Error(ErrorCode::io, "shared memory " + name + ": bad layout");
   const std::uint64_t frame = round_up(capacity);
-  const std::uint64_t bytes = round_up(sizeof(SegmentHeader)) + 2 * static_cast<std::uint64_t>(links) * frame;
+  const std::uint64_t stride = 64 + frame;
+  const std::uint64_t bytes = round_up(sizeof(SegmentHeader)) + (2 * static_cast<std::uint64_t>(links) + ring - 1) * stride;
   const int fd = ::shm_open(("/" + name).c_str(), O_RDWR | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
   if (fd < 0) throw Error(ErrorCode::io, "cannot create shared memory /dev/shm/" + name + ": " + errno_text());
   ::fchmod(fd, 0600);  // whatever the umask
@@ -97,9 +98,12 @@ Segment Segment::create(const std::string& name, int links, std::size_t capacity
   h->creator_pid = ::getpid();
   std::uint64_t offset = round_up(sizeof(SegmentHeader));
   for (int i = 0; i < links; ++i) {
-    h->link[i].request.offset = offset;
-    h->link[i].reply.offset = offset + frame;
-    offset += 2 * frame;
+    for (Mailbox* box : {&h->link[i].request, &h->link[i].reply}) {
+      box->slots = box == &h->link[0].reply ? static_cast<std::uint32_t>(ring) : 1;
+      box->offset = offset;
+      box->stride = stride;
+      offset += box->slots * stride;
+    }
   }
   std::atomic_thread_fence(std::memory_order_release);
   h->magic = kMagic;  // last: a header without it is not yet (or not) a segment
@@ -139,7 +143,10 @@ Segment Segment::open(const std::string& name, std::uint64_t token) {
                     [&] {
                       for (std::uint32_t i = 0; i < h.links; ++i) {
                         for (const Mailbox* box : {&h.link[i].request, &h.link[i].reply}) {
-                          if (box->offset < sizeof(SegmentHeader) || box->offset + h.capacity > bytes) return false;
+                          if (box->slots < 1 || box->stride != 64 + h.capacity || box->offset < sizeof(SegmentHeader) ||
+                              box->offset + box->slots * box->stride > bytes) {
+                            return false;
+                          }
                         }
                       }
                       return true;
@@ -183,10 +190,24 @@ Segment::~Segment() {
   if (base_) ::munmap(base_, bytes_);
 }
 
-void publish(Mailbox& box, std::uint32_t size) {
-  box.size = size;
+void publish(const Segment& segment, Mailbox& box, std::uint32_t size) {
+  segment.frame_size(box, box.seq.load(std::memory_order_relaxed)) = size;
   box.seq.fetch_add(1, std::memory_order_seq_cst);  // the frame before it: release (and the Dekker pair below)
   if (box.sleepers.load(std::memory_order_seq_cst) > 0) futex_wake(box.seq);
+}
+
+void consume(Mailbox& box) {
+  box.read.fetch_add(1, std::memory_order_seq_cst);
+  if (box.writers.load(std::memory_order_seq_cst) > 0) futex_wake(box.read);
+}
+
+bool wait_room(Mailbox& box, std::chrono::steady_clock::time_point deadline, const SpinPolicy& policy,
+               const std::function<bool()>& tick) {
+  for (;;) {
+    const std::uint32_t read = box.read.load(std::memory_order_acquire);
+    if (box.seq.load(std::memory_order_relaxed) - read < box.slots) return true;
+    if (!wait_change(box.read, box.writers, read, deadline, policy, tick)) return false;
+  }
 }
 
 void ring(SegmentHeader& header) {
@@ -199,8 +220,7 @@ bool wait_change(std::atomic<std::uint32_t>& word, std::atomic<std::uint32_t>& s
                  const std::function<bool()>& tick) {
   using Clock = std::chrono::steady_clock;
   if (word.load(std::memory_order_acquire) != seen) return true;
-  static const long spin_us = [] { const char* e = std::getenv("STAGGER_SHM_SPIN_US"); return e ? std::atol(e) : -1; }();
-  const auto spin_end = Clock::now() + (spin_us >= 0 ? std::chrono::microseconds(spin_us) : policy.spin);
+  const auto spin_end = Clock::now() + policy.spin;
   for (int round = 0;; ++round) {
     for (int j = 0; j < 64; ++j) {
       if (word.load(std::memory_order_acquire) != seen) return true;

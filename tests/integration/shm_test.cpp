@@ -102,6 +102,10 @@ TEST(ShmTransport, FaultsAreNamedAndLeaveNoSegment) {
       EXPECT_NE(r.output.find(want), std::string::npos) << c.fault << ": expected '" << want << "' in " << r.output;
     }
     EXPECT_TRUE(segments_of(coordinator_pid(out)).empty()) << c.fault;
+    // Steps go in batches of up to 64: every step before the failed one was delivered and written.
+    const std::size_t failed_at = std::stoul(std::string(c.fault).substr(std::string(c.fault).rfind(':') + 1));
+    EXPECT_EQ(s.number("steps"), static_cast<double>(failed_at - 1)) << c.fault;
+    EXPECT_EQ(Csv(out + "/trajectory.csv").rows(), failed_at) << c.fault;
   }
   // The coordinator itself killed mid-run (SIGKILL: no destructor runs): its segments' names went
   // when both modules had mapped them, so nothing is left either.
@@ -112,6 +116,38 @@ TEST(ShmTransport, FaultsAreNamedAndLeaveNoSegment) {
   const long pid = coordinator_pid(out);
   ASSERT_GT(pid, 0);
   EXPECT_TRUE(segments_of(pid).empty());
+}
+
+// The coordinator stops in the middle of a batch (--on-nonconverged fail at step 2 of steps 1..50):
+// the same status and rows as over ipc, one step per request.
+TEST(ShmTransport, StopInABatchKeepsTheRowsBefore) {
+  const std::string starved = "--scene " + source_path("scenes/pendulum.pbtxt") +
+                              " --end-time 0.5 --max-passes 2 --tol 1e-15 --on-nonconverged fail";
+  std::string first;
+  for (const char* transport : {"ipc", "shm"}) {
+    const std::string out = fresh_dir(std::string("shm-stop-") + transport);
+    const CommandResult r = run_coordinator(starved + " --transport " + transport, out);
+    EXPECT_EQ(r.exit_code, 1) << r.output;
+    const Summary s(out + "/summary.json");
+    EXPECT_NE(s.text("status").find("(step 2, t = 0.02 s)"), std::string::npos) << transport << ": " << s.text("status");
+    EXPECT_EQ(Csv(out + "/trajectory.csv").rows(), 2u) << transport;
+    if (first.empty()) first = slurp(out + "/trajectory.csv");
+    EXPECT_EQ(slurp(out + "/trajectory.csv"), first) << transport;
+  }
+}
+
+// A batch ends at each checkpoint; a run killed mid-batch resumes over shm bit for bit.
+TEST(ShmTransport, ResumeAfterAKillMidBatchIsBitIdentical) {
+  const std::string args = "--scene " + source_path("scenes/three_link_deploy_a.pbtxt") + " --transport shm";
+  const std::string ref = fresh_dir("shm-resume-ref"), cut = fresh_dir("shm-resume-cut");
+  ASSERT_EQ(run_coordinator(args, ref).exit_code, 0);
+  const CommandResult killed = run_command("env STAGGER_FAULT_INJECT=constraint:kill:110 " + bin_path("coordinator") +
+                                           " --no-plot --checkpoint-every 25 --out " + cut + " " + args);
+  ASSERT_EQ(killed.exit_code, 1) << killed.output;
+  const CommandResult resumed = run_command(bin_path("coordinator") + " --no-plot --transport shm --resume " + cut);
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.output;
+  EXPECT_EQ(slurp(cut + "/trajectory.csv"), slurp(ref + "/trajectory.csv"));
+  EXPECT_EQ(Summary(cut + "/summary.json").text("transport"), "shm");
 }
 
 }  // namespace

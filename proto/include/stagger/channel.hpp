@@ -91,6 +91,10 @@ class Client {
   /// As call(), into `reply` (whose storage is reused on transport direct); false on timeout.
   [[nodiscard]] bool call_into(Request& request, Reply& reply);
 
+  /// Transport shm: the next reply to the request of sequence number `seq` that has more than one
+  /// (a Step with count > 1: one StepDone per step); false on timeout.
+  [[nodiscard]] bool receive_into(std::uint64_t seq, Reply& reply);
+
   const ChannelStats& stats() const { return stats_; }
   void set_timeout(std::chrono::milliseconds timeout) { timeout_ = timeout; }
   /// Every later request carries this session (HelloReply.session of the module; 0: none).
@@ -100,6 +104,7 @@ class Client {
  private:
   bool wait_for(short events, std::chrono::steady_clock::time_point deadline);
   bool call_shm(Request& request, Reply& reply);
+  bool receive_shm(std::uint64_t seq, Reply& reply, std::chrono::steady_clock::time_point deadline);
   void tick();  // the liveness check and the handshake monitor, between waits
 
   zmq::socket_t socket_;
@@ -116,6 +121,21 @@ class Client {
   int link_ = 0;
   shm::SpinPolicy policy_;
 };
+
+/// While a module handles a request that came through shared memory: sends more replies to it before
+/// the handler's own (the StepDone of each step of a Step with count > 1, as it is done).
+class Emitter {
+ public:
+  virtual ~Emitter() = default;
+  /// Sends `reply` (its seq is set here); false if the client has sent a new request meanwhile
+  /// (it no longer waits for these: stop and answer that one).
+  virtual bool emit(Reply& reply) = 0;
+  /// Whether the client has sent a new request meanwhile.
+  virtual bool cancelled() const = 0;
+};
+
+/// The emitter of the request being handled in this thread, or null (not over shared memory).
+Emitter* current_emitter();
 
 /// Handles one serialized request: parses it, calls the handler (an exception becomes an
 /// ErrorReply), returns the serialized reply. `shutdown` is set for a Shutdown request.

@@ -2,13 +2,13 @@
 //
 // A segment belongs to one module of one run: the coordinator creates it (shm_open O_CREAT|O_EXCL,
 // mode 0600, a random name and a random 64-bit token), tells the module its name and token in the
-// Hello, and unlinks the name as soon as every process of the run has mapped it, so no crash leaves
-// it behind. It holds the module's doorbell and one link per client of that module (the coordinator;
-// for the dynamics module also the constraint module's pass link). A link is two mailboxes, the
-// request and the reply, each a frame of at most `capacity` bytes behind a sequence word.
+// Hello, and the name is unlinked as soon as every process of the run has mapped it, so no crash
+// leaves it behind. It holds the module's doorbell and one link per client of that module (the
+// coordinator; for the dynamics module also the constraint module's pass link). A link is two
+// boxes, the requests and the replies, each a ring of frames of at most `capacity` bytes.
 //
 // A frame is one serialized stagger.wire.Request or Reply, exactly the bytes ZeroMQ would carry.
-// Writing: the payload, its size, then seq += 1 (release) and a futex wake if a reader sleeps.
+// Writing: wait for room, the payload, its size, then seq += 1 and a futex wake if a reader sleeps.
 // Waiting: spin on seq for a short time (a pass on the other side is usually shorter than a
 // sleep), then FUTEX_WAIT in slices of at most 50 ms, between which the caller's liveness check
 // runs (a dead peer process is named long before the timeout), until the deadline.
@@ -30,16 +30,21 @@ inline constexpr int kMaxLinks = 2;
 
 /// How long a waiter spins before it sleeps on the futex (docs/performance.md measures the choice).
 struct SpinPolicy {
-  std::chrono::nanoseconds spin{std::chrono::microseconds(50)};  // busy polling, with the pause hint
+  std::chrono::nanoseconds spin{std::chrono::microseconds(50)};  // busy polling (pause, then sched_yield)
 };
 
-/// One direction of a link. `seq` is the futex word.
+/// One direction of a link: a ring of `slots` frames (1: a mailbox). The writer waits for room
+/// (seq - read < slots), writes slot seq % slots, then seq += 1; the reader takes slot read % slots
+/// while read != seq, then read += 1. `seq` is the reader's futex word, `read` a waiting writer's.
 struct alignas(64) Mailbox {
   std::atomic<std::uint32_t> seq;       // frames written so far
   std::atomic<std::uint32_t> sleepers;  // readers in FUTEX_WAIT on seq
-  std::uint32_t size;                   // bytes of the frame
+  std::atomic<std::uint32_t> read;      // frames the reader took
+  std::atomic<std::uint32_t> writers;   // writers in FUTEX_WAIT on read (the ring was full)
+  std::uint32_t slots;                  // frames it holds
   std::uint32_t reserved;
-  std::uint64_t offset;                 // of the frame's bytes from the segment's start
+  std::uint64_t offset;                 // of slot 0 from the segment's start
+  std::uint64_t stride;                 // from one slot to the next: 64 bytes (the frame's size) + capacity
 };
 
 struct alignas(64) LinkHeader {
@@ -64,9 +69,10 @@ struct alignas(64) SegmentHeader {
 /// A mapped segment; unmapped (not unlinked) when destroyed.
 class Segment {
  public:
-  /// Creates "/<name>" with `links` links of `capacity` bytes each way, mode 0600; throws
-  /// stagger::Error(io) naming the segment when it cannot.
-  static Segment create(const std::string& name, int links, std::size_t capacity, std::uint64_t token);
+  /// Creates "/<name>" with `links` links of `capacity` bytes each way, mode 0600; the replies of
+  /// link 0 are a ring of `ring` frames (the other boxes hold one). Throws stagger::Error(io) naming
+  /// the segment when it cannot.
+  static Segment create(const std::string& name, int links, std::size_t capacity, std::uint64_t token, int ring = 1);
   /// Maps an existing segment and checks that it is one of this run: owned by this user, mode 0600,
   /// this layout, this token. Throws stagger::Error(handshake) naming the segment and what differs.
   static Segment open(const std::string& name, std::uint64_t token);
@@ -84,7 +90,13 @@ class Segment {
 
   const std::string& name() const { return name_; }
   SegmentHeader& header() const { return *static_cast<SegmentHeader*>(base_); }
-  std::uint8_t* frame(const Mailbox& box) const { return static_cast<std::uint8_t*>(base_) + box.offset; }
+  /// The bytes of frame number `index` of `box` (its slot index % slots), and its size word.
+  std::uint8_t* frame(const Mailbox& box, std::uint32_t index) const {
+    return static_cast<std::uint8_t*>(base_) + box.offset + (index % box.slots) * box.stride + 64;
+  }
+  std::uint32_t& frame_size(const Mailbox& box, std::uint32_t index) const {
+    return *reinterpret_cast<std::uint32_t*>(frame(box, index) - 64);
+  }
   std::size_t capacity() const { return header().capacity; }
   int links() const { return static_cast<int>(header().links); }
 
@@ -99,8 +111,11 @@ std::string new_segment_name(const std::string& role);
 /// A random token, never 0.
 std::uint64_t random_token();
 
-/// Writes `size` bytes already in the frame (write_frame: copies them first) and wakes its reader.
-void publish(Mailbox& box, std::uint32_t size);
+/// Frame number box.seq (written in place: segment.frame(box, box.seq)) of `size` bytes is complete:
+/// seq += 1, and its reader is woken if it sleeps. The writer waited for room first (wait_room).
+void publish(const Segment& segment, Mailbox& box, std::uint32_t size);
+/// The reader took frame number box.read: read += 1, and a writer waiting for room is woken.
+void consume(Mailbox& box);
 /// Rings the segment's doorbell: its server checks every link.
 void ring(SegmentHeader& header);
 
@@ -110,5 +125,9 @@ void ring(SegmentHeader& header);
 bool wait_change(std::atomic<std::uint32_t>& word, std::atomic<std::uint32_t>& sleepers, std::uint32_t seen,
                  std::chrono::steady_clock::time_point deadline, const SpinPolicy& policy,
                  const std::function<bool()>& tick);
+
+/// Waits until `box` has room for one more frame (as wait_change, on box.read).
+bool wait_room(Mailbox& box, std::chrono::steady_clock::time_point deadline, const SpinPolicy& policy,
+               const std::function<bool()>& tick);
 
 }  // namespace stagger::wire::shm

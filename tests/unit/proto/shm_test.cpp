@@ -44,6 +44,7 @@ TEST(Shm, SegmentOfThisRunOpensAndOthersAreRefused) {
   ASSERT_EQ(::stat(("/dev/shm/" + name).c_str(), &st), 0);
   EXPECT_EQ(st.st_mode & 0777, 0600u);
   EXPECT_EQ(created.capacity(), 1024u);  // rounded up to whole cache lines
+  EXPECT_EQ(created.header().link[0].reply.slots, 1u);
   EXPECT_EQ(created.header().creator_pid, ::getpid());
   {
     shm::Segment opened = shm::Segment::open(name, 42);
@@ -139,6 +140,56 @@ TEST(Shm, ClientAndServeRoundTripThenShutdown) {
   server.join();
   EXPECT_EQ(result, ServeResult::shutdown);
   EXPECT_EQ(handled, 201);
+}
+
+// A request answered with several replies (a Step batch): the client reads them one by one; a new
+// request cancels the rest, whose stale replies the client drops while it waits for its own.
+TEST(Shm, ABatchOfRepliesIsReadInOrderAndCancelledByANewRequest) {
+  const std::string name = shm::new_segment_name("test");
+  auto segment = std::make_shared<shm::Segment>(shm::Segment::create(name, 1, 4096, 5, 4));
+  shm::Segment::unlink(name);
+  zmq::context_t ctx(1);
+  zmq::socket_t rep(ctx, zmq::socket_type::rep);
+  rep.bind("inproc://shm-batch-test");
+  int emitted = 0;
+  bool saw_cancel = false;
+  std::thread server([&] {
+    const Handler handler = [&](const Request& r) {
+      Reply reply;
+      if (r.has_step()) {
+        for (int j = 0; j < r.step().count(); ++j) {
+          reply.mutable_step_done()->set_passes(j);
+          if (j + 1 == r.step().count()) return reply;
+          if (!current_emitter()->emit(reply)) break;
+          ++emitted;
+          std::this_thread::sleep_for(2ms);
+        }
+        saw_cancel = current_emitter()->cancelled();
+        reply.mutable_error()->set_message("cancelled");
+      } else {
+        reply.mutable_ack();
+      }
+      return reply;
+    };
+    (void)serve(rep, handler, 5000ms, {}, [&] { return segment.get(); });
+  });
+  Client client("module", segment, 0, 2000ms);
+  Request step;
+  step.mutable_step()->set_count(1000);  // more than the ring of 4 holds: the server waits for room
+  Reply reply;
+  ASSERT_TRUE(client.call_into(step, reply));
+  EXPECT_EQ(reply.step_done().passes(), 0);
+  for (int j = 1; j < 10; ++j) {
+    ASSERT_TRUE(client.receive_into(step.seq(), reply));
+    EXPECT_EQ(reply.step_done().passes(), j);
+  }
+  Request shutdown;
+  shutdown.mutable_shutdown();
+  ASSERT_TRUE(client.call_into(shutdown, reply));
+  EXPECT_TRUE(reply.has_ack());
+  server.join();
+  EXPECT_TRUE(saw_cancel);
+  EXPECT_LT(emitted, 20);
 }
 
 // Nobody serves the segment: the call returns false at its timeout, and the liveness check ran in
