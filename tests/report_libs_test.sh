@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# scripts/report-libs never fails the build (docs/decisions.md 33): without npm on PATH, and with npm but a
+# scripts/report-libs never fails the build (docs/decisions.md 34): without npm on PATH, and with npm but a
 # registry that refuses (127.0.0.1:9), it exits 0, leaves no library and says why; report/embed.cmake then
 # embeds the page's own files only, and report.html draws its own SVG plots.
 # Usage: tests/report_libs_test.sh SOURCE_DIR
