@@ -19,7 +19,10 @@ inline coordinator::RunOptions options_for(scene_model::LoadedScene scene, const
   options.transport = transport;
   options.plot = false;
   options.progress = false;
-  options.out_dir = (std::filesystem::temp_directory_path() / ("stagger-bench-" + name + "-" + transport)).string();
+  // One folder per scene: a folder that holds another scene's results is refused.
+  options.out_dir =
+      (std::filesystem::temp_directory_path() / ("stagger-bench-" + name + "-" + options.scene.scene.name() + "-" + transport))
+          .string();
   if (transport == "ipc" || transport == "shm" || transport == "tcp") {  // module processes (inproc and direct run the built-in ones)
     options.dynamics_exe = std::string(STAGGER_BIN_DIR) + "/dynamics_module";
     options.constraint_exe = std::string(STAGGER_BIN_DIR) + "/constraint_module";

@@ -1,6 +1,6 @@
 // Scaling: the N-link pendulum chain (scene_model::chain_scene), one run of 20 steps at h = 1e-3,
 // and the closed N-bar loop (scene_model::loop_scene, 20 steps at h = 1e-4),
-// in-process (transport direct) and, for N >= 1000, over ipc. Counters: us per step, us per link
+// in-process (transport direct) and, for N >= 1000, over ipc and shm. Counters: us per step, us per link
 // per step, passes per step, and the process's peak resident memory after the run (ru_maxrss; the
 // sizes run in increasing order, so each peak belongs to the largest N so far).
 // BM_ModelSetup/N: building the model of chain:N (what each of the three processes does before it
@@ -57,6 +57,8 @@ BENCHMARK(BM_ChainDirect)->RangeMultiplier(10)->Range(1, 10000)->Unit(benchmark:
 // The closed loop (20 steps at h = 1e-4; at N = 10,000 the fixed point no longer converges: docs/limits.md).
 BENCHMARK(BM_LoopDirect)->RangeMultiplier(10)->Range(10, 1000)->Unit(benchmark::kMillisecond)->Iterations(2);
 BENCHMARK(BM_ChainIpc)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->Iterations(2);
+void BM_ChainShm(benchmark::State& state) { run_chain(state, "shm"); }
+BENCHMARK(BM_ChainShm)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->Iterations(2);
 
 }  // namespace
 

@@ -182,6 +182,24 @@ void BM_StaggerPass(benchmark::State& state) {
 }
 BENCHMARK(BM_StaggerPass)->Arg(0)->Arg(1)->Arg(2)->Arg(3)->Arg(5)->Unit(benchmark::kMillisecond)->Iterations(3);
 
+// The published long pendulum: 2000 s at h = 0.01 (200,000 steps), in-process and over shm (over ipc
+// it takes minutes: docs/performance.md has the figure of issue 11). Counter s: the stepping loop.
+void BM_Pendulum2000(benchmark::State& state) {
+  using namespace stagger;
+  const char* transport = state.range(0) == 0 ? "direct" : "shm";
+  coordinator::RunOptions options = bench::options_for(
+      scene_model::load_scene_file(std::string(STAGGER_SOURCE_DIR) + "/scenes/pendulum.pbtxt"), transport, "pendulum2000");
+  options.overrides.end_time = 2000.0;
+  options.overrides.h = 0.01;
+  options.overrides.output_interval = 1.0;
+  bench::Totals totals;
+  if (!bench::run_all(state, options, totals)) return;
+  state.counters["loop_s"] = totals.loop_s / static_cast<double>(state.iterations());
+  state.counters["us_per_step"] = 1e6 * totals.loop_s / totals.steps;
+  state.SetLabel(transport);
+}
+BENCHMARK(BM_Pendulum2000)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->Iterations(1);
+
 }  // namespace
 
 BENCHMARK_MAIN();

@@ -95,7 +95,9 @@ class ModuleLink {
 
   /// Transport shm: every later request goes through link `link` of `segment` (the liveness check
   /// stays: a dead module is named while the coordinator waits on shared memory too).
-  void attach_shm(std::shared_ptr<wire::shm::Segment> segment, int link) { client_->attach_shm(std::move(segment), link); }
+  void attach_shm(std::shared_ptr<wire::shm::Segment> segment, int link) {
+    client_->attach_shm(std::move(segment), link, wire::shm::kNoSpin);
+  }
 
   const std::string& endpoint() const { return client_->endpoint(); }
   void set_session(std::uint64_t session) { client_->set_session(session); }

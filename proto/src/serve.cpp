@@ -174,7 +174,7 @@ thread_local Emitter* current = nullptr;
 // Writes `reply` as the next frame of the link's replies, once there is room (bounded by `deadline`;
 // `tick` may stop the wait). A reply larger than the frame becomes an ErrorReply saying so.
 bool write_reply(shm::Segment& segment, shm::LinkHeader& link, Reply& reply, std::chrono::steady_clock::time_point deadline,
-                 const std::function<bool()>& tick) {
+                 const std::function<bool()>& tick, bool lazy = false) {
   if (!shm::wait_room(link.reply, deadline, shm::SpinPolicy{}, tick)) return false;
   std::size_t size = reply.ByteSizeLong();
   if (size > segment.capacity()) {
@@ -187,7 +187,7 @@ bool write_reply(shm::Segment& segment, shm::LinkHeader& link, Reply& reply, std
   }
   const std::uint32_t index = link.reply.seq.load(std::memory_order_relaxed);
   reply.SerializeWithCachedSizesToArray(segment.frame(link.reply, index));
-  shm::publish(segment, link.reply, static_cast<std::uint32_t>(size));
+  shm::publish(segment, link.reply, static_cast<std::uint32_t>(size), lazy);
   return true;
 }
 
@@ -199,7 +199,7 @@ class LinkEmitter final : public Emitter {
     reply.set_seq(seq_);
     // A full ring waits for the client to read (it may sleep); a new request of its ends the wait.
     return !cancelled() && write_reply(segment_, link_, reply, std::chrono::steady_clock::now() + patience_,
-                                       [this] { return !cancelled(); });
+                                       [this] { return !cancelled(); }, true);
   }
   bool cancelled() const override {
     return link_.request.seq.load(std::memory_order_acquire) != link_.request.read.load(std::memory_order_relaxed);

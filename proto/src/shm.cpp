@@ -1,7 +1,6 @@
 #include "stagger/shm.hpp"
 
 #include <fcntl.h>
-#include <sched.h>
 #include <linux/futex.h>
 #include <signal.h>
 #include <sys/mman.h>
@@ -190,9 +189,10 @@ Segment::~Segment() {
   if (base_) ::munmap(base_, bytes_);
 }
 
-void publish(const Segment& segment, Mailbox& box, std::uint32_t size) {
+void publish(const Segment& segment, Mailbox& box, std::uint32_t size, bool lazy) {
   segment.frame_size(box, box.seq.load(std::memory_order_relaxed)) = size;
-  box.seq.fetch_add(1, std::memory_order_seq_cst);  // the frame before it: release (and the Dekker pair below)
+  const std::uint32_t written = box.seq.fetch_add(1, std::memory_order_seq_cst) + 1;  // release (and the Dekker pair below)
+  if (lazy && written - box.read.load(std::memory_order_relaxed) < (box.slots + 1) / 2) return;
   if (box.sleepers.load(std::memory_order_seq_cst) > 0) futex_wake(box.seq);
 }
 
@@ -221,15 +221,14 @@ bool wait_change(std::atomic<std::uint32_t>& word, std::atomic<std::uint32_t>& s
   using Clock = std::chrono::steady_clock;
   if (word.load(std::memory_order_acquire) != seen) return true;
   const auto spin_end = Clock::now() + policy.spin;
-  for (int round = 0;; ++round) {
+  // No sched_yield: on a loaded machine it hands the core to whatever else runs there for a whole time
+  // slice; the futex wake-up below brings a sleeper back at once (measured: docs/performance.md).
+  while (policy.spin.count() > 0) {
     for (int j = 0; j < 64; ++j) {
       if (word.load(std::memory_order_acquire) != seen) return true;
       cpu_relax();
     }
     if (Clock::now() >= spin_end) break;
-    // Past the first rounds, give the core to whoever else is ready on it (on 2 cores, three
-    // processes can be awake at once): the spin then costs only cores nobody else wants.
-    if (round >= 4) ::sched_yield();
   }
   for (;;) {
     const auto now = Clock::now();

@@ -30,8 +30,12 @@ inline constexpr int kMaxLinks = 2;
 
 /// How long a waiter spins before it sleeps on the futex (docs/performance.md measures the choice).
 struct SpinPolicy {
-  std::chrono::nanoseconds spin{std::chrono::microseconds(50)};  // busy polling (pause, then sched_yield)
+  std::chrono::nanoseconds spin{std::chrono::microseconds(50)};  // busy polling with the pause hint
 };
+
+/// The coordinator's: it never spins (on two cores the two modules need them; the steps it waits for
+/// come in batches, and a sleeping coordinator is woken once per half ring).
+inline constexpr SpinPolicy kNoSpin{std::chrono::nanoseconds(0)};
 
 /// One direction of a link: a ring of `slots` frames (1: a mailbox). The writer waits for room
 /// (seq - read < slots), writes slot seq % slots, then seq += 1; the reader takes slot read % slots
@@ -113,7 +117,8 @@ std::uint64_t random_token();
 
 /// Frame number box.seq (written in place: segment.frame(box, box.seq)) of `size` bytes is complete:
 /// seq += 1, and its reader is woken if it sleeps. The writer waited for room first (wait_room).
-void publish(const Segment& segment, Mailbox& box, std::uint32_t size);
+/// `lazy` (a frame that more follow): the sleeping reader is woken only once half the ring is full.
+void publish(const Segment& segment, Mailbox& box, std::uint32_t size, bool lazy = false);
 /// The reader took frame number box.read: read += 1, and a writer waiting for room is woken.
 void consume(Mailbox& box);
 /// Rings the segment's doorbell: its server checks every link.
