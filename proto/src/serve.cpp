@@ -258,6 +258,7 @@ ServeResult serve_shared(shm::Segment& segment, zmq::socket_t& socket, const Han
                          std::chrono::milliseconds idle_timeout, const std::function<zmq::socket_t*()>& extra) {
   shm::SegmentHeader& header = segment.header();
   auto idle_end = std::chrono::steady_clock::now() + idle_timeout;
+  const shm::SpinPolicy policy;  // adapts from wait to wait
   std::optional<ServeResult> from_sockets;
   const auto between_waits = [&] {
     bool any = false;
@@ -279,7 +280,7 @@ ServeResult serve_shared(shm::Segment& segment, zmq::socket_t& socket, const Han
       idle_end = std::chrono::steady_clock::now() + idle_timeout;
       continue;
     }
-    if (!shm::wait_change(header.doorbell, header.doorbell_sleepers, bell, idle_end, shm::SpinPolicy{}, between_waits)) {
+    if (!shm::wait_change(header.doorbell, header.doorbell_sleepers, bell, idle_end, policy, between_waits)) {
       return from_sockets ? *from_sockets : ServeResult::idle_timeout;
     }
   }

@@ -220,16 +220,22 @@ bool wait_change(std::atomic<std::uint32_t>& word, std::atomic<std::uint32_t>& s
                  const std::function<bool()>& tick) {
   using Clock = std::chrono::steady_clock;
   if (word.load(std::memory_order_acquire) != seen) return true;
-  const auto spin_end = Clock::now() + policy.spin;
+  using std::chrono::nanoseconds;
+  const nanoseconds budget = policy.budget.count() < 0 ? policy.spin : policy.budget;
+  const auto spin_end = Clock::now() + budget;
   // No sched_yield: on a loaded machine it hands the core to whatever else runs there for a whole time
   // slice; the futex wake-up below brings a sleeper back at once (measured: docs/performance.md).
-  while (policy.spin.count() > 0) {
+  while (budget.count() > 0) {
     for (int j = 0; j < 64; ++j) {
-      if (word.load(std::memory_order_acquire) != seen) return true;
+      if (word.load(std::memory_order_acquire) != seen) {
+        policy.budget = std::min(policy.spin, std::max(2 * budget, nanoseconds(1000)));
+        return true;
+      }
       cpu_relax();
     }
     if (Clock::now() >= spin_end) break;
   }
+  policy.budget = std::min(policy.spin, std::max(budget / 2, nanoseconds(1000)));
   for (;;) {
     const auto now = Clock::now();
     if (now >= deadline) return word.load(std::memory_order_acquire) != seen;
