@@ -325,6 +325,7 @@ class Session {
     if (!pass_link_) throw Error(ErrorCode::bad_message, "Step without a pass link (Hello.peer_endpoint)");
     const auto stats0 = pass_link_->stats();
     if (!st.commit_previous()) stepper_->drop_pending();
+    pass_link_->set_omit(wire::omit_mask(solver_->needs()));  // its rows are this step's now
     stepper_->step(st.step(), st.t(), st.h() == 0.0 ? hello_h_ : st.h(), step_);
     if (st.report_prediction()) wire::put(step_.q_predicted, done->mutable_q_predicted());
     wire::put(step_.q, done->mutable_q());

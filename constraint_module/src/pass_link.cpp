@@ -27,6 +27,7 @@ const core::PassPoint& PassLinkDynamics::predict(std::int64_t k, double t, doubl
   p->set_t(t);
   p->set_h(h);
   p->set_predictor(predictor);
+  p->set_omit(omit_);
   if (previous) {
     p->set_commit_previous(true);
     wire::put_corrections(*previous, p->mutable_dq(), p->mutable_dv(), p->mutable_f());
@@ -40,7 +41,9 @@ const core::PassPoint& PassLinkDynamics::evaluate(const Eigen::VectorXd&, const 
 }
 
 const core::PassPoint& PassLinkDynamics::apply(const Eigen::VectorXd& f) {
-  wire::put(f, request_.mutable_apply()->mutable_f());
+  wire::Apply* apply = request_.mutable_apply();
+  wire::put(f, apply->mutable_f());
+  apply->set_omit(omit_);
   return call_point("Apply");
 }
 
@@ -73,7 +76,7 @@ const core::PassPoint& PassLinkDynamics::call_point(const char* what) {
         .from("dynamics");
   }
   try {
-    wire::get_into(reply_.point(), n_, point_);
+    wire::get_into(reply_.point(), n_, point_, omit_);
   } catch (const Error& e) {
     throw Error(e.code(), std::string(e.what()) + " on the pass link, answering " + what, k_, t_).from("dynamics");
   }

@@ -27,6 +27,8 @@ class PassLinkDynamics final : public core::DynamicsPort {
   void commit(const core::Commit& commit) override;
 
   const wire::ChannelStats& stats() const { return client_.stats(); }
+  /// The DynPoint fields the replies may leave empty from now on (wire::Omit; the solver's needs).
+  void set_omit(std::uint32_t omit) { omit_ = omit; }
 
  private:
   // Sends `request_`, expects a DynPoint, unpacks it into point_. Failures name the pass link and
@@ -40,6 +42,7 @@ class PassLinkDynamics final : public core::DynamicsPort {
   wire::Request request_;
   wire::Reply reply_;
   core::PassPoint point_;
+  std::uint32_t omit_ = 0;
 };
 
 }  // namespace stagger::constraint

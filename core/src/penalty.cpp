@@ -25,6 +25,8 @@ class Penalty final : public Solver {
     lambda_pass_ = lambda;
   }
 
+  PointNeeds needs() const override { return {false, false, false}; }  // Phi and B at (q, v) only
+
   PassOutput pass(const PassInput& in) override {
     const Eigen::MatrixXd B = model_.B(in.q, in.t);
     const Eigen::VectorXd phi_h = model_.phi(in.q, in.v, in.t);

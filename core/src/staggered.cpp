@@ -28,6 +28,9 @@ class Staggered final : public Solver {
   Staggered(const scene_model::Model& model, const Settings& s, Variant variant)
       : model_(model), eps_(s.eps), delta_(0.5 * s.h), t0_(s.t0), variant_(variant) {}
 
+  // B w always; hq for the position-consistent right-hand side; a_free for nonholonomic rows.
+  PointNeeds needs() const override { return {true, variant_ == Variant::position, model_.has_nonholonomic()}; }
+
   void init(const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eigen::VectorXd& lambda) override {
     require_size("Staggered::init", "lambda", lambda.size(), model_.m());
     lambda_ = lambda;

@@ -109,7 +109,7 @@ class Session {
         // Predict.h: this step's size (variable steps); 0: the Hello's h, with t = t0 + step h.
         wire::put(p.h() == 0.0 ? integrator.predict(p.step(), p.predictor())
                                : integrator.predict(p.step(), p.t(), p.h(), p.predictor()),
-                  wire::fresh(reply.mutable_point()));
+                  wire::fresh(reply.mutable_point()), p.omit());
         return;
       }
       case wire::Request::kEvaluate: {
@@ -185,7 +185,7 @@ class Session {
   void answer_apply(const wire::Apply& apply, wire::DynPoint* point) {
     auto& integrator = require_integrator("Apply");
     wire::get_into(apply.f(), model_.n(), "Apply.f", f_);
-    wire::put(integrator.apply(f_), point);
+    wire::put(integrator.apply(f_), point, apply.omit());
   }
 
 

@@ -48,9 +48,17 @@ struct CommitOutput {
   int projection_iterations = 0;
 };
 
+/// The parts of the pass point a method reads besides q and v (which every method and the stepper's
+/// convergence test read): over the pass link the others are not sent (Apply.omit, Predict.omit).
+struct PointNeeds {
+  bool w = true, hq = true, a_free = true;
+};
+
 class Solver {
  public:
   virtual ~Solver() = default;
+  /// What pass() reads of its input now (the active rows may change it); all of it unless said.
+  virtual PointNeeds needs() const { return {}; }
   /// Committed state at step 0: q, v (n), lambda (m).
   virtual void init(const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eigen::VectorXd& lambda) = 0;
   virtual PassOutput pass(const PassInput& in) = 0;
