@@ -11,10 +11,16 @@ PassLinkDynamics::PassLinkDynamics(zmq::context_t& ctx, int n, const std::string
   client_.set_session(session);  // the dynamics module's session (Hello.peer_session)
 }
 
-PassLinkDynamics::PassLinkDynamics(std::shared_ptr<wire::shm::Segment> segment, int n, std::chrono::milliseconds timeout,
+PassLinkDynamics::PassLinkDynamics(const std::shared_ptr<wire::shm::Segment>& segment, int n, std::chrono::milliseconds timeout,
                                    std::uint64_t session)
-    : client_("dynamics module (pass link)", std::move(segment), 1, timeout), n_(n) {
+    : client_("dynamics module (pass link)", segment, 1, timeout), n_(n) {
   client_.set_session(session);
+  // While it waits on shared memory it watches the dynamics module's pid (from its segment) every
+  // 50 ms at most: a module the coordinator did not start is named as soon as it is gone too.
+  const std::int64_t pid = segment->header().server_pid;
+  client_.set_liveness_check([pid] {
+    if (!wire::shm::process_alive(pid)) throw Error(ErrorCode::peer_failed, "ended (its process is gone)");
+  });
 }
 
 const core::PassPoint& PassLinkDynamics::predict(std::int64_t k, double t, double h, int predictor,

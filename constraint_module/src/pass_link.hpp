@@ -18,7 +18,7 @@ class PassLinkDynamics final : public core::DynamicsPort {
   PassLinkDynamics(zmq::context_t& ctx, int n, const std::string& endpoint, std::chrono::milliseconds timeout,
                    const std::optional<wire::CurveClient>& curve, std::uint64_t session = 0);
   /// Transport shm: the pass link is link 1 of the dynamics module's segment.
-  PassLinkDynamics(std::shared_ptr<wire::shm::Segment> segment, int n, std::chrono::milliseconds timeout,
+  PassLinkDynamics(const std::shared_ptr<wire::shm::Segment>& segment, int n, std::chrono::milliseconds timeout,
                    std::uint64_t session);
 
   const core::PassPoint& predict(std::int64_t k, double t, double h, int predictor, const core::Commit* previous) override;

@@ -119,6 +119,12 @@ void ModuleLink::check_reply(bool answered, const wire::Reply& reply, wire::Repl
     const bool kept = reported == ErrorCode::solver_failed || reported == ErrorCode::bad_message || reported == ErrorCode::timeout;
     const ErrorCode c = std::string_view(what) == "Hello" ? ErrorCode::handshake : kept ? reported : ErrorCode::peer_failed;
     if (error.origin() == "dynamics" && role_ != "dynamics" && peer_) {
+      // A process of ours that ended: how it did (the constraint module may see it first, over shm).
+      if (peer_->child_) {
+        if (auto how = peer_->child_->ended()) {
+          throw Error(ErrorCode::peer_failed, peer_->describe() + " " + *how + " during " + what, step, t);
+        }
+      }
       // From the dynamics module behind the pass link: name it, with its pid.
       throw Error(c, peer_->describe() + " " + error.message() + " (reported by the " + describe() + ")");
     }

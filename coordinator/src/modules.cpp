@@ -150,9 +150,9 @@ void start_modules(const RunOptions& options, CurveSetup& curve, const std::stri
   launch(options, curve, scene_path, s);
   // The pass link: the dynamics module binds it, the constraint module connects to it.
   if (pass_link) {
-    if (!options.dynamics_endpoint.empty()) s.peer_endpoint = pass_endpoint_beside(options.dynamics_endpoint);
+    if (options.transport == "shm") s.peer_endpoint = wire::kShmScheme + s.shm.dyn_name;  // launched or connected
+    else if (!options.dynamics_endpoint.empty()) s.peer_endpoint = pass_endpoint_beside(options.dynamics_endpoint);
     else if (options.transport == "ipc") s.peer_endpoint = "ipc://" + s.ipc_dir.path + "/pass";
-    else if (options.transport == "shm") s.peer_endpoint = wire::kShmScheme + s.shm.dyn_name;
     else if (options.transport == "tcp") s.peer_endpoint = "tcp://127.0.0.1:*";
     else s.peer_endpoint = "inproc://" + s.dyn.endpoint().substr(std::string("inproc://").size()) + "-pass";
     if (s.peer_endpoint.empty()) pass_link = false;

@@ -171,6 +171,9 @@ std::optional<ServeResult> serve_sockets(zmq::socket_t& socket, const Handler& h
 
 thread_local Emitter* current = nullptr;
 
+// Whether the coordinator that made the segment lives: nobody will read a reply once it is gone.
+bool coordinator_alive(const shm::Segment& segment) { return shm::process_alive(segment.header().creator_pid); }
+
 // Writes `reply` as the next frame of the link's replies, once there is room (bounded by `deadline`;
 // `tick` may stop the wait). A reply larger than the frame becomes an ErrorReply saying so.
 bool write_reply(shm::Segment& segment, shm::LinkHeader& link, Reply& reply, std::chrono::steady_clock::time_point deadline,
@@ -199,7 +202,7 @@ class LinkEmitter final : public Emitter {
     reply.set_seq(seq_);
     // A full ring waits for the client to read (it may sleep); a new request of its ends the wait.
     return !cancelled() && write_reply(segment_, link_, reply, std::chrono::steady_clock::now() + patience_,
-                                       [this] { return !cancelled(); }, true);
+                                       [this] { return !cancelled() && coordinator_alive(segment_); }, true);
   }
   bool cancelled() const override {
     return link_.request.seq.load(std::memory_order_acquire) != link_.request.read.load(std::memory_order_relaxed);
@@ -242,7 +245,8 @@ bool serve_frame(shm::Segment& segment, shm::LinkHeader& link, const Handler& ha
     }
     return true;
   }
-  (void)write_reply(segment, link, reply, std::chrono::steady_clock::now() + patience, {});
+  (void)write_reply(segment, link, reply, std::chrono::steady_clock::now() + patience,
+                    [&segment] { return coordinator_alive(segment); });
   return !stop;
 }
 
@@ -263,6 +267,9 @@ ServeResult serve_shared(shm::Segment& segment, zmq::socket_t& socket, const Han
   const auto between_waits = [&] {
     bool any = false;
     from_sockets = serve_sockets(socket, handler, std::chrono::milliseconds(0), extra, &any);
+    // The coordinator that made the segment is gone (a module it connected to, which no parent-death
+    // signal ends): end the session as after the idle timeout.
+    if (!from_sockets && !coordinator_alive(segment)) from_sockets = ServeResult::idle_timeout;
     return !from_sockets;  // the sockets ended the session: stop waiting
   };
   for (;;) {

@@ -56,6 +56,20 @@ std::uint64_t random_token() {
   return token;
 }
 
+bool process_alive(std::int64_t pid) {
+  if (pid <= 0) return true;  // not known: nothing to watch
+  if (::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH) return false;
+  char path[64];
+  std::snprintf(path, sizeof path, "/proc/%lld/stat", static_cast<long long>(pid));
+  std::FILE* f = std::fopen(path, "r");
+  if (!f) return true;  // no /proc: kill() said it exists
+  char line[512] = {};
+  const std::size_t got = std::fread(line, 1, sizeof line - 1, f);
+  std::fclose(f);
+  const char* close = std::strrchr(line, ')');
+  return !(got > 0 && close && close[1] == ' ' && close[2] == 'Z');
+}
+
 std::string new_segment_name(const std::string& role) {
   char text[80];
   std::snprintf(text, sizeof text, "stagger-%lld-%016llx-%s", static_cast<long long>(::getpid()),

@@ -150,5 +150,36 @@ TEST(ShmTransport, ResumeAfterAKillMidBatchIsBitIdentical) {
   EXPECT_EQ(Summary(cut + "/summary.json").text("transport"), "shm");
 }
 
+// Modules the user started (--bind), reached over shm: the same bits as launched ones; and when their
+// coordinator is killed mid-run they end their session at once (its pid is in the segment), not after
+// their idle timeout of 20 s.
+TEST(ShmTransport, ConnectedModulesOverShmAndTheirCoordinatorKilled) {
+  const std::string scene = source_path("scenes/pendulum.pbtxt");
+  const std::string args = " --scene " + scene + " --step 0.01 --end-time 10 --transport shm";
+  const std::string launched = fresh_dir("shm-connect-launched");
+  ASSERT_EQ(run_coordinator(args, launched).exit_code, 0);
+  for (const bool kill : {false, true}) {
+    const std::string dir = fresh_dir(kill ? "shm-connect-kill" : "shm-connect");
+    const std::string dyn_ep = "ipc://" + dir + "/dyn", con_ep = "ipc://" + dir + "/con";
+    const std::string modules = bin_path("dynamics_module") + " --bind --idle-timeout-ms 20000 --scene " + scene +
+                                " --endpoint " + dyn_ep + " & " + bin_path("constraint_module") +
+                                " --bind --idle-timeout-ms 20000 --scene " + scene + " --endpoint " + con_ep + " & ";
+    const std::string env = kill ? "env STAGGER_FAULT_INJECT=coordinator:kill:300 " : "";
+    const auto start = Clock::now();
+    const CommandResult r = run_command("sh -c '" + modules + env + bin_path("coordinator") + " --no-plot --out " + dir +
+                                        "/run" + args + " --dynamics-endpoint " + dyn_ep + " --constraint-endpoint " +
+                                        con_ep + "; rc=$?; wait; exit $rc'");
+    const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
+    if (!kill) {
+      ASSERT_EQ(r.exit_code, 0) << r.output;
+      EXPECT_EQ(slurp(dir + "/run/trajectory.csv"), slurp(launched + "/trajectory.csv"));
+    } else {
+      EXPECT_EQ(r.exit_code, 128 + SIGKILL) << r.output;
+      EXPECT_LT(seconds, 5.0) << "the modules waited for their idle timeout: " << r.output;  // `wait` for both modules
+      EXPECT_TRUE(segments_of(coordinator_pid(dir + "/run")).empty());
+    }
+  }
+}
+
 }  // namespace
 }  // namespace stagger::test

@@ -114,6 +114,9 @@ class Segment {
   std::string name_;
 };
 
+/// Whether process `pid` exists and is not a zombie (a peer that died but was not yet reaped is gone).
+bool process_alive(std::int64_t pid);
+
 /// A name for a new segment of this process: "stagger-<pid>-<16 hex digits>-<role>".
 std::string new_segment_name(const std::string& role);
 /// A random token, never 0.
