@@ -8,6 +8,7 @@
 #include "output.hpp"
 #include "scene_io/scene.hpp"
 #include "stagger/solver_config.hpp"
+#include "stagger/vectors.hpp"
 #include "stagger_core/error.hpp"
 
 namespace stagger::coordinator {
@@ -116,6 +117,15 @@ void put_totals(const Summary& summary, const Totals& totals, wire::RunTotals* o
   out->set_projection_iterations_max(summary.projection_iterations_max);
   out->set_energy0(totals.energy0);
   out->set_first_nonconverged_step(summary.first_nonconverged_step);
+  if (summary.max_kinetic_energy) out->set_max_kinetic_energy(*summary.max_kinetic_energy);
+  out->set_max_velocity_violation(summary.max_velocity_violation);
+  out->set_velocity_scale(summary.velocity_scale);
+  out->set_first_velocity_step(summary.first_velocity_step);
+  out->set_first_velocity_t(summary.first_velocity_t);
+  out->set_first_velocity_violation(summary.first_velocity_violation);
+  out->set_velocity_check_wait(totals.velocity_check_wait);
+  wire::put(totals.rate_1, out->mutable_rate_1());
+  wire::put(totals.rate_2, out->mutable_rate_2());
 }
 
 void get_totals(const wire::RunTotals& in, Summary& summary, Totals& totals) {
@@ -131,6 +141,15 @@ void get_totals(const wire::RunTotals& in, Summary& summary, Totals& totals) {
   if (in.has_trajectory_error_end()) summary.trajectory_error_end = in.trajectory_error_end();
   summary.max_cond_s = in.max_cond_s();
   summary.projection_iterations_max = in.projection_iterations_max();
+  if (in.has_max_kinetic_energy()) summary.max_kinetic_energy = in.max_kinetic_energy();
+  summary.max_velocity_violation = in.max_velocity_violation();
+  summary.velocity_scale = in.velocity_scale();
+  summary.first_velocity_step = in.first_velocity_step();
+  summary.first_velocity_t = in.first_velocity_t();
+  summary.first_velocity_violation = in.first_velocity_violation();
+  totals.velocity_check_wait = in.velocity_check_wait();
+  totals.rate_1 = Eigen::Map<const Eigen::VectorXd>(in.rate_1().data(), in.rate_1_size());
+  totals.rate_2 = Eigen::Map<const Eigen::VectorXd>(in.rate_2().data(), in.rate_2_size());
 }
 
 void write_checkpoint(const std::string& out_dir, const wire::Checkpoint& checkpoint) {

@@ -5,6 +5,8 @@
 #include <cstdint>
 #include <string>
 
+#include <Eigen/Core>
+
 #include "coordinator/run.hpp"
 #include "stagger_proto/messages.pb.h"
 
@@ -16,6 +18,8 @@ struct Totals {
   std::int64_t passes = 0;
   std::int64_t projections = 0;
   double energy0 = 0.0;
+  Eigen::VectorXd rate_1, rate_2;  // B v + dPhi/dt of the last two committed steps (Run::check_velocity)
+  int velocity_check_wait = 0;  // steps within bound the velocity check still waits for after an event (Run::check_velocity)
 };
 
 /// out_dir/checkpoint.pb for --resume. Error(bad_scene) with the reason when it is missing, empty,

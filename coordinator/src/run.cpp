@@ -149,6 +149,7 @@ class Run {
   void check_finite(std::int64_t k, double t) const;
   void nonconverged(std::int64_t k, double t, const core::StepResult& step);
   void judge();
+  void judge_steps();
   void choose_for_tolerance();
   void controlled_loop();
   bool locate_event(const core::StepResult& step, double h, double* h_cut);
@@ -158,11 +159,14 @@ class Run {
   static constexpr std::int64_t kMaxStepsPerOutput = 100000;  // accepted steps between two output times
   static constexpr std::int64_t kMaxMinHSteps = 100;  // accepted at the minimum h: then the run stops
   static constexpr int kShmBatch = 64;  // fixed steps per Step request over shm (Step.count)
+  static constexpr double kRingingFraction = 0.25;  // check_velocity: the alternating part of B v + dPhi/dt
+  static constexpr int kVelocitySettleSteps = 10;  // after an event that added rows (check_velocity)
   static constexpr double kPhiWarnFactor = 100.0;     // with rtol: max |Phi| above this x (atol + rtol) warns
   static constexpr double kRoundingUlps = 8.0;  // the rounding allowed in q - q_predicted (local_error)
   double local_error(const core::StepResult& step) const;
   void write_dense(double t, const core::StepResult& step, const std::vector<int>& row_ids, const std::string& fired);
   std::string fire_events(std::int64_t k, double t, const core::Commit& commit);
+  void check_velocity(std::int64_t k, double t);
   void checkpoint(std::int64_t k);
 
   const RunOptions& options_;
@@ -505,9 +509,12 @@ void Run::accept(std::int64_t k, double t, const core::StepResult& step) {
   if (m) summary_.max_constraint_violation = std::max(summary_.max_constraint_violation, phi_.cwiseAbs().maxCoeff());
   double e = 0.0;
   if (energy_) {
-    e = model_.kinetic_energy(v_) + model_.potential_energy(q_, t);
+    const double kinetic = model_.kinetic_energy(v_);
+    e = kinetic + model_.potential_energy(q_, t);
     summary_.max_energy_drift = std::max(*summary_.max_energy_drift, std::abs(e - totals_.energy0));
+    summary_.max_kinetic_energy = std::max(summary_.max_kinetic_energy.value_or(0.0), kinetic);
   }
+  check_velocity(k, t);
   if (reference_) {
     const double err = reference_->error(t, q_);
     if (err >= 0) {
@@ -521,11 +528,47 @@ void Run::accept(std::int64_t k, double t, const core::StepResult& step) {
   if (!events_.empty()) rows_before = model_.active_row_ids();
   const std::vector<int>& row_ids = events_.empty() ? model_.active_row_ids() : rows_before;
   const std::string fired = fire_events(k, t, commit);
+  // Rows an event adds start with the velocity they find (a lock's impact is taken up over the next
+  // steps): the velocity check waits until they have settled (kVelocitySettleSteps steps in a row
+  // within its bound).
+  if (!fired.empty()) totals_.velocity_check_wait = kVelocitySettleSteps;
   q_committed_ = q_;
   if (controlled_) {
     write_dense(t, step, row_ids, fired);
   } else if (k % settings_.output_stride == 0 || k == settings_.steps || !fired.empty()) {
     writer_->row(t, q_, v_, lambda_, phi_, row_ids, step.passes, step.cond_s, fired, e);
+  }
+}
+
+// The velocity-level check (docs/method.md 5.13): on the constraint manifold the committed velocity
+// satisfies B v + dPhi/dt = 0 up to the scheme's remainder (eps lambda' for the staggered and penalty
+// schemes, the law's for Baumgarte), which is smooth where the steps resolve it. A constraint force that
+// oscillates faster than the steps resolve (the self-stress rows of a singular position, soft at eps;
+// the one-pass scheme) is not damped by the trapezoid: its rate flips sign from step to step, max |Phi|
+// stays small, and the motion drifts off. The first step where max |B v + dPhi/dt| exceeds
+// kVelocityWarnFraction of the velocity scale max |v| while its alternating part exceeds
+// kRingingFraction of it is kept, and the run's status says it.
+void Run::check_velocity(std::int64_t k, double t) {
+  if (model_.m() == 0) return;
+  summary_.velocity_scale = std::max(summary_.velocity_scale, v_.cwiseAbs().maxCoeff());
+  const Eigen::VectorXd rate = scene_model::constraint_rate(model_, q_, v_, t);
+  const double violation = rate.cwiseAbs().maxCoeff();
+  // The alternating part: a quarter of the second difference over the last three steps (for a rate
+  // that flips its sign each step, its amplitude; for a resolved oscillation of w h = 0.3, 2 % of it).
+  const bool history = totals_.rate_1.size() == rate.size() && totals_.rate_2.size() == rate.size();
+  const double ringing = history ? 0.25 * (rate - 2.0 * totals_.rate_1 + totals_.rate_2).cwiseAbs().maxCoeff() : 0.0;
+  totals_.rate_2 = totals_.rate_1;
+  totals_.rate_1 = rate;
+  const bool beyond = violation > kVelocityWarnFraction * summary_.velocity_scale && ringing > kRingingFraction * violation;
+  if (totals_.velocity_check_wait > 0) {
+    totals_.velocity_check_wait = beyond ? kVelocitySettleSteps : totals_.velocity_check_wait - 1;
+    return;
+  }
+  summary_.max_velocity_violation = std::max(summary_.max_velocity_violation, violation);
+  if (beyond && summary_.first_velocity_step == 0) {
+    summary_.first_velocity_step = k;
+    summary_.first_velocity_t = t;
+    summary_.first_velocity_violation = violation;
   }
 }
 
@@ -548,6 +591,20 @@ void Run::nonconverged(std::int64_t k, double t, const core::StepResult& step) {
 // The status of a run that finished every step: "ok" only when every step converged (and, with rtol,
 // no step was taken at the minimum h with its error above the tolerance).
 void Run::judge() {
+  judge_steps();
+  if (failed_ || summary_.first_velocity_step == 0) return;
+  const std::string warning =
+      "the velocity-level constraint violation max |B v + dPhi/dt| reached " + fmt(summary_.first_velocity_violation) +
+      " at step " + std::to_string(summary_.first_velocity_step) + ", t = " + fmt(summary_.first_velocity_t) + " s (above " +
+      fmt(kVelocityWarnFraction) + " of max |v|, " + fmt(summary_.velocity_scale) +
+      "; " + fmt(summary_.max_velocity_violation) + " at worst): the constraint forces oscillate faster than the steps "
+      "resolve, and the motion from there on may be off its branch (a singular position? lower eps or h, or use "
+      "staggered-projected)";
+  summary_.status = summary_.status == "ok" ? "ok_with_warnings: " + warning : summary_.status + "; and " + warning;
+}
+
+// The status from the steps' own figures: convergence, the minimum step, max |Phi| under rtol.
+void Run::judge_steps() {
   const double phi_limit = kPhiWarnFactor * (settings_.atol + settings_.rtol);
   if (!failed_ && controlled_ && summary_.max_constraint_violation > phi_limit) {
     summary_.status = "ok_with_warnings: max |Phi| = " + fmt(summary_.max_constraint_violation) + " exceeds " +

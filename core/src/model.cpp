@@ -425,6 +425,17 @@ double Model::potential_energy(const Eigen::VectorXd& q, double) const {
   return u;
 }
 
+Eigen::VectorXd constraint_rate(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) {
+  if (model.m() == 0) return Eigen::VectorXd(0);
+  Eigen::VectorXd rate = (model.m() > kDenseMaxRows ? Eigen::VectorXd(model.B_sparse(q, t) * v)
+                                                    : Eigen::VectorXd(model.B(q, t) * v)) +
+                         model.phi_t(q, t);
+  for (int r = 0; r < model.m(); ++r) {
+    if (model.nonholonomic_rows()[static_cast<std::size_t>(r)]) rate[r] = 0.0;
+  }
+  return rate;
+}
+
 Eigen::MatrixXd schur(const Model& model, const Eigen::MatrixXd& B) {
   return B * model.inv_mass().asDiagonal() * B.transpose();
 }

@@ -35,10 +35,12 @@ Outcome run_case(const std::string& name, const std::string& args) {
             s.number("max_energy_drift")};
   // Exit status 0 only for "ok"; 3 for a run that finished with non-converged steps (never silent).
   EXPECT_EQ(r.exit_code, status == "ok" ? 0 : warned ? 3 : 1) << name << ": " << status;
+  // A warning says why: non-converged steps, or the velocity-level check (docs/method.md 5.13).
   if (warned) {
-    EXPECT_GT(s.number("nonconverged_steps"), 0.0) << name;
+    EXPECT_TRUE(s.number("nonconverged_steps") > 0.0 || s.number("first_velocity_warning_step") > 0.0) << name;
   } else if (status == "ok") {
     EXPECT_EQ(s.number("nonconverged_steps"), 0.0) << name;
+    EXPECT_EQ(s.number("first_velocity_warning_step"), 0.0) << name;
   }
   // Every committed step is in the trajectory, as whole rows (the output interval is the step here).
   const Csv c(out + "/trajectory.csv");
@@ -119,7 +121,7 @@ TEST(Extremes, EverySolverFinishesAccuratelyOrSaysWhy) {
       }
     }
   }
-  std::printf("%s%d finished (%d of them with non-converged steps: ok_with_warnings), %d stopped with a diagnosis\n",
+  std::printf("%s%d finished (%d of them ok_with_warnings), %d stopped with a diagnosis\n",
               table.c_str(), finished, warned, stopped);
   EXPECT_EQ(finished + stopped, 189);
 }

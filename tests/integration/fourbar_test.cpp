@@ -137,13 +137,22 @@ TEST(FourBar, FixedStepFortyLoopsFollowsTheBranchOrSaysWhere) {
 // soft for 0.12 rad (about 25 steps) around each one, the cranks move apart there, and the constraint
 // forces keep an undamped oscillation that every singular position amplifies (max |B v + dPhi/dt| of the
 // committed steps 0.74 m/s, against 2.1e-6 m/s for N = 1 at this eps) while its energy is taken from the
-// mechanism's (46 J of 159 J). Measured: status "ok", every step converged (3.46 passes, max 5), and
-// 11.9 rad behind the reference at 10 s: the mechanism no longer turns over and swings back. DISABLED: it
-// fails because the coordinator has no check that sees this (max |Phi| is 2.5e-4 m, the passes converge);
-// the velocity level |B v + dPhi/dt| of the committed state is one (docs/limits.md, the four-bar).
-TEST(FourBar, DISABLED_FixedStepAtTheUsualEpsFollowsTheBranchOrSaysWhere) {
+// mechanism's (46 J of 311 J of kinetic energy). Every step converges (3.46 passes, max 5) and max |Phi|
+// is 2.5e-4 m, so only the velocity-level check (docs/method.md 5.13) sees it: the rate rings from step
+// to step from the first singular position on. Measured: ok_with_warnings at step 1359, t = 1.36 s
+// (0.0069 m/s, max |v| 8.27 m/s); the crank first leaves the reference by 1e-3 rad at t = 2.32 s, and is
+// 11.9 rad behind it at 10 s (the mechanism no longer turns over). N = 2, 5, 20, 40 warn at 1.27 to
+// 1.59 s and leave the reference at 2.19 to 2.81 s; N = 1 stays ok (max 2.1e-6 m/s, no ringing).
+TEST(FourBar, FixedStepAtTheUsualEpsFollowsTheBranchOrSaysWhere) {
   const Outcome o = run_fourbar("fourbar-fixed-eps8", 10, "--eps 1e-8", kFixedStepBound);
   expect_branch_or_where(o, kFixedStepBound);
+  EXPECT_NE(o.status.find("velocity-level"), std::string::npos) << o.status;
+}
+
+TEST(FourBar, FixedStepOneLoopAtTheUsualEpsFollowsTheBranch) {
+  const Outcome o = run_fourbar("fourbar-fixed-1-eps8", 1, "--eps 1e-8", kFixedStepBound);
+  expect_branch_or_where(o, kFixedStepBound);
+  EXPECT_EQ(o.status, "ok");
 }
 
 // ---------------------------------------------------------------------------------------------

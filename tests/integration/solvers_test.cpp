@@ -242,13 +242,22 @@ TEST(Solvers, R1R3_ProjectedCrank) {
 }
 
 // R5: crank, one pass, eps = 1e-8: no phase loss, trajectory error <= 0.4; the literal scheme loses
-// the phase (there: 0.196 against 43).
+// the phase (there: 0.196 against 43), and is not silent about it: its constraint rate rings from step
+// to step (the velocity-level check, docs/method.md 5.13; measured: 0.0114 at t = 4.34 s, max |v| 11.3,
+// while max |Phi| stays 4.6e-4), so it ends ok_with_warnings (exit 3) where the projected one says ok.
 TEST(Solvers, R5_ProjectedCrankOnePassKeepsPhase) {
   const std::string base = kCrank + " --eps 1e-8 --step 0.01 --max-passes 1";
   const Outputs projected = run_ok("r5p", base + " --constraint-solver staggered-projected");
-  const Outputs literal = run_ok("r5l", base + " --constraint-solver staggered");
+  const Outputs literal = run("r5l", base + " --constraint-solver staggered");
   EXPECT_LE(projected.summary.number("trajectory_error_max"), 0.4);
   EXPECT_GT(literal.summary.number("trajectory_error_max"), 10.0);
+  EXPECT_EQ(literal.exit_code, 3) << literal.log;
+  const std::string status = literal.summary.text("status");
+  EXPECT_EQ(status.rfind("ok_with_warnings: the velocity-level constraint violation", 0), 0u) << status;
+  EXPECT_GT(literal.summary.number("first_velocity_warning_step"), 0.0);
+  EXPECT_LT(literal.summary.number("first_velocity_warning_step"), 1000.0);  // within 10 s of 1000 steps
+  EXPECT_EQ(projected.summary.number("first_velocity_warning_step"), 0.0);
+  EXPECT_LE(projected.summary.number("max_velocity_violation"), 1e-3 * projected.summary.number("velocity_scale"));
 }
 
 // R6: duplicated row, eps = 1e-6 and 1e-8: plain Cholesky, lambda_k <= 0.55 x 14.7, Phi <= 2e-12;

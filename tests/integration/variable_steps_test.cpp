@@ -23,8 +23,12 @@ Outcome run_with(const std::string& dir, const std::string& name, const std::str
   const std::string out = dir + "/" + name;
   const CommandResult r = run_command(std::string(vary ? "env STAGGER_VARY_STEPS=1 " : "") + bin_path("coordinator") +
                                       " --no-plot --out " + out + " " + args);
-  EXPECT_EQ(r.exit_code, 0) << name << ": " << r.output;
   const Summary s(out + "/summary.json");
+  // Steps alternating between 2h/3 and 4h/3 make staggered-position's constraint rate alternate with
+  // them (measured: max |B v + dPhi/dt| 0.0212 against 0.0015 at fixed h, crank, eps 1e-6), which the
+  // velocity-level check (docs/method.md 5.13) reports: a warning there, and only there, is expected.
+  const bool velocity_warning = s.text("status").rfind("ok_with_warnings: the velocity-level", 0) == 0;
+  EXPECT_TRUE(r.exit_code == 0 || (vary && r.exit_code == 3 && velocity_warning)) << name << ": " << r.output;
   return {slurp(out + "/trajectory.csv"), s.has("trajectory_error_max") ? s.number("trajectory_error_max") : 0.0,
           s.number("max_constraint_violation")};
 }

@@ -123,6 +123,15 @@ struct Summary {
   double max_constraint_violation = 0;       // max over steps and rows of |Phi|
   double max_cond_s = 0;                     // max estimate of cond(S) over passes (0: not computed)
   std::optional<double> max_energy_drift;    // max |E - E0|, conservative scenes only
+  std::optional<double> max_kinetic_energy;  // max 1/2 v^T M v, conservative scenes only (the drift's scale)
+  // The velocity-level check (docs/method.md 5.13): max |B v + dPhi/dt| of the holonomic rows over the
+  // committed steps it judged (not those right after an event that added rows, until they settle), the
+  // velocity scale max |v| it is judged against, and the first step where it exceeded
+  // kVelocityWarnFraction of that scale, alternating from step to step (0: none).
+  double max_velocity_violation = 0;
+  double velocity_scale = 0;
+  std::int64_t first_velocity_step = 0;
+  double first_velocity_t = 0, first_velocity_violation = 0;
   std::optional<double> trajectory_error_max, trajectory_error_end;  // against the reference, q only
   double wall_time_s = 0;                    // the stepping loop
   double setup_time_s = 0;                   // from the start to the first step: the two below and the rest
@@ -144,6 +153,10 @@ int interrupt_signal();
 /// is in Summary::status (and the return value of main is non-zero). Throws stagger::Error only
 /// for bad settings found before anything starts.
 Summary run(const RunOptions& options);
+
+/// The velocity-level check warns where max |B v + dPhi/dt| exceeds this fraction of max |v| so far
+/// and alternates from step to step (Run::check_velocity).
+inline constexpr double kVelocityWarnFraction = 1e-3;
 
 /// "ok_with_warnings: ...": every step was computed, but not every step converged.
 inline bool has_warnings(const std::string& status) { return status.rfind("ok_with_warnings", 0) == 0; }

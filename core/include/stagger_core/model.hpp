@@ -156,6 +156,11 @@ InitialState consistent_initial_state(const Model& model, const Eigen::VectorXd&
 /// where S is rank deficient), so that B (v + dv) + dPhi/dt = 0; returns dv (n).
 Eigen::VectorXd impact_velocity_change(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t);
 
+/// The velocity-level violation of the holonomic rows, B v + dPhi/dt (m, each in its row's unit per
+/// second); 0 in the nonholonomic rows, whose Phi is already at the velocity level. Dense B up to
+/// kDenseMaxRows rows, sparse above.
+Eigen::VectorXd constraint_rate(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t);
+
 /// S = B M^-1 B^T (m x m).
 Eigen::MatrixXd schur(const Model& model, const Eigen::MatrixXd& B);
 

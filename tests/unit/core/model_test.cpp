@@ -410,6 +410,30 @@ TEST_P(ConstraintKinds, BIsTheVelocityMapOfPhiDot) {
   }
 }
 
+TEST_P(ConstraintKinds, ConstraintRateIsPhiDotOnHolonomicRowsOnly) {
+  // Reference: the central difference of the closed-form Phi along q + s v, t + s (holonomic rows);
+  // nonholonomic rows are left out (0): their Phi is already the velocity level. The dense and the
+  // sparse path (above kDenseMaxRows rows) share the elements, so the dense one is checked here.
+  const KindCase& c = GetParam();
+  const Model model = model_from_text(c.text);
+  std::mt19937 rng(6);
+  for (int k = 0; k < kSamples; ++k) {
+    const State s = random_state(rng, c.n);
+    const VectorXd fd =
+        (c.phi_ref(s.q + kFdStep * s.v, s.v, s.t + kFdStep) - c.phi_ref(s.q - kFdStep * s.v, s.v, s.t - kFdStep)) /
+        (2 * kFdStep);
+    const VectorXd rate = constraint_rate(model, s.q, s.v, s.t);
+    ASSERT_EQ(rate.size(), model.m());
+    for (int i = 0; i < model.m(); ++i) {
+      if (c.nonholonomic[i]) {
+        EXPECT_EQ(rate[i], 0.0) << "row " << i;
+      } else {
+        EXPECT_NEAR(rate[i], fd[i], kFdRel * (1 + std::abs(fd[i]))) << "row " << i << " q = " << s.q.transpose();
+      }
+    }
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(AllKinds, ConstraintKinds, ::testing::ValuesIn(kind_cases()),
                          [](const ::testing::TestParamInfo<KindCase>& param) { return param.param.name; });
 
