@@ -70,7 +70,9 @@ bool is_ground(const std::string& body) { return body.empty() || body == "ground
 
 int track(Picture& p, const desc::PointRef& ref) {
   std::string label;
-  if (is_ground(ref.body)) {
+  if (is_ground(ref.body) && ref.at_t) {
+    label = "ground(" + ref.at_t->x + ", " + ref.at_t->y + ")";  // a moving point: its path
+  } else if (is_ground(ref.body)) {
     const desc::Vec2 at = ref.at.value_or(desc::Vec2{});
     label = "ground(" + num(at.x, 9) + ", " + num(at.y, 9) + ")";
   } else {
@@ -143,7 +145,11 @@ void add_constraints(Picture& p, const desc::Scene& scene) {
     p.constraint_id[c.name] = id;
     if (const auto* rev = std::get_if<desc::Revolute>(&c.kind)) {
       p.shapes.push_back(head("revolute", c.name, "c", id) + idx("a", track(p, rev->a)) + idx("b", track(p, rev->b)) + "}");
-    } else if (const auto* line = std::get_if<desc::PointOnLine>(&c.kind)) {
+    } else if (const auto* line = std::get_if<desc::PointOnLine>(&c.kind); line && !is_ground(line->line_body)) {
+      // A line fixed in a body: drawn as a segment from the point to that body's origin (the page draws ground lines only).
+      p.shapes.push_back(head("distance", c.name, "c", id) + idx("a", track(p, line->point)) +
+                         idx("b", track_body(p, line->line_body)) + "}");
+    } else if (line) {
       p.shapes.push_back(head("slider", c.name, "c", id) + idx("p", track(p, line->point)) + ",\"line\":[" +
                          num(line->line_point.x, 9) + "," + num(line->line_point.y, 9) + "," + num(line->direction.x, 9) +
                          "," + num(line->direction.y, 9) + "]}");
@@ -282,7 +288,7 @@ std::string frames_json(const CsvTable& csv, const Columns& c, const std::vector
     set += sep + std::to_string(sets.of_row[kept[k]]);
     xy += std::string(sep) + "[";
     for (std::size_t i = 0; i < pic.points.size(); ++i) {
-      const Eigen::Vector2d p = model.point_position(pic.points[i], q);
+      const Eigen::Vector2d p = model.point_position(pic.points[i], q, row[static_cast<std::size_t>(c.t)]);
       xy += (i ? "," : "") + num(p.x(), 9) + "," + num(p.y(), 9);
       if (std::isfinite(p.x()) && std::isfinite(p.y())) {
         box[0] = std::min(box[0], p.x());

@@ -1,6 +1,8 @@
 // Constraint elements. Each states its Phi, B, dPhi/dt and g (Phi_dd = B a + g, or for
 // nonholonomic rows Phi_d = B a + g).
 #include <cmath>
+#include <string>
+#include <utility>
 #include <variant>
 
 #include "elements.hpp"
@@ -9,14 +11,16 @@ namespace stagger::scene_model {
 
 namespace {
 
-// Pin joint: Phi = p_a - p_b (2 rows, m); B = J_a - J_b; g = Jdot_a v - Jdot_b v.
+// Pin joint: Phi = p_a - p_b (2 rows, m); B = J_a - J_b; dPhi/dt = pt_a - pt_b; g = bias_a - bias_b
+// (bias = Jdot v + p_tt; the p_t, p_tt terms only for a moving ground point).
 class Revolute final : public ConstraintElement {
  public:
-  Revolute(const Layout& layout, PointSpec a, PointSpec b) : layout_(layout), a_(a), b_(b) {}
+  Revolute(const Layout& layout, PointSpec a, PointSpec b) : layout_(layout), a_(std::move(a)), b_(std::move(b)) {}
   int rows() const override { return 2; }
-  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double,
+  bool rheonomic() const override { return a_.moving() || b_.moving(); }
+  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double t,
            Eigen::Ref<Eigen::VectorXd> out) const override {
-    out = layout_.position(a_, q) - layout_.position(b_, q);
+    out = layout_.position(a_, q, t) - layout_.position(b_, q, t);
   }
   void jacobian(const Eigen::VectorXd& q, double, JacobianSink& out) const override {
     for (int r = 0; r < 2; ++r) {
@@ -25,9 +29,16 @@ class Revolute final : public ConstraintElement {
       layout_.add_jacobian(b_, q, -e, out, r);
     }
   }
-  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double,
+  void phi_t(const Eigen::VectorXd&, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
+    if (!rheonomic()) {
+      out.setZero();
+      return;
+    }
+    out = layout_.rate(a_, t) - layout_.rate(b_, t);
+  }
+  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t,
          Eigen::Ref<Eigen::VectorXd> out) const override {
-    out = layout_.bias(a_, q, v) - layout_.bias(b_, q, v);
+    out = layout_.bias(a_, q, v, t) - layout_.bias(b_, q, v, t);
   }
 
  private:
@@ -39,48 +50,110 @@ class Revolute final : public ConstraintElement {
 class PointOnLine final : public ConstraintElement {
  public:
   PointOnLine(const Layout& layout, PointSpec p, Eigen::Vector2d p0, Eigen::Vector2d nrm)
-      : layout_(layout), p_(p), p0_(p0), nrm_(nrm) {}
+      : layout_(layout), p_(std::move(p)), p0_(p0), nrm_(nrm) {}
   int rows() const override { return 1; }
-  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double,
+  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double t,
            Eigen::Ref<Eigen::VectorXd> out) const override {
-    out[0] = nrm_.dot(layout_.position(p_, q) - p0_);
+    out[0] = nrm_.dot(layout_.position(p_, q, t) - p0_);
   }
   void jacobian(const Eigen::VectorXd& q, double, JacobianSink& out) const override {
     layout_.add_jacobian(p_, q, nrm_, out, 0);
   }
-  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double,
+  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t,
          Eigen::Ref<Eigen::VectorXd> out) const override {
-    out[0] = nrm_.dot(layout_.bias(p_, q, v));
+    out[0] = nrm_.dot(layout_.bias(p_, q, v, t));
   }
 
  private:
   const Layout& layout_;
-  PointSpec p_;
+  PointSpec p_;  // on a body
   Eigen::Vector2d p0_, nrm_;
 };
 
+// A point on a line fixed in body L (a rotor or planar body; the point on another body or in the ground):
+//   Phi = n . r,  n = R(th_L) n_l,  r = p - c,  c = the line point on L (body frame l0),  (1 row, m)
+//   B   = n^T (J_p - J_c) + (n_perp . r) e_thL,  n_perp = dn/dth_L = R'(th_L) n_l
+//   dPhi/dt = n . pt_p
+//   g   = n . (bias_p - bias_c) + 2 w (n_perp . rd) - w^2 (n . r),  w = thd_L, rd = pd_p - pd_c
+class PointOnBodyLine final : public ConstraintElement {
+ public:
+  PointOnBodyLine(const Layout& layout, PointSpec p, PointSpec c, Eigen::Vector2d nrm_local)
+      : layout_(layout), p_(std::move(p)), c_(std::move(c)), nrm_local_(nrm_local),
+        ith_(layout.bodies[static_cast<std::size_t>(c_.body)].ith) {}
+  int rows() const override { return 1; }
+  bool rheonomic() const override { return p_.moving(); }
+  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double t,
+           Eigen::Ref<Eigen::VectorXd> out) const override {
+    out[0] = normal(q).dot(layout_.position(p_, q, t) - layout_.position(c_, q, t));
+  }
+  void jacobian(const Eigen::VectorXd& q, double t, JacobianSink& out) const override {
+    const Eigen::Vector2d n = normal(q);
+    const Eigen::Vector2d r = layout_.position(p_, q, t) - layout_.position(c_, q, t);
+    layout_.add_jacobian(p_, q, n, out, 0);
+    layout_.add_jacobian(c_, q, -n, out, 0);
+    out.add(0, ith_, normal_d(q).dot(r));
+  }
+  void phi_t(const Eigen::VectorXd& q, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
+    out[0] = p_.moving() ? normal(q).dot(layout_.rate(p_, t)) : 0.0;
+  }
+  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t,
+         Eigen::Ref<Eigen::VectorXd> out) const override {
+    const Eigen::Vector2d n = normal(q), n_perp = normal_d(q);
+    const Eigen::Vector2d r = layout_.position(p_, q, t) - layout_.position(c_, q, t);
+    const Eigen::Vector2d rd = layout_.velocity(p_, q, v, t) - layout_.velocity(c_, q, v, t);
+    const Eigen::Vector2d bias = layout_.bias(p_, q, v, t) - layout_.bias(c_, q, v, t);
+    const double w = v[ith_];
+    out[0] = n.dot(bias) + 2.0 * w * n_perp.dot(rd) - w * w * n.dot(r);
+  }
+
+ private:
+  Eigen::Vector2d normal(const Eigen::VectorXd& q) const {
+    const double c = std::cos(q[ith_]), s = std::sin(q[ith_]);
+    return {c * nrm_local_.x() - s * nrm_local_.y(), s * nrm_local_.x() + c * nrm_local_.y()};
+  }
+  Eigen::Vector2d normal_d(const Eigen::VectorXd& q) const {
+    const double c = std::cos(q[ith_]), s = std::sin(q[ith_]);
+    return {-s * nrm_local_.x() - c * nrm_local_.y(), c * nrm_local_.x() - s * nrm_local_.y()};
+  }
+
+  const Layout& layout_;
+  PointSpec p_, c_;  // the point; the line point on L
+  Eigen::Vector2d nrm_local_;
+  int ith_;  // L's angle in q
+};
+
 // Distance: Phi = s (|d|^2 - L^2), d = p_a - p_b, s = 1 (squared, m^2) or 1/(2L) (scaled, m).
-// B = 2 s d^T (J_a - J_b); g = 2 s (|dd|^2 + d . (Jdot_a v - Jdot_b v)), dd = J_a v - J_b v.
+// B = 2 s d^T (J_a - J_b); dPhi/dt = 2 s d . (pt_a - pt_b); g = 2 s (|dd|^2 + d . (bias_a - bias_b)),
+// dd = pd_a - pd_b (J v + p_t), bias = Jdot v + p_tt (the p_t, p_tt terms for a moving ground point only).
 class Distance final : public ConstraintElement {
  public:
   Distance(const Layout& layout, PointSpec a, PointSpec b, double length, double scale)
-      : layout_(layout), a_(a), b_(b), length_(length), scale_(scale) {}
+      : layout_(layout), a_(std::move(a)), b_(std::move(b)), length_(length), scale_(scale) {}
   int rows() const override { return 1; }
-  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double,
+  bool rheonomic() const override { return a_.moving() || b_.moving(); }
+  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double t,
            Eigen::Ref<Eigen::VectorXd> out) const override {
-    const Eigen::Vector2d d = layout_.position(a_, q) - layout_.position(b_, q);
+    const Eigen::Vector2d d = layout_.position(a_, q, t) - layout_.position(b_, q, t);
     out[0] = scale_ * (d.squaredNorm() - length_ * length_);
   }
-  void jacobian(const Eigen::VectorXd& q, double, JacobianSink& out) const override {
-    const Eigen::Vector2d d = layout_.position(a_, q) - layout_.position(b_, q);
+  void jacobian(const Eigen::VectorXd& q, double t, JacobianSink& out) const override {
+    const Eigen::Vector2d d = layout_.position(a_, q, t) - layout_.position(b_, q, t);
     layout_.add_jacobian(a_, q, 2.0 * scale_ * d, out, 0);
     layout_.add_jacobian(b_, q, -2.0 * scale_ * d, out, 0);
   }
-  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double,
+  void phi_t(const Eigen::VectorXd& q, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
+    if (!rheonomic()) {
+      out.setZero();
+      return;
+    }
+    const Eigen::Vector2d d = layout_.position(a_, q, t) - layout_.position(b_, q, t);
+    out[0] = 2.0 * scale_ * d.dot(layout_.rate(a_, t) - layout_.rate(b_, t));
+  }
+  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t,
          Eigen::Ref<Eigen::VectorXd> out) const override {
-    const Eigen::Vector2d d = layout_.position(a_, q) - layout_.position(b_, q);
-    const Eigen::Vector2d dd = layout_.velocity(a_, q, v) - layout_.velocity(b_, q, v);
-    const Eigen::Vector2d bias = layout_.bias(a_, q, v) - layout_.bias(b_, q, v);
+    const Eigen::Vector2d d = layout_.position(a_, q, t) - layout_.position(b_, q, t);
+    const Eigen::Vector2d dd = layout_.velocity(a_, q, v, t) - layout_.velocity(b_, q, v, t);
+    const Eigen::Vector2d bias = layout_.bias(a_, q, v, t) - layout_.bias(b_, q, v, t);
     out[0] = 2.0 * scale_ * (dd.squaredNorm() + d.dot(bias));
   }
 
@@ -146,6 +219,35 @@ class RelativeAngle final : public ConstraintElement {
   double amp_, omega_, phase_;
 };
 
+// Relative angle driven by an expression: Phi = th_b - th_a - f(t) (rad); dPhi/dt = -f'(t); g = -f''(t),
+// f and its derivatives exact in Taylor-2 arithmetic (stagger_core/expression.hpp).
+class ExpressionAngle final : public ConstraintElement {
+ public:
+  ExpressionAngle(int ia, int ib, Expression f) : ia_(ia), ib_(ib), f_(std::move(f)) {}
+  int rows() const override { return 1; }
+  bool rheonomic() const override { return f_.depends_on_t(); }
+  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double t,
+           Eigen::Ref<Eigen::VectorXd> out) const override {
+    out[0] = angle(q, ib_) - angle(q, ia_) - f_.eval(t).value;
+  }
+  void jacobian(const Eigen::VectorXd&, double, JacobianSink& out) const override {
+    if (ib_ >= 0) out.add(0, ib_, 1.0);
+    if (ia_ >= 0) out.add(0, ia_, -1.0);
+  }
+  void phi_t(const Eigen::VectorXd&, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
+    out[0] = -f_.eval(t).d1;
+  }
+  void g(const Eigen::VectorXd&, const Eigen::VectorXd&, double t,
+         Eigen::Ref<Eigen::VectorXd> out) const override {
+    out[0] = -f_.eval(t).d2;
+  }
+
+ private:
+  static double angle(const Eigen::VectorXd& q, int i) { return i < 0 ? 0.0 : q[i]; }
+  int ia_, ib_;
+  Expression f_;
+};
+
 // Knife edge (nonholonomic): Phi = -sin(th) xd + cos(th) yd (m/s); B = (-sin th, cos th, 0);
 // g = d(A v)/dq v = -(cos th xd + sin th yd) thd.
 class KnifeEdge final : public ConstraintElement {
@@ -177,6 +279,32 @@ void require_distinct(const PointSpec& a, const PointSpec& b, const FieldPath& p
   if (a.body < 0 && b.body < 0) throw SceneError(path, "both points are on the ground: the row would be constant");
 }
 
+bool is_ground(const std::string& body) { return body.empty() || body == "ground"; }
+
+// A ground line (the point on a body), or a line fixed in line_body (the point on another body or in the ground).
+std::shared_ptr<const ConstraintElement> make_point_on_line(const Layout& layout, const desc::PointOnLine& s,
+                                                            const FieldPath& p) {
+  const PointSpec pt = layout.point(s.point, p.child("point"));
+  const Eigen::Vector2d dir(s.direction.x, s.direction.y);
+  if (!(dir.norm() > 0.0) || !std::isfinite(dir.norm())) {
+    throw SceneError(p.child("direction"), "the line direction must be a non-zero finite vector");
+  }
+  const Eigen::Vector2d line_point(s.line_point.x, s.line_point.y);
+  if (!line_point.allFinite()) throw SceneError(p.child("line_point"), "must be finite");
+  const Eigen::Vector2d nrm = Eigen::Vector2d(-dir.y(), dir.x()) / dir.norm();
+  if (is_ground(s.line_body)) {
+    if (pt.body < 0) throw SceneError(p.child("point"), "the point must be on a body (the line is in the ground)");
+    return std::make_shared<PointOnLine>(layout, pt, line_point, nrm);
+  }
+  const int body = layout.find_body(s.line_body);
+  if (body < 0) throw SceneError(p.child("line_body"), "unknown body '" + s.line_body + "'");
+  if (layout.bodies[static_cast<std::size_t>(body)].kind == BodyKind::particle) {
+    throw SceneError(p.child("line_body"), "body '" + s.line_body + "' is a particle: a line needs a body that turns (rotor or planar)");
+  }
+  if (pt.body == body) throw SceneError(p.child("point"), "the point is on the line's own body: the row would be constant");
+  return std::make_shared<PointOnBodyLine>(layout, pt, PointSpec{body, line_point, nullptr}, nrm);
+}
+
 }  // namespace
 
 std::shared_ptr<const ConstraintElement> make_constraint(const Layout& layout, const desc::Constraint& c,
@@ -186,19 +314,9 @@ std::shared_ptr<const ConstraintElement> make_constraint(const Layout& layout, c
     const PointSpec a = layout.point(s->a, p.child("a"));
     const PointSpec b = layout.point(s->b, p.child("b"));
     require_distinct(a, b, p);
-    return std::make_shared<Revolute>(layout, a, b);
+    return std::make_shared<Revolute>(layout, std::move(a), std::move(b));
   }
-  if (const auto* s = std::get_if<desc::PointOnLine>(&c.kind)) {
-    const FieldPath p = path.child("point_on_line");
-    const PointSpec pt = layout.point(s->point, p.child("point"));
-    if (pt.body < 0) throw SceneError(p.child("point"), "the point must be on a body");
-    const Eigen::Vector2d dir(s->direction.x, s->direction.y);
-    if (!(dir.norm() > 0.0) || !std::isfinite(dir.norm())) {
-      throw SceneError(p.child("direction"), "the line direction must be a non-zero finite vector");
-    }
-    const Eigen::Vector2d nrm = Eigen::Vector2d(-dir.y(), dir.x()) / dir.norm();
-    return std::make_shared<PointOnLine>(layout, pt, Eigen::Vector2d(s->line_point.x, s->line_point.y), nrm);
-  }
+  if (const auto* s = std::get_if<desc::PointOnLine>(&c.kind)) return make_point_on_line(layout, *s, path.child("point_on_line"));
   if (const auto* s = std::get_if<desc::Distance>(&c.kind)) {
     const FieldPath p = path.child("distance");
     const PointSpec a = layout.point(s->a, p.child("a"));
@@ -222,7 +340,11 @@ std::shared_ptr<const ConstraintElement> make_constraint(const Layout& layout, c
     const int ia = layout.angle_index(s->body_a, p.child("body_a"));
     const int ib = layout.angle_index(s->body_b, p.child("body_b"));
     if (ia == ib) throw SceneError(p.child("body_b"), "body_a and body_b are the same");
-    return std::make_shared<RelativeAngle>(ia, ib, s->poly, s->amplitude, s->omega, s->phase);
+    if (s->expression.empty()) return std::make_shared<RelativeAngle>(ia, ib, s->poly, s->amplitude, s->omega, s->phase);
+    if (!s->poly.empty() || s->amplitude != 0.0 || s->omega != 0.0 || s->phase != 0.0) {
+      throw SceneError(p.child("expression"), "give either 'expression' or poly/amplitude/omega/phase, not both");
+    }
+    return std::make_shared<ExpressionAngle>(ia, ib, parse_expression(s->expression, p.child("expression")));
   }
   if (const auto* s = std::get_if<desc::KnifeEdge>(&c.kind)) {
     const FieldPath p = path.child("knife_edge").child("body");

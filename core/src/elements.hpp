@@ -10,6 +10,7 @@
 #include <Eigen/Core>
 
 #include "stagger_core/description.hpp"
+#include "stagger_core/expression.hpp"
 
 namespace stagger::scene_model {
 
@@ -37,10 +38,25 @@ struct BodyInfo {
   std::map<std::string, Eigen::Vector2d> points;     // body frame
 };
 
-/// A point resolved against the layout: body -1 is the ground, `local` then a world point.
+/// A ground point on a prescribed path (PointRef.at_t): x(t), y(t) with their exact time derivatives.
+struct PointPath {
+  Expression x, y;
+  /// Column k of the result: d^k p/dt^k at t (k = 0, 1, 2), m, m/s, m/s^2.
+  Eigen::Matrix<double, 2, 3> eval(double t) const {
+    const Taylor2 ex = x.eval(t), ey = y.eval(t);
+    Eigen::Matrix<double, 2, 3> out;
+    out << ex.value, ex.d1, ex.d2, ey.value, ey.d1, ey.d2;
+    return out;
+  }
+};
+
+/// A point resolved against the layout: body -1 is the ground, `local` then a world point, or with
+/// `path` a moving world point (local unused).
 struct PointSpec {
   int body = -1;
   Eigen::Vector2d local = Eigen::Vector2d::Zero();
+  std::shared_ptr<const PointPath> path;  // ground points only; null: fixed
+  bool moving() const { return path != nullptr; }
 };
 
 struct Layout {
@@ -55,12 +71,14 @@ struct Layout {
   /// Index of a body's angle in q, -1 for "" or "ground"; throws SceneError for a particle.
   int angle_index(const std::string& body, const FieldPath& path) const;
 
-  /// World position of a point (2).
-  Eigen::Vector2d position(const PointSpec& p, const Eigen::VectorXd& q) const;
-  /// World velocity J v (2).
-  Eigen::Vector2d velocity(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v) const;
-  /// Convective acceleration Jdot v (2).
-  Eigen::Vector2d bias(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v) const;
+  /// World position of a point (2) at (q, t).
+  Eigen::Vector2d position(const PointSpec& p, const Eigen::VectorXd& q, double t) const;
+  /// World velocity dp/dt = J v + p_t (2); p_t is nonzero for a moving ground point only.
+  Eigen::Vector2d velocity(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const;
+  /// Explicit time derivative p_t (2): 0 but for a moving ground point.
+  Eigen::Vector2d rate(const PointSpec& p, double t) const;
+  /// Everything in d2p/dt2 but J a: Jdot v + p_tt (2) (p_tt for a moving ground point only).
+  Eigen::Vector2d bias(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const;
   /// Row `row` of B += weight^T J: adds the point Jacobian weighted by a 2-vector.
   void add_jacobian(const PointSpec& p, const Eigen::VectorXd& q, const Eigen::Vector2d& weight, JacobianSink& out,
                     int row) const;
@@ -93,7 +111,7 @@ class ForceElement {
   virtual ~ForceElement() = default;
   virtual void add(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t,
                    Eigen::Ref<Eigen::VectorXd> Q) const = 0;
-  virtual double potential(const Eigen::VectorXd& q) const = 0;
+  virtual double potential(const Eigen::VectorXd& q, double t) const = 0;
   virtual bool conservative() const { return true; }
 };
 

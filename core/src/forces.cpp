@@ -1,6 +1,7 @@
 // Force elements: Q contributions and their potentials.
 #include <cmath>
 #include <string>
+#include <utility>
 #include <variant>
 
 #include "elements.hpp"
@@ -24,12 +25,12 @@ class Gravity final : public ForceElement {
       }
     }
   }
-  double potential(const Eigen::VectorXd& q) const override {
+  double potential(const Eigen::VectorXd& q, double t) const override {
     double u = 0.0;
     for (std::size_t i = 0; i < layout_.bodies.size(); ++i) {
       const BodyInfo& b = layout_.bodies[i];
       if (b.kind == BodyKind::rotor && b.mass == 0.0) continue;
-      u -= b.mass * g_.dot(layout_.position(com(i), q));
+      u -= b.mass * g_.dot(layout_.position(com(i), q, t));
     }
     return u;
   }
@@ -37,7 +38,7 @@ class Gravity final : public ForceElement {
  private:
   PointSpec com(std::size_t i) const {
     const BodyInfo& b = layout_.bodies[i];
-    return PointSpec{static_cast<int>(i), b.kind == BodyKind::rotor ? b.com : Eigen::Vector2d::Zero()};
+    return PointSpec{static_cast<int>(i), b.kind == BodyKind::rotor ? b.com : Eigen::Vector2d::Zero(), nullptr};
   }
   const Layout& layout_;
   Eigen::Vector2d g_;
@@ -50,7 +51,7 @@ class PointForce final : public ForceElement {
   void add(const Eigen::VectorXd& q, const Eigen::VectorXd&, double, Eigen::Ref<Eigen::VectorXd> Q) const override {
     layout_.add_force(p_, q, force_, Q);
   }
-  double potential(const Eigen::VectorXd& q) const override { return -force_.dot(layout_.position(p_, q)); }
+  double potential(const Eigen::VectorXd& q, double t) const override { return -force_.dot(layout_.position(p_, q, t)); }
 
  private:
   const Layout& layout_;
@@ -65,7 +66,7 @@ class Torque final : public ForceElement {
   void add(const Eigen::VectorXd&, const Eigen::VectorXd&, double, Eigen::Ref<Eigen::VectorXd> Q) const override {
     Q[index_] += torque_;
   }
-  double potential(const Eigen::VectorXd& q) const override { return -torque_ * q[index_]; }
+  double potential(const Eigen::VectorXd& q, double) const override { return -torque_ * q[index_]; }
 
  private:
   int index_;
@@ -73,26 +74,27 @@ class Torque final : public ForceElement {
 };
 
 // Linear spring-damper: tension T = k (|d| - L0) + c u . dd, d = p_a - p_b, u = d/|d|;
-// force -T u on a and +T u on b; potential k (|d| - L0)^2 / 2.
+// force -T u on a and +T u on b; potential k (|d| - L0)^2 / 2. An end may be a moving ground point (dd then
+// includes its p_t; the potential depends on t and the spring is not conservative).
 class Spring final : public ForceElement {
  public:
   Spring(const Layout& layout, PointSpec a, PointSpec b, double k, double c, double rest)
-      : layout_(layout), a_(a), b_(b), k_(k), c_(c), rest_(rest) {}
-  void add(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double, Eigen::Ref<Eigen::VectorXd> Q) const override {
-    const Eigen::Vector2d d = layout_.position(a_, q) - layout_.position(b_, q);
+      : layout_(layout), a_(std::move(a)), b_(std::move(b)), k_(k), c_(c), rest_(rest) {}
+  void add(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t, Eigen::Ref<Eigen::VectorXd> Q) const override {
+    const Eigen::Vector2d d = layout_.position(a_, q, t) - layout_.position(b_, q, t);
     const double len = d.norm();
     if (!(len > 0.0)) return;  // coincident points: no direction, no force
     const Eigen::Vector2d u = d / len;
-    const Eigen::Vector2d dd = layout_.velocity(a_, q, v) - layout_.velocity(b_, q, v);
+    const Eigen::Vector2d dd = layout_.velocity(a_, q, v, t) - layout_.velocity(b_, q, v, t);
     const double tension = k_ * (len - rest_) + c_ * u.dot(dd);
     layout_.add_force(a_, q, -tension * u, Q);
     layout_.add_force(b_, q, tension * u, Q);
   }
-  double potential(const Eigen::VectorXd& q) const override {
-    const double stretch = (layout_.position(a_, q) - layout_.position(b_, q)).norm() - rest_;
+  double potential(const Eigen::VectorXd& q, double t) const override {
+    const double stretch = (layout_.position(a_, q, t) - layout_.position(b_, q, t)).norm() - rest_;
     return 0.5 * k_ * stretch * stretch;
   }
-  bool conservative() const override { return c_ == 0.0; }
+  bool conservative() const override { return c_ == 0.0 && !a_.moving() && !b_.moving(); }
 
  private:
   const Layout& layout_;
@@ -109,7 +111,7 @@ class TorsionalSpring final : public ForceElement {
     if (ib_ >= 0) Q[ib_] += tau;
     if (ia_ >= 0) Q[ia_] -= tau;
   }
-  double potential(const Eigen::VectorXd& q) const override {
+  double potential(const Eigen::VectorXd& q, double) const override {
     const double r = rel(q) - rest_;
     return 0.5 * k_ * r * r;
   }

@@ -1,4 +1,5 @@
 #include <cmath>
+#include <utility>
 
 #include "elements.hpp"
 
@@ -29,6 +30,17 @@ PointSpec Layout::point(const desc::PointRef& ref, const FieldPath& path) const 
     if (!ref.point.empty()) {
       throw SceneError(path.child("point"), "the ground has no named points; give its world point in 'at'");
     }
+    if (ref.at_t) {
+      if (ref.at) throw SceneError(path.child("at_t"), "give 'at' (a fixed point) or 'at_t' (a moving one), not both");
+      const FieldPath p = path.child("at_t");
+      PointPath path_t{parse_expression(ref.at_t->x, p.child("x")), parse_expression(ref.at_t->y, p.child("y"))};
+      if (!path_t.x.depends_on_t() && !path_t.y.depends_on_t()) {  // a path that stands still is a fixed point
+        spec.local = path_t.eval(0.0).col(0);
+        return spec;
+      }
+      spec.path = std::make_shared<const PointPath>(std::move(path_t));
+      return spec;
+    }
     const desc::Vec2 at = ref.at.value_or(desc::Vec2{});
     spec.local = {at.x, at.y};
     return spec;
@@ -38,6 +50,10 @@ PointSpec Layout::point(const desc::PointRef& ref, const FieldPath& path) const 
   if (ref.at) {
     throw SceneError(path.child("at"), "'at' is for ground points; on body '" + ref.body +
                                            "' name one of its points");
+  }
+  if (ref.at_t) {
+    throw SceneError(path.child("at_t"), "'at_t' is for ground points; on body '" + ref.body +
+                                             "' name one of its points");
   }
   if (ref.point.empty()) return spec;
   const auto& points = bodies[spec.body].points;
@@ -60,8 +76,8 @@ int Layout::angle_index(const std::string& body, const FieldPath& path) const {
   return info.ith;
 }
 
-Eigen::Vector2d Layout::position(const PointSpec& p, const Eigen::VectorXd& q) const {
-  if (p.body < 0) return p.local;
+Eigen::Vector2d Layout::position(const PointSpec& p, const Eigen::VectorXd& q, double t) const {
+  if (p.body < 0) return p.moving() ? Eigen::Vector2d(p.path->eval(t).col(0)) : p.local;
   const BodyInfo& b = bodies[p.body];
   switch (b.kind) {
     case BodyKind::particle: return {q[b.ix], q[b.iy]};
@@ -72,9 +88,14 @@ Eigen::Vector2d Layout::position(const PointSpec& p, const Eigen::VectorXd& q) c
   return p.local;
 }
 
+Eigen::Vector2d Layout::rate(const PointSpec& p, double t) const {
+  if (p.body < 0 && p.moving()) return p.path->eval(t).col(1);
+  return Eigen::Vector2d::Zero();
+}
+
 Eigen::Vector2d Layout::velocity(const PointSpec& p, const Eigen::VectorXd& q,
-                                 const Eigen::VectorXd& v) const {
-  if (p.body < 0) return Eigen::Vector2d::Zero();
+                                 const Eigen::VectorXd& v, double t) const {
+  if (p.body < 0) return rate(p, t);
   const BodyInfo& b = bodies[p.body];
   switch (b.kind) {
     case BodyKind::particle: return {v[b.ix], v[b.iy]};
@@ -87,8 +108,8 @@ Eigen::Vector2d Layout::velocity(const PointSpec& p, const Eigen::VectorXd& q,
 }
 
 Eigen::Vector2d Layout::bias(const PointSpec& p, const Eigen::VectorXd& q,
-                             const Eigen::VectorXd& v) const {
-  if (p.body < 0) return Eigen::Vector2d::Zero();
+                             const Eigen::VectorXd& v, double t) const {
+  if (p.body < 0) return p.moving() ? Eigen::Vector2d(p.path->eval(t).col(2)) : Eigen::Vector2d::Zero();
   const BodyInfo& b = bodies[p.body];
   switch (b.kind) {
     case BodyKind::particle: return Eigen::Vector2d::Zero();

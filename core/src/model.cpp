@@ -310,10 +310,11 @@ int Model::angle_coordinate(const std::string& body, const FieldPath& path) cons
   return elements_->layout->angle_index(body, path);
 }
 
-Eigen::Vector2d Model::point_position(const desc::PointRef& point, const Eigen::VectorXd& q, const FieldPath& path) const {
+Eigen::Vector2d Model::point_position(const desc::PointRef& point, const Eigen::VectorXd& q, double t,
+                                      const FieldPath& path) const {
   require_state("Model::point_position", q);
   const Layout& layout = *elements_->layout;
-  return layout.position(layout.point(point, path), q);
+  return layout.position(layout.point(point, path), q, t);
 }
 
 void Model::require_state(const char* where, const Eigen::VectorXd& q) const {
@@ -418,10 +419,10 @@ double Model::kinetic_energy(const Eigen::VectorXd& v) const {
   return 0.5 * v.dot(elements_->mass.cwiseProduct(v));
 }
 
-double Model::potential_energy(const Eigen::VectorXd& q, double) const {
+double Model::potential_energy(const Eigen::VectorXd& q, double t) const {
   require_state("Model::potential_energy", q);
   double u = 0.0;
-  for (const auto& f : forces_) u += f->potential(q);
+  for (const auto& f : forces_) u += f->potential(q, t);
   return u;
 }
 

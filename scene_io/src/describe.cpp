@@ -12,6 +12,7 @@ desc::PointRef point_ref(const scene::PointRef& r) {
   out.body = r.body();
   out.point = r.point();
   if (r.has_at()) out.at = vec(r.at());
+  if (r.has_at_t()) out.at_t = desc::Vec2Expression{r.at_t().x(), r.at_t().y()};
   return out;
 }
 
@@ -56,7 +57,7 @@ desc::Constraint constraint(const scene::Constraint& c) {
       break;
     case scene::Constraint::kPointOnLine: {
       const auto& s = c.point_on_line();
-      out.kind = desc::PointOnLine{point_ref(s.point()), vec(s.line_point()), vec(s.direction())};
+      out.kind = desc::PointOnLine{point_ref(s.point()), vec(s.line_point()), vec(s.direction()), s.line_body()};
       break;
     }
     case scene::Constraint::kDistance: {
@@ -72,7 +73,7 @@ desc::Constraint constraint(const scene::Constraint& c) {
     }
     case scene::Constraint::kDrivenAngle: {
       const auto& s = c.driven_angle();
-      out.kind = desc::DrivenAngle{s.body_a(), s.body_b(), list(s.poly()), s.amplitude(), s.omega(), s.phase()};
+      out.kind = desc::DrivenAngle{s.body_a(), s.body_b(), list(s.poly()), s.amplitude(), s.omega(), s.phase(), s.expression()};
       break;
     }
     case scene::Constraint::kKnifeEdge: out.kind = desc::KnifeEdge{c.knife_edge().body()}; break;

@@ -57,11 +57,20 @@ struct Body {
   std::vector<double> initial_velocity;
 };
 
-/// A point on a body or fixed in the ground. body "" or "ground": the world point `at`.
+/// A world point that moves on a prescribed path: x(t), y(t) as expressions of t (m; stagger_core/expression.hpp).
+/// An empty string is 0.
+struct Vec2Expression {
+  std::string x;
+  std::string y;
+};
+
+/// A point on a body or in the ground. body "" or "ground": the world point `at`, or the moving world
+/// point `at_t` (not both).
 struct PointRef {
   std::string body;
   std::string point;
-  std::optional<Vec2> at;  // set or not, as in the scene file (a body point must not set it)
+  std::optional<Vec2> at;              // set or not, as in the scene file (a body point must not set it)
+  std::optional<Vec2Expression> at_t;  // a ground point on a path (the rows that use it are rheonomic)
 };
 
 /// Pin joint: Phi = p_a - p_b (2 rows, m).
@@ -70,11 +79,13 @@ struct Revolute {
   PointRef b;
 };
 
-/// Slider: the point stays on a ground line (1 row, m).
+/// Slider: the point stays on a line (1 row, m), fixed in the ground or, with line_body, in that body's
+/// frame (line_point and direction then in the body frame). Phi = nrm . (p - p0).
 struct PointOnLine {
   PointRef point;
   Vec2 line_point;
   Vec2 direction;
+  std::string line_body;  // "" or "ground": a ground line
 };
 
 /// Distance: squared Phi = |p_a - p_b|^2 - L^2 (m^2); scaled Phi = (|p_a - p_b|^2 - L^2)/(2L) (m).
@@ -94,7 +105,7 @@ struct AngleLock {
 };
 
 /// Driven angle: Phi = angle(body_b) - angle(body_a) - f(t),
-/// f(t) = sum_i poly[i] t^i + amplitude sin(omega t + phase) (rad).
+/// f(t) = sum_i poly[i] t^i + amplitude sin(omega t + phase) (rad), or f(t) = expression (not both).
 struct DrivenAngle {
   std::string body_a;
   std::string body_b;
@@ -102,6 +113,7 @@ struct DrivenAngle {
   double amplitude = 0.0;
   double omega = 0.0;
   double phase = 0.0;
+  std::string expression;  // "" : the polynomial and sine
 };
 
 /// Knife edge (nonholonomic), planar bodies only: Phi = -sin(theta) xd + cos(theta) yd (m/s).

@@ -66,7 +66,8 @@ class Model {
   /// Energy: 1/2 v^T M v, and the potential of gravity, constant loads and springs.
   double kinetic_energy(const Eigen::VectorXd& v) const;
   double potential_energy(const Eigen::VectorXd& q, double t) const;
-  /// True when no damper and no driven (rheonomic) constraint does work: energy is conserved.
+  /// True when no damper, no driven (rheonomic) constraint and no spring to a moving ground point does work:
+  /// energy is conserved.
   bool conservative() const { return conservative_; }
 
   const std::vector<std::string>& coordinate_names() const { return elements_->coordinate_names; }
@@ -96,10 +97,12 @@ class Model {
   bool has_force(const std::string& name) const;
   /// Index of a body's angle in q; -1 for "" or "ground". Throws SceneError (at `path`) otherwise.
   int angle_coordinate(const std::string& body, const FieldPath& path) const;
-  /// World position (m, 2) at q (n) of a point as the scene names it: a body's named point, the body's
+  /// World position (m, 2) at (q (n), t) of a point as the scene names it: a body's named point, the body's
   /// origin (point "": a rotor's pivot, a planar body's or particle's centre of mass) or a ground point
-  /// (`at`); the same point kinematics as Phi and B. Throws SceneError (at `path`) for an unknown body or point.
-  Eigen::Vector2d point_position(const desc::PointRef& point, const Eigen::VectorXd& q, const FieldPath& path = {}) const;
+  /// (`at`, or `at_t` at time t); the same point kinematics as Phi and B. Throws SceneError (at `path`) for an
+  /// unknown body or point, or an expression that does not parse.
+  Eigen::Vector2d point_position(const desc::PointRef& point, const Eigen::VectorXd& q, double t,
+                                 const FieldPath& path = {}) const;
 
  private:
   struct ConstraintEntry {

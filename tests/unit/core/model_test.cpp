@@ -274,6 +274,89 @@ constraints { name: "tow" distance { a { body: "sleigh" } b { body: "cart" point
                      out[2] = ((Vector2d(q[0], q[1]) - hitch).squaredNorm() - 0.64) / 1.6;
                      return out;
                    }});
+
+  // Drivers written as expressions (issue 13): the issue's asin(r sin wt) plus a polynomial, rotor to planar
+  // body; a product, atan2, exp and a constant power from the ground to the rotor. q = (r.th, b.th, b.x, b.y).
+  cases.push_back({"ExpressionDrivenAngles",
+                   R"pb(
+bodies { name: "r" rotor { inertia: 0.03 } }
+bodies { name: "b" planar { mass: 1.0 inertia: 0.1 angle_first: true } }
+constraints { name: "drive_rb" driven_angle { body_a: "r" body_b: "b" expression: "asin(0.1*sin(10*t)) + 0.2*t^2 - t/3" } }
+constraints { name: "drive_gr" driven_angle { body_b: "r" expression: "atan2(sin(t), 2 + cos(t)) * exp(-0.5*t) + sqrt(1+t)^1.5" } }
+constraints { name: "pin_b" revolute { a { body: "b" } b { at { x: 0.1 y: 0.2 } } } }
+)pb",
+                   4,
+                   {false, false, false, false},
+                   true,
+                   [](const VectorXd& q, const VectorXd&, double t) {
+                     VectorXd out(4);
+                     const double f1 = std::asin(0.1 * std::sin(10 * t)) + 0.2 * t * t - t / 3;
+                     const double f2 = std::atan2(std::sin(t), 2 + std::cos(t)) * std::exp(-0.5 * t) + std::pow(1 + t, 0.75);
+                     out[0] = q[1] - q[0] - f1;
+                     out[1] = q[0] - f2;
+                     out[2] = q[2] - 0.1;
+                     out[3] = q[3] - 0.2;
+                     return out;
+                   }});
+
+  // Ground points on prescribed paths (PointRef.at_t): a planar body's point pinned to one, SCALED and
+  // SQUARED distances from a rotor's point and a particle to others (an unset y is 0), and a moving ground
+  // point on a line fixed in the planar body. q = (b.x, b.y, b.th, r.th, p.x, p.y).
+  cases.push_back({"MovingGroundPoints",
+                   R"pb(
+bodies { name: "b" planar { mass: 2.0 inertia: 0.05 } points { name: "tip" local { x: 0.3 y: -0.1 } } }
+bodies { name: "r" rotor { inertia: 0.02 pivot { x: 0.1 y: -0.2 } } points { name: "rim" local { x: 0.25 y: 0.05 } } }
+bodies { name: "p" particle { mass: 0.5 } }
+constraints { name: "pin" revolute { a { body: "b" point: "tip" } b { at_t { x: "0.2*sin(3*t)" y: "0.1*t^2 - cos(2*t)" } } } }
+constraints { name: "rod_r" distance { a { at_t { x: "0.5 + 0.1*cos(4*t)" y: "tanh(t)" } } b { body: "r" point: "rim" } length: 0.7 form: SCALED } }
+constraints { name: "rod_p" distance { a { body: "p" } b { body: "ground" at_t { x: "cosh(0.5*t)" } } length: 1.1 } }
+constraints { name: "track" point_on_line { point { at_t { x: "0.3*t" y: "sinh(0.4*t)" } } line_body: "b" line_point { x: 0.1 y: 0.2 } direction { x: 1 y: 2 } } }
+)pb",
+                   6,
+                   {false, false, false, false, false},
+                   true,
+                   [](const VectorXd& q, const VectorXd&, double t) {
+                     VectorXd out(5);
+                     const Vector2d c(q[0], q[1]);
+                     const Vector2d tip = c + rot(q[2], 0.3, -0.1);
+                     out.segment<2>(0) = tip - Vector2d(0.2 * std::sin(3 * t), 0.1 * t * t - std::cos(2 * t));
+                     const Vector2d rim = Vector2d(0.1, -0.2) + rot(q[3], 0.25, 0.05);
+                     const Vector2d p2(0.5 + 0.1 * std::cos(4 * t), std::tanh(t));
+                     out[2] = ((p2 - rim).squaredNorm() - 0.49) / 1.4;
+                     out[3] = (Vector2d(q[4], q[5]) - Vector2d(std::cosh(0.5 * t), 0.0)).squaredNorm() - 1.21;
+                     const Vector2d n = rot(q[2], line_normal(1, 2).x(), line_normal(1, 2).y());
+                     out[4] = n.dot(Vector2d(0.3 * t, std::sinh(0.4 * t)) - (c + rot(q[2], 0.1, 0.2)));
+                     return out;
+                   }});
+
+  // Points on lines fixed in other bodies (PointOnLine.line_body): a rotor's point on a line of a planar
+  // body (angle first), a particle on a line of the rotor, a planar body's point on a line of a second
+  // planar body, and a fixed ground point on that line. q = (a.th, a.x, a.y, r.th, s.x, s.y, c.x, c.y, c.th).
+  cases.push_back({"LinesInBodies",
+                   R"pb(
+bodies { name: "a" planar { mass: 1.0 inertia: 0.1 angle_first: true } points { name: "slider" local { x: 0.2 y: 0.05 } } }
+bodies { name: "r" rotor { inertia: 0.03 pivot { x: -0.1 y: 0.2 } } points { name: "p" local { x: 0.4 y: -0.1 } } }
+bodies { name: "s" particle { mass: 0.3 } }
+bodies { name: "c" planar { mass: 2.0 inertia: 0.2 } }
+constraints { name: "l1" point_on_line { point { body: "r" point: "p" } line_body: "a" line_point { x: 0.3 y: -0.1 } direction { x: -0.6 y: 0.8 } } }
+constraints { name: "l2" point_on_line { point { body: "s" } line_body: "r" line_point { x: 0.1 } direction { x: 3 y: -1 } } }
+constraints { name: "l3" point_on_line { point { body: "a" point: "slider" } line_body: "c" direction { x: 0 y: 1 } } }
+constraints { name: "l4" point_on_line { point { at { x: 0.2 y: 0.3 } } line_body: "c" line_point { x: -0.2 y: 0.1 } direction { x: 1 y: 1 } } }
+)pb",
+                   9,
+                   {false, false, false, false},
+                   false,
+                   [](const VectorXd& q, const VectorXd&, double) {
+                     VectorXd out(4);
+                     auto turned = [](double th, const Vector2d& l) { return rot(th, l.x(), l.y()); };
+                     const Vector2d a(q[1], q[2]), c(q[6], q[7]), pivot(-0.1, 0.2);
+                     const Vector2d rp = pivot + rot(q[3], 0.4, -0.1), slider = a + rot(q[0], 0.2, 0.05);
+                     out[0] = turned(q[0], line_normal(-0.6, 0.8)).dot(rp - (a + rot(q[0], 0.3, -0.1)));
+                     out[1] = turned(q[3], line_normal(3, -1)).dot(Vector2d(q[4], q[5]) - (pivot + rot(q[3], 0.1, 0.0)));
+                     out[2] = turned(q[8], line_normal(0, 1)).dot(slider - c);
+                     out[3] = turned(q[8], line_normal(1, 1)).dot(Vector2d(0.2, 0.3) - (c + rot(q[8], -0.2, 0.1)));
+                     return out;
+                   }});
   return cases;
 }
 
@@ -561,6 +644,30 @@ TEST(Forces, DampersDissipateAtTheRateOfTheirDampingCoefficients) {
   }
 }
 
+TEST(Forces, SpringToAMovingPointMatchesClosedForm) {
+  // Reference: proto/scene.proto's spring, T = k (|d| - L0) + c u . dd with d = p - P(t), dd = v - P'(t), force
+  // -T u on the particle, written out for P(t) = (0.5 sin 2t, 1 + 0.1 t^2); U = k (|d| - L0)^2 / 2 at that t.
+  const Model model = model_from_text(R"pb(
+bodies { name: "p" particle { mass: 1.0 } }
+forces { name: "s" spring { a { body: "p" } b { at_t { x: "0.5*sin(2*t)" y: "1 + 0.1*t^2" } } stiffness: 30 damping: 1.5 rest_length: 0.4 } }
+)pb");
+  std::mt19937 rng(9);
+  for (int k = 0; k < 10; ++k) {
+    const VectorXd q = random_vector(rng, 2, 1.5), v = random_vector(rng, 2, 2.0);
+    const double t = 0.3 * k;
+    const Vector2d P(0.5 * std::sin(2 * t), 1 + 0.1 * t * t), Pd(std::cos(2 * t), 0.2 * t);
+    const Vector2d d = Vector2d(q[0], q[1]) - P;
+    const Vector2d u = d / d.norm();
+    const double tension = 30 * (d.norm() - 0.4) + 1.5 * u.dot(Vector2d(v[0], v[1]) - Pd);
+    const Vector2d ref = -tension * u;
+    const VectorXd Q = model.Q(q, v, t);
+    EXPECT_LE((Q - ref).norm(), kExactRel * (1 + ref.norm())) << "t = " << t << " Q = " << Q.transpose() << " ref = " << ref.transpose();
+    const double U = 15 * (d.norm() - 0.4) * (d.norm() - 0.4);
+    EXPECT_NEAR(model.potential_energy(q, t), U, kExactRel * (1 + U));
+  }
+  EXPECT_FALSE(model.conservative());
+}
+
 TEST(Forces, TorsionalSpringMatchesClosedForm) {
   // Reference: tau = -k (r - r0) - c rd on r = th_b - th_a, +tau on b, -tau on a (proto/scene.proto).
   const Model model = model_from_text(R"pb(
@@ -607,6 +714,15 @@ bodies { name: "r" rotor { inertia: 0.03 } }
       {"driven angle poly", R"pb(constraints { name: "d" driven_angle { body_b: "r" poly: [0, 2] } })pb", false},
       {"driven angle sinusoid", R"pb(constraints { name: "d" driven_angle { body_b: "r" amplitude: 0.1 omega: 1 } })pb",
        false},
+      {"driven angle expression", R"pb(constraints { name: "d" driven_angle { body_b: "r" expression: "sin(t)" } })pb", false},
+      {"constant expression", R"pb(constraints { name: "d" driven_angle { body_b: "r" expression: "2*pi/3" } })pb", true},
+      {"pin to a moving point", R"pb(constraints { name: "p" revolute { a { body: "b" } b { at_t { x: "t" } } } })pb", false},
+      {"pin to a still path", R"pb(constraints { name: "p" revolute { a { body: "b" } b { at_t { x: "1" y: "2*pi" } } } })pb",
+       true},  // an at_t without t is a fixed point
+      {"spring to a moving point", R"pb(forces { name: "s" spring { a { body: "b" } b { at_t { y: "t" } } stiffness: 3 } })pb",
+       false},
+      {"line in a body", R"pb(constraints { name: "l" point_on_line { point { at { x: 1 } } line_body: "b" direction { x: 1 } } })pb",
+       true},
   };
   for (const Case& c : cases) {
     const Model model = model_from_text(bodies + c.forces_and_constraints);
@@ -758,7 +874,7 @@ TEST(PointPosition, MatchesTheCranksClosedForm) {
     desc::PointRef ref;
     ref.body = body;
     ref.point = point;
-    return model.point_position(ref, q);
+    return model.point_position(ref, q, 0.0);
   };
   const Vector2d pin = at("crank", "pin"), pivot = at("crank", "");
   const Vector2d crank_end = at("rod", "crank_end"), slider_end = at("rod", "slider_end"), com = at("rod", "");
@@ -770,17 +886,17 @@ TEST(PointPosition, MatchesTheCranksClosedForm) {
   EXPECT_LE((com - Vector2d(0.25, 0.04)).norm(), kExactRel) << com.transpose();
   desc::PointRef ground;
   ground.at = desc::Vec2{1.5, -2.0};
-  EXPECT_EQ(model.point_position(ground, q), Vector2d(1.5, -2.0));  // a ground point is its `at`, exactly
+  EXPECT_EQ(model.point_position(ground, q, 0.0), Vector2d(1.5, -2.0));  // a ground point is its `at`, exactly
   desc::PointRef bad;
   bad.body = "rod";
   bad.point = "nowhere";
   try {
-    (void)model.point_position(bad, q);
+    (void)model.point_position(bad, q, 0.0);
     ADD_FAILURE() << "an unknown point was accepted";
   } catch (const SceneError& e) {
     EXPECT_NE(std::string(e.what()).find("nowhere"), std::string::npos) << e.what();
   }
-  EXPECT_THROW((void)model.point_position(ground, VectorXd::Zero(3)), std::invalid_argument);
+  EXPECT_THROW((void)model.point_position(ground, VectorXd::Zero(3), 0.0), std::invalid_argument);
 }
 
 }  // namespace

@@ -291,6 +291,39 @@ std::vector<BadScene> bad_scenes() {
        kParticle + "forces { name: \"s\" spring { a { body: \"p\" } b { at { x: 1 } } stiffness: -1 } }\n",
        "forces[0].spring.stiffness", {"must be a finite value >= 0"}, ""},
       {"ForceWithNoKind", kParticle + "forces { name: \"nothing\" }\n", "forces[0]", {"force 'nothing' has no kind"}, ""},
+      // Issue 13: expressions, moving ground points, lines in bodies.
+      {"UnknownFunctionInDrivenAngle",
+       "bodies { name: \"r\" rotor { inertia: 0.1 } }\nconstraints {\n  name: \"d\"\n  driven_angle {\n    body_b: \"r\"\n"
+       "    expression: \"0.1 * sni(t)\"\n  }\n}\n",
+       "constraints[0].driven_angle.expression",
+       {"constraints[0].driven_angle.expression: column 7: unknown function 'sni'"},
+       "expression: "},
+      {"ExpressionAndSinusoidBoth",
+       "bodies { name: \"r\" rotor { inertia: 0.1 } }\n"
+       "constraints { name: \"d\" driven_angle { body_b: \"r\" expression: \"t\" amplitude: 1 } }\n",
+       "constraints[0].driven_angle.expression", {"either 'expression' or poly/amplitude/omega/phase, not both"}, ""},
+      {"BadPathExpression",
+       kParticle + "constraints { name: \"pin\" revolute {\n  a { body: \"p\" }\n  b { at_t { x: \"t\" y: \"sin(t\" } } } }\n",
+       "constraints[0].revolute.b.at_t.y", {"column 6: expected ',' or ')'"}, "y: \"sin(t\""},
+      {"AtAndAtTBoth",
+       kParticle + "constraints { name: \"pin\" revolute { a { body: \"p\" } b { at { x: 1 } at_t { x: \"t\" } } } }\n",
+       "constraints[0].revolute.b.at_t", {"not both"}, ""},
+      {"AtTOnABodyPoint", kParticle + "forces { name: \"s\" spring { a { body: \"p\" at_t { x: \"t\" } } b { } } }\n",
+       "forces[0].spring.a.at_t", {"'at_t' is for ground points"}, ""},
+      {"UnknownLineBody",
+       kParticle + "constraints { name: \"l\" point_on_line { point { body: \"p\" } line_body: \"ghost\" direction { x: 1 } } }\n",
+       "constraints[0].point_on_line.line_body", {"unknown body 'ghost'"}, "line_body"},
+      {"LineInAParticle",
+       kParticle + "bodies { name: \"q\" particle { mass: 1 } }\n"
+                   "constraints { name: \"l\" point_on_line { point { body: \"p\" } line_body: \"q\" direction { x: 1 } } }\n",
+       "constraints[0].point_on_line.line_body", {"is a particle"}, ""},
+      {"PointOnItsOwnLine",
+       "bodies { name: \"b\" planar { mass: 1 inertia: 1 } }\n"
+       "constraints { name: \"l\" point_on_line { point { body: \"b\" } line_body: \"b\" direction { x: 1 } } }\n",
+       "constraints[0].point_on_line.point", {"the line's own body"}, ""},
+      {"GroundPointOnGroundLine",
+       kParticle + "constraints { name: \"l\" point_on_line { point { at_t { x: \"t\" } } direction { x: 1 } } }\n",
+       "constraints[0].point_on_line.point", {"the point must be on a body"}, ""},
   };
 }
 
