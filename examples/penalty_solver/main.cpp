@@ -82,7 +82,7 @@ int main(int argc, char** argv) {
     for (int i = 0; i < scene.bodies_size(); ++i) {
       if (scene.bodies(i).name() == d.a().body()) body = i;
     }
-    const bool ground_b = d.b().body().empty() || d.b().body() == "ground";
+    const bool ground_b = (d.b().body().empty() || d.b().body() == "ground") && !d.b().has_at_t();  // a fixed ground point
     if (!c.has_distance() || d.form() != stagger::scene::Distance::SQUARED || body < 0 ||
         !scene.bodies(body).has_particle() || !ground_b) {
       std::fprintf(stderr, "penalty_solver: constraint '%s': only squared particle-ground distances are supported\n",
