@@ -43,6 +43,7 @@
 
   // ---- one SVG element per shape, updated per frame ----
   const drawers = [];
+  const grounds = [];  // ground marks, placed per frame: a ground point on a path (at_t) moves
   const xy = (frame, p) => [F.xy[frame][2 * p], F.xy[frame][2 * p + 1]];
   const pts = list => list.map(p => p[0] + ',' + p[1]).join(' ');
   const bodyColors = StaggerPlot.palette;
@@ -50,8 +51,13 @@
   for (const s of D.shapes) {
     const active = set => (s.c !== undefined ? set[s.c] : s.f !== undefined ? set[nc + s.f] : 1) === 1;
     if (s.type === 'ground') {
-      const [x, y] = xy(0, s.p);
-      el('path', attrs({class: 'ground', d: 'M' + x + ',' + y + ' l' + -u + ',' + -1.7 * u + ' h' + 2 * u + ' z'}), layers.ground);
+      const node = el('path', attrs({class: 'ground'}), layers.ground);
+      const place = f => {
+        const [x, y] = xy(f, s.p);
+        node.setAttribute('d', 'M' + x + ',' + y + ' l' + -u + ',' + -1.7 * u + ' h' + 2 * u + ' z');
+      };
+      place(0);
+      grounds.push(place);
     } else if (s.type === 'body') {
       const color = bodyColors[bodyCount++ % bodyColors.length];
       const node = s.pts.length === 1 ?
@@ -238,6 +244,7 @@
       d.node.style.display = d.active && !d.active(set) ? 'none' : '';
       d.draw(f);
     }
+    for (const place of grounds) place(f);
     slider.value = f;
     timeEl.textContent = 't = ' + F.t[f].toFixed(4) + ' s';
     const on = D.constraints.filter((c, k) => set[k] === 1);

@@ -58,7 +58,7 @@ TEST(ShippedScenes, LoadWithTheSizesTheirHeadersState) {
     bool nonholonomic;
   };
   for (const Case& c : {Case{"scenes/pendulum.pbtxt", 2, 1, false}, Case{"scenes/slider_crank.pbtxt", 4, 3, false},
-                        Case{"scenes/knife_edge.pbtxt", 3, 1, true}}) {
+                        Case{"scenes/knife_edge.pbtxt", 3, 1, true}, Case{"scenes/axle_moving_track.pbtxt", 9, 7, false}}) {
     const LoadedScene loaded = load_scene_file(test::source_path(c.file));
     EXPECT_EQ(loaded.source, test::source_path(c.file));
     const Model model(loaded.description());
@@ -125,7 +125,8 @@ TEST(SceneDigest, IgnoresSolverSettingsButNotTheModel) {
 TEST(SceneDigest, SurvivesJsonRoundTrip) {
   // Reference: protobuf's JSON mapping prints doubles in round-trip precision, so the parsed-back
   // scene serialises to the same bytes and digest.
-  for (const char* file : {"scenes/pendulum.pbtxt", "scenes/slider_crank.pbtxt", "scenes/knife_edge.pbtxt"}) {
+  for (const char* file : {"scenes/pendulum.pbtxt", "scenes/slider_crank.pbtxt", "scenes/knife_edge.pbtxt",
+                           "scenes/axle_moving_track.pbtxt"}) {  // the last with at_t, line_body and an expression
     const LoadedScene loaded = load_scene_file(test::source_path(file));
     const std::string json = to_json(loaded.scene);
     const LoadedScene back = parse_scene(json, "x.json", "json");
