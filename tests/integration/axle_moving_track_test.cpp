@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <regex>
 #include <string>
@@ -30,9 +31,10 @@ using Eigen::VectorXd;
 constexpr double kEndTime = 2.0;    // the scene's
 constexpr double kInterval = 0.01;  // the scene's output interval
 const char* const kScene = "scenes/axle_moving_track.pbtxt";
+const char* const kReferenceCsv = "tests/reference/ref_axle_moving_track.csv";  // this file's RK4 reference, written out
 
 struct Reference {
-  std::vector<VectorXd> q;  // at k * kInterval, k = 0 .. kEndTime / kInterval
+  std::vector<VectorXd> q, v;  // at k * kInterval, k = 0 .. kEndTime / kInterval
   double max_abs_phi = 0.0;
 };
 
@@ -50,6 +52,7 @@ Reference rk4_reference(const scene_model::Model& model, int steps_per_interval)
   y << model.initial_q(), model.initial_v();
   Reference ref;
   ref.q.push_back(y.head(n));
+  ref.v.push_back(y.tail(n));
   const auto intervals = static_cast<int>(std::lround(kEndTime / kInterval));
   for (int k = 0; k < intervals; ++k) {
     for (int j = 0; j < steps_per_interval; ++j) {
@@ -59,6 +62,7 @@ Reference rk4_reference(const scene_model::Model& model, int steps_per_interval)
       y += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
     }
     ref.q.push_back(y.head(n));
+    ref.v.push_back(y.tail(n));
     const double t = (k + 1) * kInterval;
     ref.max_abs_phi = std::max(ref.max_abs_phi, model.phi(y.head(n), y.tail(n), t).cwiseAbs().maxCoeff());
   }
@@ -80,13 +84,15 @@ struct AxleRun {
   double max_violation = 0.0;
   double nonconverged = -1.0;
   double max_error = 0.0;  // over every row at an output time and every coordinate (m or rad)
+  double coordinator_error = -1.0;  // summary.json's trajectory_error_max against the shipped reference CSV
   std::size_t rows = 0;
   std::string output;
 };
 
 AxleRun run_scene(const std::string& name, const std::string& args) {
   const std::string out = fresh_dir(name);
-  const CommandResult r = run_coordinator("--no-report --scene " + source_path(kScene) + " " + args, out);
+  const CommandResult r = run_coordinator(
+      "--no-report --scene " + source_path(kScene) + " --reference " + source_path(kReferenceCsv) + " " + args, out);
   AxleRun run;
   run.output = r.output;
   EXPECT_EQ(r.exit_code, 0) << r.output;
@@ -94,6 +100,7 @@ AxleRun run_scene(const std::string& name, const std::string& args) {
   run.status = s.text("status");
   run.max_violation = s.number("max_constraint_violation");
   run.nonconverged = s.number("nonconverged_steps");
+  run.coordinator_error = s.number("trajectory_error_max");
   const Csv c(out + "/trajectory.csv");
   run.rows = c.rows();
   const std::vector<std::string>& names = model().coordinate_names();
@@ -124,6 +131,48 @@ TEST(AxleMovingTrack, TheReferenceIsFarMoreAccurateThanTheRunsItJudges) {
   EXPECT_GE(travel, 0.05) << "largest coordinate change over the run";
 }
 
+// The reference as tests/reference/ref_axle_moving_track.csv holds it: t, the coordinates, the velocities.
+std::string reference_csv(const Reference& ref) {
+  std::string out = "t";
+  for (const std::string& name : model().coordinate_names()) out += "," + name;
+  for (const std::string& name : model().velocity_names()) out += "," + name;
+  out += "\n";
+  char cell[32];
+  for (std::size_t k = 0; k < ref.q.size(); ++k) {
+    std::snprintf(cell, sizeof cell, "%.15e", static_cast<double>(k) * kInterval);
+    out += cell;
+    for (const VectorXd* x : {&ref.q[k], &ref.v[k]}) {
+      for (Eigen::Index j = 0; j < x->size(); ++j) {
+        std::snprintf(cell, sizeof cell, ",%.15e", (*x)[j]);
+        out += cell;
+      }
+    }
+    out += "\n";
+  }
+  return out;
+}
+
+TEST(AxleMovingTrack, ShippedReferenceCsvIsThisReference) {
+  // Reference: this file's RK4 reference; the CSV holds it to 16 significant digits (%.15e), so every entry must
+  // agree to 1e-14 relative (1e-12 absolute for the O(1) entries: rounding of the pass-free RK4 on another
+  // compiler). Made by STAGGER_WRITE_REFERENCE=1 build/bin/integration_tests --gtest_filter='*ShippedReference*'
+  // (tests/reference/README.md).
+  const std::string text = reference_csv(reference());
+  if (std::getenv("STAGGER_WRITE_REFERENCE") != nullptr) std::ofstream(source_path(kReferenceCsv)) << text;
+  const Csv csv(source_path(kReferenceCsv));
+  ASSERT_EQ(csv.rows(), reference().q.size());
+  double worst = 0.0;
+  for (std::size_t k = 0; k < csv.rows(); ++k) {
+    EXPECT_NEAR(csv.at(k, "t"), static_cast<double>(k) * kInterval, 1e-15);
+    for (std::size_t j = 0; j < model().coordinate_names().size(); ++j) {
+      const auto i = static_cast<Eigen::Index>(j);
+      worst = std::max(worst, std::abs(csv.at(k, model().coordinate_names()[j]) - reference().q[k][i]));
+      worst = std::max(worst, std::abs(csv.at(k, model().velocity_names()[j]) - reference().v[k][i]));
+    }
+  }
+  EXPECT_LE(worst, 1e-12);
+}
+
 TEST(AxleMovingTrack, RunsOkNearTheReferenceAtSecondOrder) {
   // Runs: the scene's staggered method (eps 1e-9, tol 1e-11) at its h = 1e-3 s and at h/2, over ipc.
   // Status: "ok" with no step left unconverged (2 passes per step were measured).
@@ -145,6 +194,8 @@ TEST(AxleMovingTrack, RunsOkNearTheReferenceAtSecondOrder) {
   EXPECT_LE(coarse.max_violation, 2.5e-6);
   EXPECT_LE(fine.max_violation, 2.5e-6 / 4.0 * 1.2);
   EXPECT_LE(coarse.max_error, 1e-5);
+  // The coordinator's own measure against the shipped CSV (max abs q error at its times) is the same number.
+  EXPECT_NEAR(coarse.coordinator_error, coarse.max_error, 1e-12);
   const double order = std::log2(coarse.max_error / fine.max_error);
   EXPECT_NEAR(order, 2.0, 0.3) << "e(h) = " << coarse.max_error << " e(h/2) = " << fine.max_error;
   std::printf("[ measured ] max|Phi| %.3g / %.3g; error against the reference %.3g / %.3g (h = 1e-3 / 5e-4 s)\n",
