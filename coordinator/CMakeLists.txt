@@ -22,7 +22,7 @@ add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/report_assets.cpp
   DEPENDS ${REPORT_LIBS_DIR}/stamp ${REPORT_SOURCES} ${REPORT_DIR}/embed.cmake
   COMMENT "report.html: embedding its scripts" VERBATIM)
 
-add_library(coordinator src/report.cpp ${CMAKE_CURRENT_BINARY_DIR}/report_assets.cpp src/run.cpp src/interrupt.cpp src/module_link.cpp src/modules.cpp src/ports.cpp src/checkpoint.cpp src/extrapolate.cpp src/settings.cpp src/output.cpp src/process.cpp)
+add_library(coordinator src/report.cpp ${CMAKE_CURRENT_BINARY_DIR}/report_assets.cpp src/run.cpp src/command.cpp src/sweep.cpp src/interrupt.cpp src/module_link.cpp src/modules.cpp src/ports.cpp src/checkpoint.cpp src/extrapolate.cpp src/settings.cpp src/output.cpp src/process.cpp)
 target_include_directories(coordinator PUBLIC include)
 target_link_libraries(coordinator PUBLIC stagger_core scene_io stagger_proto PRIVATE stagger_warnings)
 

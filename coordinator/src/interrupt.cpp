@@ -25,4 +25,6 @@ void install_interrupt_handlers() {
 
 int interrupt_signal() { return static_cast<int>(g_signal); }
 
+void clear_interrupt() { g_signal = 0; }
+
 }  // namespace stagger::coordinator

@@ -8,7 +8,7 @@
 
 #include "coordinator/builtin_modules.hpp"
 #include "coordinator/run.hpp"
-#include "report.hpp"
+#include "coordinator/command.hpp"
 #include "stagger/cli_checks.hpp"
 #include "stagger_core/error.hpp"
 
@@ -107,39 +107,32 @@ int main(int argc, char** argv) {
     if (!resume_dir.empty()) {
       // The run's own resolved scene; its settings, not the command line's, define the run: a flag that
       // would change them is refused, --end-time moves the end.
-      for (const char* flag : {"--scene", "--out", "--constraint-solver", "--gamma", "--alpha", "--beta", "--eps", "--step",
-                               "--tol", "--max-passes", "--predictor", "--iteration", "--output-interval", "--extrapolate",
-                               "--rtol", "--atol"}) {
+      for (const std::string& flag : coordinator::flags_refused_with_resume()) {
         if (app.count(flag) != 0) {
-          throw Error(ErrorCode::bad_scene, std::string(flag) + " cannot be given with --resume: the run continues with "
+          throw Error(ErrorCode::bad_scene, flag + " cannot be given with --resume: the run continues with "
                                             "the scene and settings it was started with (" + resume_dir +
                                             "/scene.pbtxt); start a new run instead (only --end-time may change)");
         }
       }
-      options.scene = scene_model::load_scene_file(resume_dir + "/scene.pbtxt");
-      const std::optional<double> end_time = options.overrides.end_time;
-      options.overrides = coordinator::Overrides{};
-      options.overrides.end_time = end_time;
-      options.out_dir = resume_dir;
-      options.resume = true;
+      coordinator::prepare_resume(options, resume_dir);
     } else {
       options.scene = scene_file.empty() ? scene_model::embedded_slider_crank() : scene_model::load_scene_file(scene_file);
     }
-    coordinator::check_trace(options);  // before anything is written
-    const coordinator::Summary s = coordinator::run(options);
-    const std::string report_path = coordinator::report_after_run(report, options.scene, s);
+    const coordinator::CommandResult result = coordinator::run_command(options, report);
+    const coordinator::Summary& s = result.summary;
+    const std::string& report_path = result.report_path;
     std::fprintf(stderr, "%s %s (%s): %lld steps, max|Phi| %.3g, passes %.2f (max %d), %.3f s, %llu messages -> %s\n",
                  s.scene.c_str(), s.method.c_str(), s.transport.c_str(), static_cast<long long>(s.steps),
                  s.max_constraint_violation, s.passes_mean, s.passes_max, s.wall_time_s,
                  static_cast<unsigned long long>(s.messages), s.out_dir.c_str());
     if (coordinator::has_warnings(s.status)) {
       std::fprintf(stderr, "coordinator: run finished with warnings: %s\n", s.status.c_str());
-      return 3;
+      return result.exit_status;
     }
     if (s.status != "ok") {
       std::fprintf(stderr, "coordinator: run %s: %s\n", coordinator::interrupt_signal() ? "interrupted" : "failed",
                    s.status.c_str());
-      return coordinator::interrupt_signal() ? 128 + coordinator::interrupt_signal() : 1;
+      return result.exit_status;
     }
     std::fprintf(stderr, "  results: %s/trajectory.csv, %s/summary.json\n  plot: %s\n", s.out_dir.c_str(),
                  s.out_dir.c_str(), s.plot.c_str());

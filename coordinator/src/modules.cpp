@@ -133,7 +133,7 @@ void launch(const RunOptions& options, CurveSetup& curve, const std::string& sce
     }
     dyn.open(s.ctx, dyn_ep, true, options.timeout, curve.dynamics);
     con.open(s.ctx, con_ep, true, options.timeout, curve.constraint);
-    const std::string dir = self_dir();
+    const std::string dir = options.module_dir.empty() ? self_dir() : options.module_dir;
     dyn.launch_process(options.dynamics_exe.empty() ? dir + "/dynamics_module" : options.dynamics_exe, dyn.endpoint(),
                        scene_path, dyn_keys);
     con.launch_process(options.constraint_exe.empty() ? dir + "/constraint_module" : options.constraint_exe, con.endpoint(),

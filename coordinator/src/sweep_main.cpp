@@ -12,6 +12,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <map>
 #include <sstream>
@@ -23,6 +24,7 @@
 #include "coordinator/builtin_modules.hpp"
 #include "coordinator/process.hpp"
 #include "coordinator/run.hpp"
+#include "coordinator/sweep.hpp"
 #include "report.hpp"
 #include "stagger/cli_checks.hpp"
 #include "stagger_core/error.hpp"
@@ -35,19 +37,10 @@ namespace {
 using namespace stagger;
 namespace fs = std::filesystem;
 using stagger::coordinator::Summary;
+using Row = coordinator::SweepRow;
+using coordinator::SweepOptions;
 
-struct Row {
-  std::string scene, method, transport, iteration, label, status;
-  double h = 0, eps = 0, tol = 0, rtol = 0;
-  int max_passes = 0, predictor = 0, repeat = 0;
-  Summary s;
-};
-
-std::string g(double x) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.6g", x);
-  return buf;
-}
+std::string g(double x) { return coordinator::sweep_number(x); }
 std::string opt(const std::optional<double>& x) { return x ? g(*x) : ""; }
 
 double median(std::vector<double> x) {
@@ -63,22 +56,6 @@ std::string find_gnuplot() {
   }
   return {};
 }
-
-// What the command line asks for.
-struct SweepOptions {
-  std::vector<std::string> scenes{"scenes/pendulum.pbtxt"}, methods{"staggered"}, iterations{"fixed-point"},
-      transports{"direct"};
-  std::vector<double> steps{0.01}, eps_list{1e-8}, tols{1e-10}, rtols{0.0}, ida_rtols;
-  std::vector<int> passes{30}, predictors{1}, extrapolations{0};
-  std::optional<double> end_time;
-  int repeat = 3;
-  std::string out = "results/sweep", reference_dir = "tests/reference";
-  bool ida_trajectories = false;
-  bool report = true;  // OUT/report.html: the diagrams, interactive
-  // Given on the command line: with rtol > 0 the coordinator chooses h's first value from the scene and
-  // eps, tol, max_passes from the tolerance unless they are given (docs/method.md 5.10).
-  bool step_given = false, eps_given = false, tol_given = false, passes_given = false;
-};
 
 void add_options(CLI::App& app, SweepOptions& o) {
   app.add_option("--scene", o.scenes, "scene files")->delimiter(',');
@@ -126,68 +103,6 @@ void add_options(CLI::App& app, SweepOptions& o) {
                "write OUT/report.html (default): the work-precision diagrams, a point's configuration on hover, offline");
 }
 
-// One configuration of the grid.
-struct Config {
-  std::string scene_file, method, transport, iteration;
-  double h, eps, tol;
-  int max_passes, predictor;
-  int extrapolate;
-  double rtol;  // 0: fixed steps
-};
-
-// The grid: every combination, for every scene.
-std::vector<Config> make_grid(const SweepOptions& o) {
-  std::vector<Config> grid;
-  for (const auto& sc : o.scenes)
-    for (const auto& m : o.methods)
-      for (double h : o.steps)
-        for (double e : o.eps_list)
-          for (double t : o.tols)
-            for (int p : o.passes)
-              for (int pr : o.predictors)
-                for (const auto& it : o.iterations)
-                  for (const auto& tr : o.transports)
-                    for (int x : o.extrapolations)
-                      for (double rt : o.rtols) grid.push_back({sc, m, tr, it, h, e, t, p, pr, x, rt});
-  return grid;
-}
-
-// The curve label of each configuration: the method and the dimensions that vary (h is the
-// curve's parameter; rtol that of an error-controlled curve, whose first step h0 is then named).
-class Labeller {
- public:
-  explicit Labeller(const std::vector<Config>& grid) {
-    auto varies = [&](auto member) {
-      for (const auto& c : grid) {
-        if (!(c.*member == grid.front().*member)) return true;
-      }
-      return false;
-    };
-    eps_ = varies(&Config::eps);
-    tol_ = varies(&Config::tol);
-    pass_ = varies(&Config::max_passes);
-    pred_ = varies(&Config::predictor);
-    it_ = varies(&Config::iteration);
-    tr_ = varies(&Config::transport);
-    h_ = varies(&Config::h);
-  }
-  std::string operator()(const Config& c) const {
-    std::string label = c.method;
-    if (eps_) label += " eps=" + g(c.eps);
-    if (tol_) label += " tol=" + g(c.tol);
-    if (pass_) label += c.max_passes == 1 ? " 1-pass" : " passes<=" + std::to_string(c.max_passes);
-    if (pred_) label += " pred" + std::to_string(c.predictor);
-    if (it_) label += " " + c.iteration;
-    if (tr_) label += " " + c.transport;
-    if (c.extrapolate) label += " extrapolated x" + std::to_string(c.extrapolate);
-    if (c.rtol > 0.0) label += std::string(" error-controlled") + (h_ ? " h0=" + g(c.h) : "");
-    return label;
-  }
-
- private:
-  bool eps_ = false, tol_ = false, pass_ = false, pred_ = false, it_ = false, tr_ = false, h_ = false;
-};
-
 class SweepProgress {
  public:
   explicit SweepProgress(std::size_t total) : total_(total), start_(std::chrono::steady_clock::now()) {}
@@ -208,50 +123,6 @@ class SweepProgress {
   std::chrono::steady_clock::time_point start_;
 };
 
-std::string reference_for(const SweepOptions& o, const std::string& name) {
-  const std::string path = o.reference_dir + "/ref_" + name + ".csv";
-  return fs::exists(path) ? path : std::string();
-}
-
-Row run_config(const SweepOptions& o, const Config& c, const scene_model::LoadedScene& scene, const std::string& label,
-               int repeat, std::size_t index) {
-  coordinator::RunOptions r;
-  r.scene = scene;
-  const bool controlled = c.rtol > 0.0;
-  r.overrides.method = c.method;
-  if (!controlled || o.step_given) r.overrides.h = c.h;
-  if (!controlled || o.eps_given) r.overrides.eps = c.eps;
-  if (!controlled || o.tol_given) r.overrides.tol = c.tol;
-  if (!controlled || o.passes_given) r.overrides.max_passes = c.max_passes;
-  if (controlled) r.overrides.rtol = c.rtol;
-  r.overrides.predictor = c.predictor;
-  r.overrides.iteration = c.iteration;
-  r.overrides.end_time = o.end_time;
-  r.overrides.output_interval = controlled ? 0.01 : std::max(c.h, 0.01);  // the rows of tests/reference/
-  r.transport = c.transport;
-  r.extrapolate = c.extrapolate;
-  r.reference = reference_for(o, scene.scene.name());
-  r.out_dir = o.out + "/runs/" + std::to_string(index);
-  r.plot = false;
-  r.progress = false;
-  coordinator::use_builtin_modules(r);
-  Row row{scene.scene.name(), c.method, c.transport, c.iteration, label, "", c.h, c.eps, c.tol, c.rtol,
-          c.max_passes, c.predictor, repeat, {}};
-  try {
-    row.s = coordinator::run(r);
-    if (controlled) {  // what the run used: the first step, and eps, tol and max passes as chosen from rtol
-      row.h = row.s.h;
-      row.eps = row.s.eps;
-      row.tol = row.s.tol;
-      row.max_passes = row.s.max_passes;
-    }
-  } catch (const Error& e) {
-    row.s.status = e.what();  // this configuration is refused (e.g. --extrapolate with events); the sweep goes on
-  }
-  row.status = row.s.status;
-  return row;
-}
-
 #ifdef STAGGER_HAVE_IDA
 Row run_ida(const SweepOptions& o, const scene_model::LoadedScene& scene, double rtol, int repeat) {
   ida_peer::Result result;
@@ -262,7 +133,7 @@ Row run_ida(const SweepOptions& o, const scene_model::LoadedScene& scene, double
     trajectory = dir + "/ref_" + scene.scene.name() + ".csv";
   }
   try {
-    result = ida_peer::run_ida_ggl(scene, rtol, o.end_time, reference_for(o, scene.scene.name()), trajectory);
+    result = ida_peer::run_ida_ggl(scene, rtol, o.end_time, coordinator::sweep_reference(o, scene.scene.name()), trajectory);
   } catch (const Error& e) {
     result.status = e.what();  // IDA could not be set up for this run; the sweep goes on
   }
@@ -283,48 +154,24 @@ Row run_ida(const SweepOptions& o, const scene_model::LoadedScene& scene, double
 
 // Every run of the grid, `repeat` times, and the IDA runs. Throws for a scene that does not load.
 std::vector<Row> run_all(const SweepOptions& o) {
-  const std::vector<Config> grid = make_grid(o);
-  const Labeller label(grid);
-  SweepProgress progress(static_cast<std::size_t>(o.repeat) * (grid.size() + o.scenes.size() * o.ida_rtols.size()));
+  SweepProgress progress(static_cast<std::size_t>(o.repeat) *
+                         (coordinator::make_sweep_grid(o).size() + o.scenes.size() * o.ida_rtols.size()));
+  std::function<void(int, std::vector<Row>&)> ida;
+#ifdef STAGGER_HAVE_IDA
   std::map<std::string, scene_model::LoadedScene> loaded;
   for (const auto& sc : o.scenes) loaded.emplace(sc, scene_model::load_scene_file(sc));
-  std::vector<Row> rows;
-  for (int r = 0; r < o.repeat; ++r) {
-    for (const Config& c : grid) {
-      rows.push_back(run_config(o, c, loaded.at(c.scene_file), label(c), r, rows.size()));
-      progress.tick();
-    }
-#ifdef STAGGER_HAVE_IDA
+  ida = [&](int r, std::vector<Row>& rows) {
     for (const auto& sc : o.scenes) {
       for (double rtol : o.ida_rtols) {
         rows.push_back(run_ida(o, loaded.at(sc), rtol, r));
         progress.tick();
       }
     }
+  };
 #endif
-  }
+  std::vector<Row> rows = coordinator::run_sweep(o, coordinator::use_builtin_modules, ida, [&] { progress.tick(); });
   progress.finish();
   return rows;
-}
-
-void write_csv(const std::string& path, const std::vector<Row>& rows) {
-  std::ofstream csv(path);
-  csv << "scene,method,label,transport,iteration,h,rtol,eps,tol,max_passes,predictor,repeat,status,steps,passes_mean,"
-         "passes_max,nonconverged_steps,max_constraint_violation,max_energy_drift,trajectory_error_max,"
-         "trajectory_error_end,wall_time_s,us_per_step,messages,bytes,max_cond_s,rejected_steps,h_min_used,h_max_used,"
-         "min_h_steps\n";
-  for (const Row& r : rows) {
-    const double us = r.s.steps ? 1e6 * r.s.wall_time_s / static_cast<double>(r.s.steps) : 0.0;
-    std::string status = r.status;
-    std::replace(status.begin(), status.end(), ',', ';');
-    csv << r.scene << ',' << r.method << ',' << r.label << ',' << r.transport << ',' << r.iteration << ',' << g(r.h)
-        << ',' << g(r.rtol) << ',' << g(r.eps) << ',' << g(r.tol) << ',' << r.max_passes << ',' << r.predictor << ','
-        << r.repeat << ',' << status << ',' << r.s.steps << ',' << g(r.s.passes_mean) << ',' << r.s.passes_max << ','
-        << r.s.nonconverged_steps << ',' << g(r.s.max_constraint_violation) << ',' << opt(r.s.max_energy_drift) << ','
-        << opt(r.s.trajectory_error_max) << ',' << opt(r.s.trajectory_error_end) << ',' << g(r.s.wall_time_s) << ','
-        << g(us) << ',' << r.s.messages << ',' << r.s.bytes << ',' << g(r.s.max_cond_s) << ',' << r.s.rejected_steps << ','
-        << g(r.s.h_min_used) << ',' << g(r.s.h_max_used) << ',' << r.s.min_h_steps << '\n';
-  }
 }
 
 // A point of a curve: the wall times of its repetitions (their median is plotted) and its first row.
@@ -416,7 +263,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "\nsweep: %s\n", e.what());
     return 2;
   }
-  write_csv(o.out + "/sweep.csv", rows);
+  coordinator::write_sweep_csv(o.out + "/sweep.csv", rows);
   const std::string gnuplot = find_gnuplot();
   for (const auto& [scene, labels] : make_curves(rows)) draw_scene(o, gnuplot, scene, labels);
   std::fprintf(stderr, "sweep: %zu runs -> %s/sweep.csv%s\n", rows.size(), o.out.c_str(),

@@ -64,6 +64,7 @@ struct RunOptions {
   std::string out_dir;               // default results/<scene>-<method>
   std::string dynamics_exe;          // default: dynamics_module beside the coordinator
   std::string constraint_exe;        // default: constraint_module beside the coordinator
+  std::string module_dir;            // where the built-in module executables are (default: beside this program)
   std::string dynamics_endpoint;     // connect to a running dynamics module instead
   std::string constraint_endpoint;   // connect to a running constraint module instead
   // CURVE with modules the coordinator connects to (required off loopback): key files.
@@ -139,6 +140,8 @@ struct Summary {
 void install_interrupt_handlers();
 /// The signal that asked to stop, or 0.
 int interrupt_signal();
+/// Forgets it (a program that runs the coordinator more than once: InterruptScope in command.hpp).
+void clear_interrupt();
 
 /// Runs to the end or to the first failure. Results so far are written either way; a failure
 /// is in Summary::status (and the return value of main is non-zero). Throws stagger::Error only
