@@ -29,6 +29,13 @@ endif()
 
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
+# The Python module (python/, pybind11) links the libraries into a shared object: every target is
+# position-independent then (no change in the arithmetic; scripts/golden checks the bits).
+option(STAGGER_PYTHON "Build the Python module stagger where pybind11 and Python 3's headers are found" ON)
+if(STAGGER_PYTHON)
+  set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+endif()
+
 add_subdirectory(core)
 add_subdirectory(proto)
 add_subdirectory(scene_io)
@@ -42,6 +49,7 @@ if(SUNDIALS_FOUND)
   add_subdirectory(ida_peer)
 endif()
 add_subdirectory(coordinator)
+add_subdirectory(python)
 
 if(STAGGER_BUILD_BENCH)
   find_package(benchmark REQUIRED)

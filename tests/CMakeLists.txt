@@ -51,7 +51,7 @@ endif()
 # No function in the coordinator or the modules longer than 150 lines (issue 9); the check must
 # catch one of 151 lines.
 add_test(NAME function_size COMMAND python3 ${PROJECT_SOURCE_DIR}/scripts/check-function-size ${PROJECT_SOURCE_DIR}
-  coordinator dynamics_module constraint_module)
+  coordinator dynamics_module constraint_module python)
 add_test(NAME function_size_selftest COMMAND bash -c
   "d=$(mktemp -d) && mkdir $d/x && { echo 'int f(int a) {'; for i in $(seq 149); do echo '  a += 1;'; done; echo '  return a; }'; } > $d/x/f.cpp && ! python3 ${PROJECT_SOURCE_DIR}/scripts/check-function-size $d x 2>/dev/null && rm -rf $d")
 set_tests_properties(function_size function_size_selftest PROPERTIES LABELS unit)
@@ -59,3 +59,28 @@ set_tests_properties(function_size function_size_selftest PROPERTIES LABELS unit
 # report.html's libraries are optional: without npm, or offline, the build goes on (scripts/report-libs).
 add_test(NAME report_libs_without_npm COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/report_libs_test.sh ${PROJECT_SOURCE_DIR})
 set_tests_properties(report_libs_without_npm PROPERTIES LABELS unit)
+
+# The Python module stagger and the constraint module written in Python (tests/python/, pytest from Debian run
+# by the interpreter the module was built for, docs/decisions.md 36). Where pybind11 or Python's headers are
+# absent, or the module is off (the sanitized build: an ASan runtime cannot be loaded into python3), one test
+# says so and is skipped.
+if(STAGGER_PYTHON_FOUND)
+  foreach(part run sweep)
+    add_test(NAME python_${part} COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider
+      ${CMAKE_CURRENT_SOURCE_DIR}/python/test_${part}.py)
+    set_tests_properties(python_${part} PROPERTIES LABELS python TIMEOUT 300 ENVIRONMENT
+      "STAGGER_SOURCE_DIR=${PROJECT_SOURCE_DIR};STAGGER_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};STAGGER_PYTHON_DIR=${STAGGER_PYTHON_DIR};STAGGER_EXAMPLES_DIR=${CMAKE_BINARY_DIR}/examples")
+  endforeach()
+  add_dependencies(integration_tests stagger_python)
+  if(TARGET python_solver_example)
+    add_dependencies(integration_tests python_solver_example)
+  endif()
+else()
+  if(STAGGER_PYTHON)
+    set(why "pybind11 or Python 3's headers not found (Debian: apt-get install pybind11-dev python3-dev, or bash scripts/setup.sh)")
+  else()
+    set(why "STAGGER_PYTHON is OFF in this build")
+  endif()
+  add_test(NAME python_tests COMMAND ${CMAKE_COMMAND} -E echo "python tests skipped: the module stagger is not built: ${why}")
+  set_tests_properties(python_tests PROPERTIES LABELS python SKIP_REGULAR_EXPRESSION "python tests skipped")
+endif()
