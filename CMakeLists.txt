@@ -66,6 +66,10 @@ if(STAGGER_BUILD_EXAMPLES)
     CMAKE_ARGS -DCMAKE_BUILD_TYPE=${CMAKE_BUILD_TYPE} -DCMAKE_CXX_COMPILER=${CMAKE_CXX_COMPILER}
     INSTALL_COMMAND ""
     BUILD_ALWAYS ON)
+  # The constraint module written in Python (protoc's Python code at build time), where Python is.
+  if(STAGGER_PYTHON_FOUND)
+    add_subdirectory(examples/python_solver)
+  endif()
 endif()
 
 option(STAGGER_FUZZ "Build the libFuzzer targets (clang, with -fsanitize=address,undefined in CMAKE_CXX_FLAGS)" OFF)
