@@ -65,7 +65,7 @@ set_tests_properties(report_libs_without_npm PROPERTIES LABELS unit)
 # absent, or the module is off (the sanitized build: an ASan runtime cannot be loaded into python3), one test
 # says so and is skipped.
 if(STAGGER_PYTHON_FOUND)
-  foreach(part run solver sweep)
+  foreach(part run solver sweep example)
     add_test(NAME python_${part} COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider
       ${CMAKE_CURRENT_SOURCE_DIR}/python/test_${part}.py)
     set_tests_properties(python_${part} PROPERTIES LABELS python TIMEOUT 300 ENVIRONMENT
