@@ -51,10 +51,12 @@ endif()
 # No function in the coordinator or the modules longer than 150 lines (issue 9); the check must
 # catch one of 151 lines.
 add_test(NAME function_size COMMAND python3 ${PROJECT_SOURCE_DIR}/scripts/check-function-size ${PROJECT_SOURCE_DIR}
-  coordinator dynamics_module constraint_module python)
+  coordinator dynamics_module constraint_module python examples)
 add_test(NAME function_size_selftest COMMAND bash -c
   "d=$(mktemp -d) && mkdir $d/x && { echo 'int f(int a) {'; for i in $(seq 149); do echo '  a += 1;'; done; echo '  return a; }'; } > $d/x/f.cpp && ! python3 ${PROJECT_SOURCE_DIR}/scripts/check-function-size $d x 2>/dev/null && rm -rf $d")
-set_tests_properties(function_size function_size_selftest PROPERTIES LABELS unit)
+add_test(NAME function_size_selftest_python COMMAND bash -c
+  "d=$(mktemp -d) && mkdir $d/x && { echo 'def f(a):'; for i in $(seq 149); do echo '    a += 1'; done; echo '    return a'; } > $d/x/f.py && ! python3 ${PROJECT_SOURCE_DIR}/scripts/check-function-size $d x 2>/dev/null && rm -rf $d")
+set_tests_properties(function_size function_size_selftest function_size_selftest_python PROPERTIES LABELS unit)
 
 # report.html's libraries are optional: without npm, or offline, the build goes on (scripts/report-libs).
 add_test(NAME report_libs_without_npm COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/report_libs_test.sh ${PROJECT_SOURCE_DIR})
