@@ -67,16 +67,16 @@ set_tests_properties(report_libs_without_npm PROPERTIES LABELS unit)
 # absent, or the module is off (the sanitized build: an ASan runtime cannot be loaded into python3), one test
 # says so and is skipped.
 if(STAGGER_PYTHON_FOUND)
-  foreach(part run solver sweep example)
+  set(parts run sweep example)
+  if(TARGET python_solver_example)
+    list(APPEND parts solver)  # examples/python_solver is built with the examples (STAGGER_BUILD_EXAMPLES)
+  endif()
+  foreach(part ${parts})
     add_test(NAME python_${part} COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider
       ${CMAKE_CURRENT_SOURCE_DIR}/python/test_${part}.py)
     set_tests_properties(python_${part} PROPERTIES LABELS python TIMEOUT 300 ENVIRONMENT
-      "STAGGER_SOURCE_DIR=${PROJECT_SOURCE_DIR};STAGGER_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};STAGGER_PYTHON_DIR=${STAGGER_PYTHON_DIR};STAGGER_EXAMPLES_DIR=${CMAKE_BINARY_DIR}/examples")
+      "PYTHONDONTWRITEBYTECODE=1;STAGGER_SOURCE_DIR=${PROJECT_SOURCE_DIR};STAGGER_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};STAGGER_PYTHON_DIR=${STAGGER_PYTHON_DIR};STAGGER_EXAMPLES_DIR=${CMAKE_BINARY_DIR}/examples")
   endforeach()
-  add_dependencies(integration_tests stagger_python)
-  if(TARGET python_solver_example)
-    add_dependencies(integration_tests python_solver_example)
-  endif()
 else()
   if(STAGGER_PYTHON)
     set(why "pybind11 or Python 3's headers not found (Debian: apt-get install pybind11-dev python3-dev, or bash scripts/setup.sh)")

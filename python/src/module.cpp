@@ -4,9 +4,13 @@
 // trajectory.csv and summary.json, into numpy arrays and a dict. The GIL is released while a run goes on;
 // SIGINT, SIGTERM and SIGHUP end it cleanly as on the command line (coordinator::InterruptScope), and the
 // signal is then raised again for Python's own handlers (Ctrl-C: KeyboardInterrupt).
+#include <chrono>
 #include <csignal>
+#include <cstdio>
+#include <exception>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
@@ -154,7 +158,13 @@ int sweep(const py::dict& o, bool handle_signals) {
       };
       const std::vector<coordinator::SweepRow> rows = coordinator::run_sweep(s, modules, {});
       coordinator::write_sweep_csv(s.out + "/sweep.csv", rows);
-      if (s.report) coordinator::write_sweep_report(s.out);
+      if (s.report) {
+        try {
+          coordinator::write_sweep_report(s.out);
+        } catch (const std::exception& e) {  // as the sweep tool: the CSV stands, the report is a warning
+          std::fprintf(stderr, "sweep: warning: no report.html: %s (sweep.csv stands)\n", e.what());
+        }
+      }
       runs = rows.size();
       if (scope) signal = scope->restore_and_raise();
     }

@@ -175,3 +175,16 @@ def test_ctrl_c_raises_keyboard_interrupt_and_stops_the_modules(tmp_path):
     header, rows = read_csv(trajectory)
     assert len(rows) >= 2 and all(len(row) == len(header) for row in rows)
     assert trajectory.read_text().endswith("\n")
+
+
+def test_nonconverged_steps_warn_as_the_command_line_does(stagger, tmp_path):
+    # Two passes cannot reach tol = 1e-14 on the pendulum: every step but the first (from rest) ends non-converged (README, status).
+    args = dict(end_time=0.1, max_passes=2, tol=1e-14, transport="direct", plot=False, report=False)
+    done = coordinator("--scene", scene("pendulum.pbtxt"), "--end-time", "0.1", "--max-passes", "2", "--tol", "1e-14",
+                       "--transport", "direct", "--no-plot", "--no-report", "--out", tmp_path / "cli", check=False)
+    assert done.returncode == 3
+    with pytest.warns(stagger.NonConvergedWarning, match="ok_with_warnings: 9 of 10 steps did not converge within max_passes 2"):
+        r = stagger.run(scene("pendulum.pbtxt"), out=tmp_path / "py", **args)
+    assert r.exit_status == 3
+    with open(tmp_path / "cli" / "summary.json") as f:
+        assert r.status == json.load(f)["status"]
