@@ -22,8 +22,10 @@ import numpy as np
 
 from . import _stagger
 from ._errors import Error, NonConvergedWarning, RunError, SceneError
+from .plots import plot_sweep
 
-__all__ = ["run", "sweep", "Result", "Error", "SceneError", "RunError", "NonConvergedWarning", "read_result"]
+__all__ = ["run", "sweep", "plot_sweep", "Result", "Error", "SceneError", "RunError", "NonConvergedWarning",
+           "read_result", "read_sweep"]
 
 _TRANSPORTS = ("ipc", "shm", "tcp", "inproc", "direct")
 _MAX_TIMEOUT_MS = 86_400_000  # one day (stagger/cli_checks.hpp kMaxTimeoutMs)
@@ -184,7 +186,7 @@ def sweep(scenes=("scenes/pendulum.pbtxt",), *, solvers=("staggered",), h=None, 
     pandas DataFrame where pandas is installed (and `dataframe`), else a list of dicts with numbers as
     floats (or ints) and '' for an empty cell. h, eps, tol and max_passes default to 0.01, 1e-8, 1e-10 and
     30, as the tool's; with rtol > 0 those not given are chosen from the tolerance. A single value may be
-    given for a list."""
+    given for a list. The work-precision plot: stagger.plot_sweep(rows)."""
     def listed(x, kind):
         if x is None:
             return None

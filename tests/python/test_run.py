@@ -188,3 +188,16 @@ def test_nonconverged_steps_warn_as_the_command_line_does(stagger, tmp_path):
     assert r.exit_status == 3
     with open(tmp_path / "cli" / "summary.json") as f:
         assert r.status == json.load(f)["status"]
+
+
+def test_every_transport_gives_the_same_bits(stagger, tmp_path):
+    # README "Transports": bit-identical across the five; from Python the same (the module processes are the
+    # build's executables for ipc, shm and tcp, the built-in modules in this process for inproc and direct).
+    runs = {t: stagger.run(scene("slider_crank.pbtxt"), end_time=1.0, transport=t, out=tmp_path / t, plot=False,
+                           report=False) for t in ("ipc", "shm", "tcp", "inproc", "direct")}
+    for transport, r in runs.items():
+        assert r.summary["transport"] == transport and r.status == "ok"
+        for name in ("q", "v", "lam", "phi", "passes"):
+            np.testing.assert_array_equal(getattr(r, name), getattr(runs["direct"], name), err_msg=transport + " " + name)
+    assert runs["ipc"].summary["dynamics_pid"] != runs["ipc"].summary["constraint_pid"]
+    assert runs["direct"].summary["dynamics_pid"] == runs["direct"].summary["constraint_pid"] == os.getpid()

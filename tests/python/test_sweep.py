@@ -43,3 +43,22 @@ def test_sweep_refuses_a_scene_that_does_not_load(stagger, tmp_path):
     import pytest
     with pytest.raises(stagger.SceneError, match="nosuch.pbtxt"):
         stagger.sweep([str(tmp_path / "nosuch.pbtxt")], out=tmp_path / "sweep", repeat=1)
+
+
+def test_plot_sweep_draws_the_medians_of_each_curve(stagger, tmp_path):
+    import matplotlib
+    matplotlib.use("Agg")
+    rows = stagger.sweep(scene("pendulum.pbtxt"), solvers=["staggered", "baumgarte"], h=[0.01, 0.005], end_time=0.2,
+                         repeat=3, out=tmp_path / "sweep", report=False, dataframe=False,
+                         reference_dir=os.path.join(SOURCE_DIR, "tests", "reference"))
+    assert len(rows) == 12  # 2 solvers x 2 steps x 3 repetitions
+    ax = stagger.plot_sweep(rows)
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert sorted(lines) == ["baumgarte", "staggered"]
+    for label, line in lines.items():
+        for h, x, y in zip((0.005, 0.01), line.get_xdata(), line.get_ydata()):
+            mine = [r for r in rows if r["label"] == label and r["h"] == h]
+            assert x == sorted(r["wall_time_s"] for r in mine)[1]  # the median of three
+            assert y == mine[0]["trajectory_error_max"]
+    ax.figure.savefig(tmp_path / "wp.png")
+    assert (tmp_path / "wp.png").stat().st_size > 10000
