@@ -47,12 +47,14 @@ def test_penalty_is_the_built_in_penalty_to_the_last_bit(tmp_path, transport, sc
 
 
 @pytest.mark.parametrize("transport", ["ipc", "tcp"])
-def test_staggered_is_the_built_in_staggered_within_1e_12(tmp_path, transport):
-    # The crank as the paper runs it (its scene: h = 0.01, eps = 1e-6, tol = 1e-8), for 1 s: the Python module
-    # solves (eps I + delta^2 S) lambda = rhs with LAPACK's Cholesky, Stagger's with Eigen's.
-    args = ["--scene", scene("slider_crank.pbtxt"), "--constraint-solver", "staggered", "--end-time", "1"]
+@pytest.mark.parametrize("scene_name,end_time,row_count", [("slider_crank.pbtxt", "1", 101), ("knife_edge.pbtxt", "0.2", 201)])
+def test_staggered_is_the_built_in_staggered_within_1e_12(tmp_path, transport, scene_name, end_time, row_count):
+    # The crank as the paper runs it (its scene: h = 0.01, eps = 1e-6, tol = 1e-8), and the knife edge, whose
+    # nonholonomic row takes method.md 5.1's other form (delta eps on the diagonal, B a_free + g): the Python
+    # module solves (D + delta^2 S) lambda = rhs with LAPACK's Cholesky, Stagger's with Eigen's.
+    args = ["--scene", scene(scene_name), "--constraint-solver", "staggered", "--end-time", end_time]
     (header, rows, summary), (header_p, rows_p, summary_p) = run_pair(tmp_path, "staggered", args, transport)
-    assert header_p == header and len(rows_p) == len(rows) == 101
+    assert header_p == header and len(rows_p) == len(rows) == row_count
     assert summary_p["status"] == summary["status"] == "ok"
     n = summary["n"]
     q_scale = max(abs(float(r[j])) for r in rows for j in range(1, 1 + n))
@@ -74,8 +76,8 @@ def test_staggered_is_the_built_in_staggered_within_1e_12(tmp_path, transport):
             "q" if 1 <= j <= n else "v" if n < j <= 2 * n else column_name)
         worst[kind] = max(worst.get(kind, 0.0), diff / scale)
     assert [r[header.index("passes")] for r in rows_p] == [r[header.index("passes")] for r in rows]
-    print("staggered over %s: largest differences relative to the column's magnitude: %s"
-          % (transport, ", ".join("%s %.2g" % kv for kv in sorted(worst.items()))))
+    print("staggered, %s over %s: largest differences relative to the column's magnitude: %s"
+          % (scene_name, transport, ", ".join("%s %.2g" % kv for kv in sorted(worst.items()))))
 
 
 def test_a_method_it_does_not_implement_is_refused_at_the_handshake(tmp_path):
@@ -84,3 +86,12 @@ def test_a_method_it_does_not_implement_is_refused_at_the_handshake(tmp_path):
                        "--out", tmp_path / "refused", check=False)
     assert done.returncode == 1
     assert "Hello.solver.method_name 'baumgarte': this module implements penalty, staggered" in done.stderr
+
+
+def test_a_scene_with_events_is_refused_and_the_coordinator_names_the_exit(tmp_path):
+    done = coordinator("--scene", scene("three_link_deploy_a.pbtxt"), "--constraint-solver", "staggered",
+                       "--end-time", "0.1", "--no-plot", "--no-report", "--timeout-ms", "5000",
+                       "--constraint-module", SOLVER, "--out", tmp_path / "events", check=False)
+    assert done.returncode == 1
+    assert "stagger_solver: scene 'three_link_deploy_a' has events" in done.stderr
+    assert "exited with status 2 during Hello" in done.stderr
