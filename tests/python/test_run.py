@@ -201,3 +201,17 @@ def test_every_transport_gives_the_same_bits(stagger, tmp_path):
             np.testing.assert_array_equal(getattr(r, name), getattr(runs["direct"], name), err_msg=transport + " " + name)
     assert runs["ipc"].summary["dynamics_pid"] != runs["ipc"].summary["constraint_pid"]
     assert runs["direct"].summary["dynamics_pid"] == runs["direct"].summary["constraint_pid"] == os.getpid()
+
+
+def test_resume_continues_bit_identical_to_an_uninterrupted_run(stagger, tmp_path):
+    # The command line's --checkpoint-every and --resume (README): 1 s with checkpoints, then resumed to 2 s, is
+    # the 2 s run to the bit.
+    common = dict(transport="ipc", plot=False, report=False)
+    stagger.run(scene("slider_crank.pbtxt"), end_time=1.0, checkpoint_every=50, out=tmp_path / "part", **common)
+    resumed = stagger.run(resume=tmp_path / "part", end_time=2.0, **common)
+    whole = stagger.run(scene("slider_crank.pbtxt"), end_time=2.0, out=tmp_path / "whole", **common)
+    assert resumed.status == "ok" and len(resumed.t) == len(whole.t) == 201
+    np.testing.assert_array_equal(resumed.q, whole.q)
+    np.testing.assert_array_equal(resumed.lam, whole.lam)
+    with pytest.raises(stagger.SceneError, match="h cannot be given with resume"):
+        stagger.run(resume=tmp_path / "part", h=0.001, **common)

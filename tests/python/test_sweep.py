@@ -62,3 +62,31 @@ def test_plot_sweep_draws_the_medians_of_each_curve(stagger, tmp_path):
             assert y == mine[0]["trajectory_error_max"]
     ax.figure.savefig(tmp_path / "wp.png")
     assert (tmp_path / "wp.png").stat().st_size > 10000
+
+
+def test_ctrl_c_stops_a_sweep_after_the_run_in_progress(tmp_path):
+    import signal
+    import sys
+    import time
+    from conftest import PYTHON_DIR
+    out = tmp_path / "long"
+    code = ("import stagger\n"
+            "try:\n"
+            "    stagger.sweep(%r, solvers=['staggered', 'baumgarte'], end_time=10000.0, repeat=1, out=%r, report=False,"
+            " transports=['ipc'])\n"
+            "except KeyboardInterrupt:\n"
+            "    print('KeyboardInterrupt')\n" % (scene("pendulum.pbtxt"), str(out)))
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env=dict(os.environ, PYTHONPATH=PYTHON_DIR))
+    trajectory = out / "runs" / "0" / "trajectory.csv"
+    start = time.monotonic()
+    while time.monotonic() - start < 20:  # the first run is stepping
+        if trajectory.exists() and trajectory.read_text().count("\n") >= 3:
+            break
+        time.sleep(0.05)
+    child.send_signal(signal.SIGINT)
+    stdout, stderr = child.communicate(timeout=20)
+    assert child.returncode == 0 and stdout.strip() == "KeyboardInterrupt", stderr
+    header, rows = read_csv(out / "sweep.csv")  # written with the runs so far: the first, interrupted
+    assert len(rows) == 1 and not (out / "runs" / "1").exists()
+    assert rows[0][header.index("status")].startswith("interrupted: stopped by SIGINT after step ")
