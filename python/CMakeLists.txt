@@ -4,11 +4,16 @@
 # (Debian: pybind11-dev python3-dev, installed by scripts/setup.sh); else the Python tests say why they skip.
 #
 # The interpreter: Debian's /usr/bin/python3, whose packages (python3-numpy, python3-pytest, ...) the module
-# and its tests use; a python3 earlier on PATH (pyenv, a venv) may lack them. -DPython_EXECUTABLE=... overrides.
+# and its tests use; a python3 earlier on PATH (pyenv, a venv) may lack them. -DPython_EXECUTABLE=... (or
+# -DPython3_EXECUTABLE=...) overrides. pybind11 then builds for that interpreter (FindPython, pybind11's new mode).
 set(STAGGER_PYTHON_FOUND OFF)
 if(STAGGER_PYTHON)
-  if(NOT DEFINED Python_EXECUTABLE AND EXISTS /usr/bin/python3)
-    set(Python_EXECUTABLE /usr/bin/python3)
+  if(NOT DEFINED Python_EXECUTABLE)
+    if(DEFINED Python3_EXECUTABLE)
+      set(Python_EXECUTABLE ${Python3_EXECUTABLE})  # FindPython3's name for it, as given
+    elseif(EXISTS /usr/bin/python3)
+      set(Python_EXECUTABLE /usr/bin/python3)
+    endif()
   endif()
   find_package(Python 3 COMPONENTS Interpreter Development.Module QUIET)
   if(Python_FOUND)
