@@ -34,10 +34,17 @@ def test_compare_methods_draws_the_command_lines_numbers(tmp_path):
                 "--end-time", "0.5", "--output-interval", "0.01", "--transport", "direct", "--no-plot", "--no-report",
                 "--reference", os.path.join(SOURCE_DIR, "tests", "reference", "ref_slider_crank.csv"),
                 "--eps", p["eps"], "--tol", "1e-10", "--max-passes", "30", "--out", run_dir]
-        coordinator(*args)
+        done = coordinator(*args, check=False)
         with open(run_dir / "summary.json") as f:
             summary = json.load(f)
-        assert p["status"] == summary["status"] == "ok"
+        assert p["status"] == summary["status"].replace(",", ";")  # sweep.csv's cells hold no commas
+        # ok, except penalty at eps = 1e-3 and h = 0.01, whose constraint rate rings (omega h near 1; the
+        # velocity-level check, docs/method.md 5.13): ok_with_warnings, exit 3.
+        if p["solver"] == "penalty" and p["h"] == "0.01":
+            assert summary["status"].startswith("ok_with_warnings: the velocity-level"), summary["status"]
+            assert done.returncode == 3, done.stderr
+        else:
+            assert summary["status"] == "ok" and done.returncode == 0, done.stderr
         for key in ("trajectory_error_max", "max_constraint_violation", "passes_mean"):
             assert float(p[key]) == float("%.6g" % summary[key]), (p["solver"], p["h"], key, p[key], summary[key])
         assert int(p["steps"]) == summary["steps"] == round(0.5 / float(p["h"]))

@@ -14,8 +14,12 @@ SOLVER = os.path.join(os.environ.get("STAGGER_EXAMPLES_DIR", ""), "python_solver
 def run_pair(tmp_path, name, args, transport):
     """The built-in constraint module and the Python one on the same run; both trajectories and summaries."""
     common = [*args, "--transport", transport, "--no-plot", "--no-report"]
-    coordinator(*common, "--out", tmp_path / (name + "-builtin"))
-    coordinator(*common, "--out", tmp_path / (name + "-python"), "--constraint-module", SOLVER)
+    # Exit 0 (ok) or 3 (ok_with_warnings: penalty at eps = 1e-3 on the crank at h = 0.01 rings, which the
+    # velocity-level check reports, docs/method.md 5.13), and the same on both sides.
+    builtin = coordinator(*common, "--out", tmp_path / (name + "-builtin"), check=False)
+    python = coordinator(*common, "--out", tmp_path / (name + "-python"), "--constraint-module", SOLVER, check=False)
+    assert builtin.returncode in (0, 3), builtin.stderr
+    assert python.returncode == builtin.returncode, python.stderr
     out = []
     for side in ("builtin", "python"):
         header, rows = read_csv(tmp_path / ("%s-%s" % (name, side)) / "trajectory.csv")
@@ -36,7 +40,13 @@ def test_penalty_is_the_built_in_penalty_to_the_last_bit(tmp_path, transport, sc
             "--max-passes", "50", "--tol", "1e-10"]
     (header, rows, summary), (header_p, rows_p, summary_p) = run_pair(tmp_path, "penalty", args, transport)
     assert header_p == header and len(rows_p) == len(rows) == 101
-    assert summary_p["status"] == summary["status"] == "ok"
+    assert summary_p["status"] == summary["status"]
+    # The crank at eps = 1e-3, h = 0.01: the penalty oscillation is not resolved (omega h near 1) and the
+    # velocity-level check says so (docs/method.md 5.13); the pendulum's is, and says ok.
+    if scene_name == "slider_crank.pbtxt":
+        assert summary["status"].startswith("ok_with_warnings: the velocity-level"), summary["status"]
+    else:
+        assert summary["status"] == "ok"
     assert summary_p["constraint_pid"] != summary["constraint_pid"]
     cond = header.index("cond_s")
     for row, row_p in zip(rows, rows_p):
