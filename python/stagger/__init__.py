@@ -18,7 +18,18 @@ import os
 import threading
 import warnings
 
-import numpy as np
+try:
+    import numpy as np
+except ImportError:
+    # numpy comes from Debian's python3-numpy (scripts/setup.sh), installed for /usr/bin/python3. Another
+    # CPython of the same minor version (the one the extension below is built for: a pyenv 3.11 first on
+    # PATH, say) loads it from Debian's folder; any other interpreter fails on the import as it would anyway.
+    import sys as _sys
+    _debian = "/usr/lib/python3/dist-packages"
+    if not os.path.isdir(_debian) or _debian in _sys.path:
+        raise
+    _sys.path.append(_debian)
+    import numpy as np
 
 from . import _stagger
 from ._errors import Error, NonConvergedWarning, RunError, SceneError

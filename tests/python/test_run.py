@@ -2,6 +2,7 @@
 messages; the GIL released during a run; Ctrl-C stops the module processes (issue 16)."""
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -46,12 +47,27 @@ def test_run_arrays_are_the_command_lines_trajectory_bit_for_bit(stagger, tmp_pa
     assert r.summary["max_constraint_violation"] == np.max(r.max_abs_phi)
 
 
-def test_done_means_command_prints_the_summary_figure(tmp_path):
+def first_python3_on_path():
+    # The issue writes `python3`: the first one on PATH, which need not be the interpreter running the tests
+    # (on this machine a pyenv 3.11 without numpy, which the package then takes from Debian's folder).
+    found = shutil.which("python3")
+    if found is None:
+        pytest.skip("no python3 on PATH")
+    version = subprocess.run([found, "-c", "import sys; print(sys.version_info[:2] == %r)" % (sys.version_info[:2],)],
+                             capture_output=True, text=True, timeout=30).stdout.strip()
+    if version != "True":
+        pytest.skip("python3 on PATH (%s) is another minor version than the module's %d.%d" % ((found,) + sys.version_info[:2]))
+    return found
+
+
+@pytest.mark.parametrize("interpreter", ["sys.executable", "python3 on PATH"])
+def test_done_means_command_prints_the_summary_figure(tmp_path, interpreter):
     # The issue's command, from a folder holding scenes/ (the README runs it from the source tree).
+    python = sys.executable if interpreter == "sys.executable" else first_python3_on_path()
     os.symlink(os.path.join(SOURCE_DIR, "scenes"), tmp_path / "scenes")
     code = ("import stagger; r = stagger.run('scenes/slider_crank.pbtxt', end_time=0.5, plot=False, report=False); "
             "print(r.summary['max_constraint_violation'])")
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=60,
+    done = subprocess.run([python, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=60,
                           env=dict(os.environ, PYTHONPATH=PYTHON_DIR))
     assert done.returncode == 0, done.stderr
     with open(tmp_path / "results" / "slider_crank-staggered" / "summary.json") as f:
