@@ -10,6 +10,7 @@
 // h^4 |f^(5)| / 30 ~ 3e-14 |f^(5)| for f' and h^4 |f^(6)| / 90 for f'', rounding ~1e-16 |f| / h = 1e-13 |f|
 // for f' and 1e-16 |f| / h^2 = 1e-10 |f| for f''; bounds 1e-9 and 1e-7 relative (x10 those for the
 // O(10) higher derivatives of these functions).
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -24,22 +25,51 @@
 
 #include "stagger_core/expression.hpp"
 
-// Allocation counter: every global operator new in this test binary goes through here. Counting only;
-// the allocation itself is malloc's.
+// Allocation counter: every global operator new in this test binary goes through here (all the
+// replaceable forms a library may call: plain, array, nothrow), counting only; the allocation itself is
+// malloc's. Not under AddressSanitizer, which has its own operator new and free and reports a pair of
+// ours and its (libzmq's threads call the nothrow form) as a mismatch: there the test is skipped.
+#if defined(__SANITIZE_ADDRESS__)
+#define STAGGER_COUNT_ALLOCATIONS 0
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define STAGGER_COUNT_ALLOCATIONS 0
+#endif
+#endif
+#ifndef STAGGER_COUNT_ALLOCATIONS
+#define STAGGER_COUNT_ALLOCATIONS 1
+#endif
 namespace {
-long g_allocations = 0;
+std::atomic<long> g_allocations{0};
+}  // namespace
+#if STAGGER_COUNT_ALLOCATIONS
+namespace {
+void* counted_malloc(std::size_t size) noexcept {
+  ++g_allocations;
+  return std::malloc(size == 0 ? 1 : size);
+}
 }  // namespace
 // GCC pairs the inlined free with the new-expression's operator new and warns; they are this file's own pair.
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wmismatched-new-delete"
 __attribute__((noinline)) void* operator new(std::size_t size) {
-  ++g_allocations;
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
+  if (void* p = counted_malloc(size)) return p;
   throw std::bad_alloc();
 }
+__attribute__((noinline)) void* operator new[](std::size_t size) {
+  if (void* p = counted_malloc(size)) return p;
+  throw std::bad_alloc();
+}
+__attribute__((noinline)) void* operator new(std::size_t size, const std::nothrow_t&) noexcept { return counted_malloc(size); }
+__attribute__((noinline)) void* operator new[](std::size_t size, const std::nothrow_t&) noexcept { return counted_malloc(size); }
 __attribute__((noinline)) void operator delete(void* p) noexcept { std::free(p); }
+__attribute__((noinline)) void operator delete[](void* p) noexcept { std::free(p); }
 __attribute__((noinline)) void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+__attribute__((noinline)) void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+__attribute__((noinline)) void operator delete(void* p, const std::nothrow_t&) noexcept { std::free(p); }
+__attribute__((noinline)) void operator delete[](void* p, const std::nothrow_t&) noexcept { std::free(p); }
 #pragma GCC diagnostic pop
+#endif
 
 namespace stagger::scene_model {
 namespace {
@@ -297,6 +327,7 @@ TEST(ExpressionErrors, SceneFieldErrorNamesThePathAndTheColumn) {
 TEST(ExpressionEval, DoesNotAllocateAndCostsLittle) {
   // Reference: the global operator new of this binary counts every allocation; eval must make none. The
   // time per evaluation is printed (measured, not asserted: the machine is shared).
+  if (!STAGGER_COUNT_ALLOCATIONS) GTEST_SKIP() << "AddressSanitizer replaces operator new: the count runs in the release build";
   const Expression f = Expression::parse("asin(0.1*sin(10*t)) + 0.02*t^2 - exp(-t)*atan2(sin(t), 2 + cos(t))");
   constexpr int kEvals = 200000;
   double sink = 0.0;
