@@ -17,7 +17,8 @@ add_library(stagger_core STATIC
   src/penalty.cpp
   src/linalg.cpp
   src/tolerance.cpp
-  src/expression.cpp)
+  src/expression.cpp
+  src/assemble.cpp)
 target_include_directories(stagger_core PUBLIC include)
 target_link_libraries(stagger_core PUBLIC Eigen3::Eigen PRIVATE stagger_warnings)
 # Enforcement: poison headers for protobuf, ZeroMQ and CLI11 come first on the core's own include

@@ -222,6 +222,7 @@ Model::Model(const SceneDescription& scene) {
   elements_ = std::move(e);
   active_ = elements_->initial_active;
   rebuild();
+  if (scene.assemble) assemble(*scene.assemble);
 }
 
 void Model::rebuild() {

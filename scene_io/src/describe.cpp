@@ -151,6 +151,7 @@ SceneDescription describe(const scene::Scene& scene) {
   for (const auto& f : scene.forces()) out.forces.push_back(force(f));
   out.solver = solver(scene.solver());
   for (const auto& e : scene.events()) out.events.push_back(event(e));
+  if (scene.has_assemble()) out.assemble = desc::Assemble{{scene.assemble().keep().begin(), scene.assemble().keep().end()}};
   return out;
 }
 

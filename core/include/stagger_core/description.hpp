@@ -204,6 +204,12 @@ struct Solver {
   std::optional<std::string> iteration;
 };
 
+/// Consistent initial values from a partial specification: the coordinates named in `keep` hold their
+/// given values, the others are solved for (Phi(q, 0) = 0, then B v + dPhi/dt = 0, min-norm).
+struct Assemble {
+  std::vector<std::string> keep;  // coordinate names
+};
+
 struct Scene {
   std::string name;
   std::string description;
@@ -212,6 +218,7 @@ struct Scene {
   std::vector<Force> forces;
   Solver solver;
   std::vector<Event> events;
+  std::optional<Assemble> assemble;  // set or not, as in the scene file
 };
 
 }  // namespace desc

@@ -74,7 +74,8 @@ class Model {
   const std::vector<std::string>& velocity_names() const { return elements_->velocity_names; }
   const std::vector<std::string>& row_names() const { return row_names_; }
 
-  /// The scene's initial state (n each).
+  /// The scene's initial state (n each): the bodies' initial_position and initial_velocity, or, with the
+  /// scene's `assemble`, the consistent state solved from the coordinates it keeps (docs/method.md 2.1).
   const Eigen::VectorXd& initial_q() const { return elements_->initial_q; }
   const Eigen::VectorXd& initial_v() const { return elements_->initial_v; }
 
@@ -125,7 +126,8 @@ class Model {
     bool has_events = false;
   };
   void require_state(const char* where, const Eigen::VectorXd& q) const;
-  void rebuild();  // the active lists and row bookkeeping from the active set
+  void rebuild();
+  void assemble(const desc::Assemble& assemble);  // assemble.cpp: the initial state from a partial one  // the active lists and row bookkeeping from the active set
 
   std::shared_ptr<const Elements> elements_;
   int n_ = 0;
