@@ -557,7 +557,7 @@ void Run::check_velocity(std::int64_t k, double t) {
   // that flips its sign each step, its amplitude; for a resolved oscillation of w h = 0.3, 2 % of it).
   const bool history = totals_.rate_1.size() == rate.size() && totals_.rate_2.size() == rate.size();
   const double ringing = history ? 0.25 * (rate - 2.0 * totals_.rate_1 + totals_.rate_2).cwiseAbs().maxCoeff() : 0.0;
-  totals_.rate_2 = totals_.rate_1;
+  totals_.rate_2.swap(totals_.rate_1);
   totals_.rate_1 = rate;
   const bool beyond = violation > kVelocityWarnFraction * summary_.velocity_scale && ringing > kRingingFraction * violation;
   if (totals_.velocity_check_wait > 0) {

@@ -473,6 +473,7 @@ TEST_P(ConstraintKinds, GMatchesDerivativeAlongTheMotion) {
 TEST_P(ConstraintKinds, BIsTheVelocityMapOfPhiDot) {
   // Reference: for holonomic rows dPhi/dt along q + s v equals B v + phi_t (chain rule), by a
   // central difference of the closed-form Phi; nonholonomic rows are linear in v: Phi = B v.
+  // scene_model::constraint_rate must give that rate (and leave nonholonomic rows out).
   const KindCase& c = GetParam();
   const Model model = model_from_text(c.text);
   std::mt19937 rng(5);
@@ -483,35 +484,16 @@ TEST_P(ConstraintKinds, BIsTheVelocityMapOfPhiDot) {
         (2 * kFdStep);
     const VectorXd rate = model.B(s.q, s.t) * s.v + model.phi_t(s.q, s.t);
     const VectorXd phi = c.phi_ref(s.q, s.v, s.t);
+    // constraint_rate (the velocity-level check's): the same rate on holonomic rows, 0 on nonholonomic ones.
+    const VectorXd checked = constraint_rate(model, s.q, s.v, s.t);
+    ASSERT_EQ(checked.size(), model.m());
     for (int i = 0; i < model.m(); ++i) {
       if (c.nonholonomic[i]) {
         EXPECT_NEAR(rate[i], phi[i], kExactRel * (1 + std::abs(phi[i]))) << "row " << i;
+        EXPECT_EQ(checked[i], 0.0) << "row " << i;
       } else {
         EXPECT_NEAR(rate[i], fd[i], kFdRel * (1 + std::abs(fd[i]))) << "row " << i << " q = " << s.q.transpose();
-      }
-    }
-  }
-}
-
-TEST_P(ConstraintKinds, ConstraintRateIsPhiDotOnHolonomicRowsOnly) {
-  // Reference: the central difference of the closed-form Phi along q + s v, t + s (holonomic rows);
-  // nonholonomic rows are left out (0): their Phi is already the velocity level. The dense and the
-  // sparse path (above kDenseMaxRows rows) share the elements, so the dense one is checked here.
-  const KindCase& c = GetParam();
-  const Model model = model_from_text(c.text);
-  std::mt19937 rng(6);
-  for (int k = 0; k < kSamples; ++k) {
-    const State s = random_state(rng, c.n);
-    const VectorXd fd =
-        (c.phi_ref(s.q + kFdStep * s.v, s.v, s.t + kFdStep) - c.phi_ref(s.q - kFdStep * s.v, s.v, s.t - kFdStep)) /
-        (2 * kFdStep);
-    const VectorXd rate = constraint_rate(model, s.q, s.v, s.t);
-    ASSERT_EQ(rate.size(), model.m());
-    for (int i = 0; i < model.m(); ++i) {
-      if (c.nonholonomic[i]) {
-        EXPECT_EQ(rate[i], 0.0) << "row " << i;
-      } else {
-        EXPECT_NEAR(rate[i], fd[i], kFdRel * (1 + std::abs(fd[i]))) << "row " << i << " q = " << s.q.transpose();
+        EXPECT_NEAR(checked[i], rate[i], kExactRel * (1 + std::abs(rate[i]))) << "row " << i;
       }
     }
   }
