@@ -281,7 +281,7 @@ Columns find_columns(const CsvTable& csv, const scene_model::Model& model, const
 // has no 3-D view yet (docs/limits.md).
 Eigen::Vector2d point_in_view(const scene_model::Model& model, const desc::PointRef& ref, const Eigen::VectorXd& q, double t) {
   if (!model.spatial()) return model.point_position(ref, q, t);
-  const Eigen::Vector3d p = model.point_position3(ref, q);
+  const Eigen::Vector3d p = model.point_position3(ref, q, t);
   return {p.x(), p.z()};
 }
 

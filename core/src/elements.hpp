@@ -46,16 +46,25 @@ struct BodyInfo {
   std::map<std::string, Eigen::Vector2d> points;     // body frame
 };
 
-/// A ground point on a prescribed path (PointRef.at_t): x(t), y(t) with their exact time derivatives.
+/// A ground point on a prescribed path (PointRef.at_t): x(t), y(t) (and z(t), spatial scenes) with their exact
+/// time derivatives.
 struct PointPath {
-  Expression x, y;
-  /// Column k of the result: d^k p/dt^k at t (k = 0, 1, 2), m, m/s, m/s^2.
+  Expression x, y, z;
+  /// Column k of the result: d^k p/dt^k at t (k = 0, 1, 2), m, m/s, m/s^2 (the plane's x, y).
   Eigen::Matrix<double, 2, 3> eval(double t) const {
     const Taylor2 ex = x.eval(t), ey = y.eval(t);
     Eigen::Matrix<double, 2, 3> out;
     out << ex.value, ex.d1, ex.d2, ey.value, ey.d1, ey.d2;
     return out;
   }
+  /// The same in space: rows x, y, z.
+  Eigen::Matrix3d eval3(double t) const {
+    const Taylor2 ex = x.eval(t), ey = y.eval(t), ez = z.eval(t);
+    Eigen::Matrix3d out;
+    out << ex.value, ex.d1, ex.d2, ey.value, ey.d1, ey.d2, ez.value, ez.d1, ez.d2;
+    return out;
+  }
+  bool depends_on_t() const { return x.depends_on_t() || y.depends_on_t() || z.depends_on_t(); }
 };
 
 /// A point resolved against the layout: body -1 is the ground, `local` then a world point, or with
@@ -67,11 +76,13 @@ struct PointSpec {
   bool moving() const { return path != nullptr; }
 };
 
-/// A point of a spatial scene: body -1 is the ground (`local` then a world point); on a rigid body,
-/// `local` is in the body's principal frame, from its centre of mass.
+/// A point of a spatial scene: body -1 is the ground (`local` then a world point, or with `path` a moving
+/// world point, local unused); on a rigid body, `local` is in the body's principal frame, from its centre of mass.
 struct PointSpec3 {
   int body = -1;
   Eigen::Vector3d local = Eigen::Vector3d::Zero();
+  std::shared_ptr<const PointPath> path;  // ground points only; null: fixed
+  bool moving() const { return path != nullptr; }
 };
 
 struct Layout {
@@ -86,14 +97,17 @@ struct Layout {
   PointSpec3 point3(const desc::PointRef& ref, const FieldPath& path) const;
   /// R = R(e) V: world <- principal frame of rigid body `body` (identity for the ground, body -1).
   Eigen::Matrix3d rotation(int body, const Eigen::VectorXd& q) const;
-  /// World position, velocity (J v) and bias (Jdot v: what d2p/dt2 has besides J a) of a point (3 each).
-  Eigen::Vector3d position3(const PointSpec3& p, const Eigen::VectorXd& q) const;
-  Eigen::Vector3d velocity3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v) const;
-  Eigen::Vector3d bias3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v) const;
+  /// World position at (q, t), velocity dp/dt = J v + p_t and bias (what d2p/dt2 has besides J a: Jdot v + p_tt)
+  /// of a point (3 each); p_t and p_tt are nonzero for a moving ground point only.
+  Eigen::Vector3d position3(const PointSpec3& p, const Eigen::VectorXd& q, double t) const;
+  Eigen::Vector3d velocity3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const;
+  Eigen::Vector3d bias3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const;
   /// The same with the body's rotation R (= rotation(p.body, q)) already at hand.
-  Eigen::Vector3d position3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::Matrix3d& R) const;
-  Eigen::Vector3d velocity3(const PointSpec3& p, const Eigen::VectorXd& v, const Eigen::Matrix3d& R) const;
-  Eigen::Vector3d bias3(const PointSpec3& p, const Eigen::VectorXd& v, const Eigen::Matrix3d& R) const;
+  Eigen::Vector3d position3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::Matrix3d& R, double t) const;
+  Eigen::Vector3d velocity3(const PointSpec3& p, const Eigen::VectorXd& v, const Eigen::Matrix3d& R, double t) const;
+  Eigen::Vector3d bias3(const PointSpec3& p, const Eigen::VectorXd& v, const Eigen::Matrix3d& R, double t) const;
+  /// Explicit time derivative p_t (3): 0 but for a moving ground point.
+  Eigen::Vector3d rate3(const PointSpec3& p, double t) const;
   /// Row `row` of B += weight^T J (J = dp/dv = [I, -R [l]x]).
   void add_jacobian3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::Vector3d& weight, JacobianSink& out,
                      int row) const;

@@ -33,7 +33,9 @@ PointSpec Layout::point(const desc::PointRef& ref, const FieldPath& path) const 
     if (ref.at_t) {
       if (ref.at) throw SceneError(path.child("at_t"), "give 'at' (a fixed point) or 'at_t' (a moving one), not both");
       const FieldPath p = path.child("at_t");
-      PointPath path_t{parse_expression(ref.at_t->x, p.child("x")), parse_expression(ref.at_t->y, p.child("y"))};
+      if (!ref.at_t->z.empty()) throw SceneError(p.child("z"), "z is for spatial scenes (rigid bodies); this scene is planar");
+      PointPath path_t{parse_expression(ref.at_t->x, p.child("x")), parse_expression(ref.at_t->y, p.child("y")),
+                       parse_expression("", p.child("z"))};
       if (!path_t.x.depends_on_t() && !path_t.y.depends_on_t()) {  // a path that stands still is a fixed point
         spec.local = path_t.eval(0.0).col(0);
         return spec;

@@ -382,14 +382,15 @@ Eigen::Vector2d Model::point_position(const desc::PointRef& point, const Eigen::
   return layout.position(layout.point(point, path), q, t);
 }
 
-Eigen::Vector3d Model::point_position3(const desc::PointRef& point, const Eigen::VectorXd& q, const FieldPath& path) const {
+Eigen::Vector3d Model::point_position3(const desc::PointRef& point, const Eigen::VectorXd& q, double t,
+                                       const FieldPath& path) const {
   require_state("Model::point_position3", q);
   const Layout& layout = *elements_->layout;
   if (!layout.spatial) {
-    const Eigen::Vector2d p = layout.position(layout.point(point, path), q, 0.0);
+    const Eigen::Vector2d p = layout.position(layout.point(point, path), q, t);
     return {p.x(), p.y(), 0.0};
   }
-  return layout.position3(layout.point3(point, path), q);
+  return layout.position3(layout.point3(point, path), q, t);
 }
 
 void Model::require_state(const char* where, const Eigen::VectorXd& q) const {

@@ -61,15 +61,29 @@ const BodyInfo* rigid_body(const Layout& layout, int body) {
 PointSpec3 Layout::point3(const desc::PointRef& ref, const FieldPath& path) const {
   PointSpec3 spec;
   const bool ground = ref.body.empty() || ref.body == "ground";
-  if (ref.at_t) throw SceneError(path.child("at_t"), "moving ground points are for planar scenes so far (docs/limits.md)");
   if (ground) {
     if (!ref.point.empty()) {
       throw SceneError(path.child("point"), "the ground has no named points; give its world point in 'at'");
+    }
+    if (ref.at_t) {
+      if (ref.at) throw SceneError(path.child("at_t"), "give 'at' (a fixed point) or 'at_t' (a moving one), not both");
+      const FieldPath p = path.child("at_t");
+      PointPath path_t{parse_expression(ref.at_t->x, p.child("x")), parse_expression(ref.at_t->y, p.child("y")),
+                       parse_expression(ref.at_t->z, p.child("z"))};
+      if (!path_t.depends_on_t()) {  // a path that stands still is a fixed point
+        spec.local = path_t.eval3(0.0).col(0);
+        return spec;
+      }
+      spec.path = std::make_shared<const PointPath>(std::move(path_t));
+      return spec;
     }
     const desc::Vec2 at = ref.at.value_or(desc::Vec2{});
     spec.local = {at.x, at.y, at.z};
     if (!spec.local.allFinite()) throw SceneError(path.child("at"), "must be finite");
     return spec;
+  }
+  if (ref.at_t) {
+    throw SceneError(path.child("at_t"), "'at_t' is for ground points; on body '" + ref.body + "' name one of its points");
   }
   spec.body = find_body(ref.body);
   if (spec.body < 0) throw SceneError(path.child("body"), "unknown body '" + ref.body + "'");
@@ -90,34 +104,39 @@ Eigen::Matrix3d Layout::rotation(int body, const Eigen::VectorXd& q) const {
   return quaternion_at(q, b->offset + 3).toRotationMatrix() * b->principal;
 }
 
-Eigen::Vector3d Layout::position3(const PointSpec3& p, const Eigen::VectorXd& q) const {
-  return position3(p, q, rotation(p.body, q));
+Eigen::Vector3d Layout::position3(const PointSpec3& p, const Eigen::VectorXd& q, double t) const {
+  return position3(p, q, rotation(p.body, q), t);
 }
 
-Eigen::Vector3d Layout::position3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::Matrix3d& R) const {
+Eigen::Vector3d Layout::position3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::Matrix3d& R, double t) const {
   const BodyInfo* b = rigid_body(*this, p.body);
-  if (b == nullptr) return p.local;
+  if (b == nullptr) return p.moving() ? Eigen::Vector3d(p.path->eval3(t).col(0)) : p.local;
   return q.segment<3>(b->offset) + R * p.local;
 }
 
-Eigen::Vector3d Layout::velocity3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v) const {
-  return velocity3(p, v, rotation(p.body, q));
+Eigen::Vector3d Layout::velocity3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const {
+  return velocity3(p, v, rotation(p.body, q), t);
 }
 
-Eigen::Vector3d Layout::velocity3(const PointSpec3& p, const Eigen::VectorXd& v, const Eigen::Matrix3d& R) const {
+Eigen::Vector3d Layout::velocity3(const PointSpec3& p, const Eigen::VectorXd& v, const Eigen::Matrix3d& R, double t) const {
   const BodyInfo* b = rigid_body(*this, p.body);
-  if (b == nullptr) return Eigen::Vector3d::Zero();
+  if (b == nullptr) return rate3(p, t);
   const Eigen::Vector3d w = v.segment<3>(b->voffset + 3);
   return v.segment<3>(b->voffset) + R * w.cross(p.local);
 }
 
-Eigen::Vector3d Layout::bias3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v) const {
-  return bias3(p, v, rotation(p.body, q));
+Eigen::Vector3d Layout::rate3(const PointSpec3& p, double t) const {
+  if (p.body >= 0 || !p.moving()) return Eigen::Vector3d::Zero();
+  return p.path->eval3(t).col(1);
 }
 
-Eigen::Vector3d Layout::bias3(const PointSpec3& p, const Eigen::VectorXd& v, const Eigen::Matrix3d& R) const {
+Eigen::Vector3d Layout::bias3(const PointSpec3& p, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) const {
+  return bias3(p, v, rotation(p.body, q), t);
+}
+
+Eigen::Vector3d Layout::bias3(const PointSpec3& p, const Eigen::VectorXd& v, const Eigen::Matrix3d& R, double t) const {
   const BodyInfo* b = rigid_body(*this, p.body);
-  if (b == nullptr) return Eigen::Vector3d::Zero();
+  if (b == nullptr) return p.moving() ? Eigen::Vector3d(p.path->eval3(t).col(2)) : Eigen::Vector3d::Zero();
   const Eigen::Vector3d w = v.segment<3>(b->voffset + 3);
   return R * w.cross(w.cross(p.local));
 }

@@ -38,11 +38,11 @@ class Joint final : public ConstraintElement {
   int rows() const override {
     return (coincident_ ? 3 : 0) + static_cast<int>(dots_.size()) + static_cast<int>(offsets_.size());
   }
-  bool rheonomic() const override { return drive_ && drive_->depends_on_t(); }
+  bool rheonomic() const override { return (drive_ && drive_->depends_on_t()) || a_.moving() || b_.moving(); }
   void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
     int r = 0;
     const Eigen::Matrix3d Ra = layout_.rotation(a_.body, q), Rb = layout_.rotation(b_.body, q);
-    const Eigen::Vector3d gap = layout_.position3(b_, q, Rb) - layout_.position3(a_, q, Ra);
+    const Eigen::Vector3d gap = layout_.position3(b_, q, Rb, t) - layout_.position3(a_, q, Ra, t);
     if (coincident_) {
       out.segment<3>(0) = -gap;
       r = 3;
@@ -51,7 +51,7 @@ class Joint final : public ConstraintElement {
     for (const Eigen::Vector3d& s : offsets_) out[r++] = (Ra * s).dot(gap);
     if (drive_) out[r - 1] -= drive_->eval(t).value;
   }
-  void jacobian(const Eigen::VectorXd& q, double, JacobianSink& out) const override {
+  void jacobian(const Eigen::VectorXd& q, double t, JacobianSink& out) const override {
     int r = 0;
     const Eigen::Matrix3d Ra = layout_.rotation(a_.body, q), Rb = layout_.rotation(b_.body, q);
     if (coincident_) {
@@ -73,7 +73,7 @@ class Joint final : public ConstraintElement {
       add_turn(b_.body, d.c.cross(Rb.transpose() * u), out, r);
       ++r;
     }
-    const Eigen::Vector3d gap = layout_.position3(b_, q, Rb) - layout_.position3(a_, q, Ra);
+    const Eigen::Vector3d gap = layout_.position3(b_, q, Rb, t) - layout_.position3(a_, q, Ra, t);
     for (const Eigen::Vector3d& s : offsets_) {
       const Eigen::Vector3d u = Ra * s;
       layout_.add_jacobian3(b_, q, u, out, r);
@@ -82,15 +82,27 @@ class Joint final : public ConstraintElement {
       ++r;
     }
   }
-  void phi_t(const Eigen::VectorXd&, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
+  // dPhi/dt at fixed q: the moving ground point's p_t in the coincident and offset rows, the driver's -f'.
+  void phi_t(const Eigen::VectorXd& q, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
     out.setZero();
-    if (drive_) out[rows() - 1] = -drive_->eval(t).d1;
+    int r = 0;
+    const Eigen::Vector3d gap_t = layout_.rate3(b_, t) - layout_.rate3(a_, t);
+    if (coincident_) {
+      out.segment<3>(0) = -gap_t;
+      r = 3;
+    }
+    r += static_cast<int>(dots_.size());
+    if (!offsets_.empty() && (a_.moving() || b_.moving())) {
+      const Eigen::Matrix3d Ra = layout_.rotation(a_.body, q);
+      for (const Eigen::Vector3d& s : offsets_) out[r++] = (Ra * s).dot(gap_t);
+    }
+    if (drive_) out[rows() - 1] -= drive_->eval(t).d1;
   }
   void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
     int r = 0;
     const Eigen::Matrix3d Ra = layout_.rotation(a_.body, q), Rb = layout_.rotation(b_.body, q);
     if (coincident_) {
-      out.segment<3>(0) = layout_.bias3(a_, v, Ra) - layout_.bias3(b_, v, Rb);
+      out.segment<3>(0) = layout_.bias3(a_, v, Ra, t) - layout_.bias3(b_, v, Rb, t);
       r = 3;
     }
     const Eigen::Vector3d wa = body_rate(a_.body, v), wb = body_rate(b_.body, v);
@@ -100,9 +112,9 @@ class Joint final : public ConstraintElement {
       out[r++] = (Ra * wa.cross(wa.cross(d.s))).dot(w) + 2.0 * ud.dot(wd) + u.dot(Rb * wb.cross(wb.cross(d.c)));
     }
     if (offsets_.empty()) return;
-    const Eigen::Vector3d gap = layout_.position3(b_, q, Rb) - layout_.position3(a_, q, Ra);
-    const Eigen::Vector3d gap_d = layout_.velocity3(b_, v, Rb) - layout_.velocity3(a_, v, Ra);
-    const Eigen::Vector3d bias = layout_.bias3(b_, v, Rb) - layout_.bias3(a_, v, Ra);
+    const Eigen::Vector3d gap = layout_.position3(b_, q, Rb, t) - layout_.position3(a_, q, Ra, t);
+    const Eigen::Vector3d gap_d = layout_.velocity3(b_, v, Rb, t) - layout_.velocity3(a_, v, Ra, t);
+    const Eigen::Vector3d bias = layout_.bias3(b_, v, Rb, t) - layout_.bias3(a_, v, Ra, t);
     for (const Eigen::Vector3d& s : offsets_) {
       const Eigen::Vector3d u = Ra * s, ud = Ra * wa.cross(s);
       out[r++] = (Ra * wa.cross(wa.cross(s))).dot(gap) + 2.0 * ud.dot(gap_d) + u.dot(bias);
@@ -128,29 +140,35 @@ class Joint final : public ConstraintElement {
   std::optional<Expression> drive_;
 };
 
-// Distance: Phi = scale (|d|^2 - L^2), d = p_a - p_b; B = 2 scale d^T (J_a - J_b);
-// g = 2 scale (|dd|^2 + d . (bias_a - bias_b)).
+// Distance: Phi = scale (|d|^2 - L^2), d = p_a - p_b; B = 2 scale d^T (J_a - J_b); dPhi/dt = 2 scale d . d_t
+// (a moving ground point's p_t); g = 2 scale (|dd|^2 + d . (bias_a - bias_b)) with dd the whole rate of d.
 class Distance3 final : public ConstraintElement {
  public:
   Distance3(const Layout& layout, PointSpec3 a, PointSpec3 b, double length, double scale)
       : layout_(layout), a_(std::move(a)), b_(std::move(b)), length_(length), scale_(scale) {}
   int rows() const override { return 1; }
-  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double, Eigen::Ref<Eigen::VectorXd> out) const override {
-    out[0] = scale_ * (gap(q).squaredNorm() - length_ * length_);
+  bool rheonomic() const override { return a_.moving() || b_.moving(); }
+  void phi(const Eigen::VectorXd& q, const Eigen::VectorXd&, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
+    out[0] = scale_ * (gap(q, t).squaredNorm() - length_ * length_);
   }
-  void jacobian(const Eigen::VectorXd& q, double, JacobianSink& out) const override {
-    const Eigen::Vector3d d = gap(q);
+  void jacobian(const Eigen::VectorXd& q, double t, JacobianSink& out) const override {
+    const Eigen::Vector3d d = gap(q, t);
     layout_.add_jacobian3(a_, q, 2.0 * scale_ * d, out, 0);
     layout_.add_jacobian3(b_, q, -2.0 * scale_ * d, out, 0);
   }
-  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double, Eigen::Ref<Eigen::VectorXd> out) const override {
-    const Eigen::Vector3d dd = layout_.velocity3(a_, q, v) - layout_.velocity3(b_, q, v);
-    const Eigen::Vector3d bias = layout_.bias3(a_, q, v) - layout_.bias3(b_, q, v);
-    out[0] = 2.0 * scale_ * (dd.squaredNorm() + gap(q).dot(bias));
+  void phi_t(const Eigen::VectorXd& q, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
+    out[0] = 2.0 * scale_ * gap(q, t).dot(layout_.rate3(a_, t) - layout_.rate3(b_, t));
+  }
+  void g(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t, Eigen::Ref<Eigen::VectorXd> out) const override {
+    const Eigen::Vector3d dd = layout_.velocity3(a_, q, v, t) - layout_.velocity3(b_, q, v, t);
+    const Eigen::Vector3d bias = layout_.bias3(a_, q, v, t) - layout_.bias3(b_, q, v, t);
+    out[0] = 2.0 * scale_ * (dd.squaredNorm() + gap(q, t).dot(bias));
   }
 
  private:
-  Eigen::Vector3d gap(const Eigen::VectorXd& q) const { return layout_.position3(a_, q) - layout_.position3(b_, q); }
+  Eigen::Vector3d gap(const Eigen::VectorXd& q, double t) const {
+    return layout_.position3(a_, q, t) - layout_.position3(b_, q, t);
+  }
   const Layout& layout_;
   PointSpec3 a_, b_;
   double length_, scale_;
@@ -254,7 +272,7 @@ class PointForce3 final : public ForceElement {
   void add(const Eigen::VectorXd& q, const Eigen::VectorXd&, double, Eigen::Ref<Eigen::VectorXd> Q) const override {
     layout_.add_force3(p_, q, f_, Q);
   }
-  double potential(const Eigen::VectorXd& q, double) const override { return -f_.dot(layout_.position3(p_, q)); }
+  double potential(const Eigen::VectorXd& q, double t) const override { return -f_.dot(layout_.position3(p_, q, t)); }
 
  private:
   const Layout& layout_;
@@ -288,21 +306,22 @@ class Spring3 final : public ForceElement {
  public:
   Spring3(const Layout& layout, PointSpec3 a, PointSpec3 b, double k, double c, double rest)
       : layout_(layout), a_(std::move(a)), b_(std::move(b)), k_(k), c_(c), rest_(rest) {}
-  void add(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double, Eigen::Ref<Eigen::VectorXd> Q) const override {
-    const Eigen::Vector3d d = layout_.position3(a_, q) - layout_.position3(b_, q);
+  void add(const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t, Eigen::Ref<Eigen::VectorXd> Q) const override {
+    const Eigen::Vector3d d = layout_.position3(a_, q, t) - layout_.position3(b_, q, t);
     const double len = d.norm();
     if (!(len > 0.0)) return;  // coincident points: no direction, no force
     const Eigen::Vector3d u = d / len;
-    const Eigen::Vector3d dd = layout_.velocity3(a_, q, v) - layout_.velocity3(b_, q, v);
+    const Eigen::Vector3d dd = layout_.velocity3(a_, q, v, t) - layout_.velocity3(b_, q, v, t);
     const double tension = k_ * (len - rest_) + c_ * u.dot(dd);
     layout_.add_force3(a_, q, -tension * u, Q);
     layout_.add_force3(b_, q, tension * u, Q);
   }
-  double potential(const Eigen::VectorXd& q, double) const override {
-    const double stretch = (layout_.position3(a_, q) - layout_.position3(b_, q)).norm() - rest_;
+  double potential(const Eigen::VectorXd& q, double t) const override {
+    const double stretch = (layout_.position3(a_, q, t) - layout_.position3(b_, q, t)).norm() - rest_;
     return 0.5 * k_ * stretch * stretch;
   }
-  bool conservative() const override { return c_ == 0.0; }
+  // A moving end does work on the system: no energy figure then.
+  bool conservative() const override { return c_ == 0.0 && !a_.moving() && !b_.moving(); }
 
  private:
   const Layout& layout_;
@@ -431,7 +450,7 @@ std::shared_ptr<const ConstraintElement> point_on_line3(const Layout& layout, co
   // The line: through line_point of line_body (from its centre of mass; the world for the ground), along
   // direction: Phi = u_k . (p - c), u_1, u_2 perpendicular to the direction (2 rows, m).
   const int body = body_of(layout, s.line_body, p.child("line_body"));
-  PointSpec3 c{body, finite3(s.line_point, p.child("line_point"))};
+  PointSpec3 c{body, finite3(s.line_point, p.child("line_point")), nullptr};
   if (body >= 0) c.local = layout.bodies[static_cast<std::size_t>(body)].principal.transpose() * c.local;
   PointSpec3 pt = layout.point3(s.point, p.child("point"));
   if (pt.body == c.body) throw SceneError(p.child("point"), "the point is on the line's own body: the rows would be constant");

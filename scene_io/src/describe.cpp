@@ -28,7 +28,7 @@ desc::PointRef point_ref(const scene::PointRef& r) {
   out.body = r.body();
   out.point = r.point();
   if (r.has_at()) out.at = vec(r.at());
-  if (r.has_at_t()) out.at_t = desc::Vec2Expression{r.at_t().x(), r.at_t().y()};
+  if (r.has_at_t()) out.at_t = desc::Vec2Expression{r.at_t().x(), r.at_t().y(), r.at_t().z()};
   return out;
 }
 

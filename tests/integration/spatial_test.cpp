@@ -394,6 +394,66 @@ TEST(Chain3d, GeneratedChainIsConsistentAndConverges) {
   }
 }
 
+// The axle on a moving track in spatial elements (scenes/spatial_axle_moving_track.pbtxt) against the planar
+// scene's reference (tests/reference/ref_axle_moving_track.csv: RK4 at 1e-4 s on the planar model, another set
+// of elements, another integrator; its error <= 1e-9, tests/integration/axle_moving_track_test.cpp). Compared at
+// every output time: x, y and the angle about z, 2 atan2(e3, e0), of each body; the largest difference in m or rad.
+struct AxleRun {
+  std::string status;
+  double error = 0.0, out_of_plane = 0.0, max_violation = 0.0, nonconverged = -1.0;
+  std::size_t compared = 0;
+};
+
+AxleRun run_spatial_axle(const std::string& name, const std::string& args) {
+  const std::string out = fresh_dir(name);
+  const CommandResult r =
+      run_coordinator("--no-report --scene " + source_path("scenes/spatial_axle_moving_track.pbtxt") + " " + args, out);
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+  AxleRun run;
+  const Summary s(out + "/summary.json");
+  run.status = s.text("status");
+  run.max_violation = s.number("max_constraint_violation");
+  run.nonconverged = s.number("nonconverged_steps");
+  const Csv c(out + "/trajectory.csv");
+  const Csv ref(source_path("tests/reference/ref_axle_moving_track.csv"));
+  for (std::size_t row = 0; row < c.rows(); ++row) {
+    const double t = c.at(row, "t");
+    const auto k = static_cast<std::size_t>(std::llround(t / 0.01));
+    if (std::abs(t - 0.01 * static_cast<double>(k)) > 1e-9 || k >= ref.rows()) continue;
+    EXPECT_NEAR(ref.at(k, "t"), t, 1e-12);
+    for (const std::string body : {"carriage", "hanger", "load"}) {
+      const double angle = 2.0 * std::atan2(c.at(row, body + ".e3"), c.at(row, body + ".e0"));
+      run.error = std::max({run.error, std::abs(c.at(row, body + ".x") - ref.at(k, body + ".x")),
+                            std::abs(c.at(row, body + ".y") - ref.at(k, body + ".y")),
+                            std::abs(std::remainder(angle - ref.at(k, body + ".theta"), 2.0 * kPi))});
+      run.out_of_plane = std::max({run.out_of_plane, std::abs(c.at(row, body + ".z")), std::abs(c.at(row, body + ".e1")),
+                                   std::abs(c.at(row, body + ".e2"))});
+    }
+    ++run.compared;
+  }
+  return run;
+}
+
+TEST(SpatialAxle, AMovingGroundPointInSpaceFollowsThePlanarReferenceAtSecondOrder) {
+  // Runs: the scene's staggered-projected (eps 1e-9, tol 1e-11) at h = 1e-3 s and h/2 over ipc. Measured: error
+  // 1.1e-6 at 1e-3 s (the planar scene's own run: 1.9e-6); the bound 1e-5 is the planar test's. A wrong time
+  // term is far outside it: the planar scene without the track's p_tt parts from the reference by 0.36 m.
+  // Order: e(h) / e(h/2) ~ 4 (log2 within 2 +- 0.3). The motion stays in the plane (z, e1, e2 exactly 0: every
+  // force and row is symmetric about it), and projected rows hold to 1e-12 (1e4 ulps of the O(1) m coordinates).
+  const AxleRun coarse = run_spatial_axle("spatial_axle_h", "");
+  const AxleRun fine = run_spatial_axle("spatial_axle_h2", "--step 0.0005");
+  for (const AxleRun* r : {&coarse, &fine}) {
+    EXPECT_EQ(r->status, "ok");
+    EXPECT_EQ(r->nonconverged, 0.0);
+    EXPECT_EQ(r->compared, 201u);
+    EXPECT_LE(r->max_violation, 1e-12);
+    EXPECT_LE(r->out_of_plane, 1e-15);
+  }
+  EXPECT_LE(coarse.error, 1e-5);
+  EXPECT_NEAR(std::log2(coarse.error / fine.error), 2.0, 0.3) << coarse.error << " / " << fine.error;
+  std::printf("[ measured ] against the planar reference: %.3g (h = 1e-3 s), %.3g (h = 5e-4 s)\n", coarse.error, fine.error);
+}
+
 // ---- the Simbody peer (optional: built where libsimbody-dev is installed, scripts/setup-peer.sh) ----
 
 std::string simbody_peer() { return bin_path("simbody_peer"); }

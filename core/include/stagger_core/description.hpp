@@ -85,11 +85,12 @@ struct Body {
   std::vector<double> initial_velocity;
 };
 
-/// A world point that moves on a prescribed path: x(t), y(t) as expressions of t (m; stagger_core/expression.hpp).
-/// An empty string is 0.
+/// A world point that moves on a prescribed path: x(t), y(t) (and z(t) in a spatial scene) as expressions of t
+/// (m; stagger_core/expression.hpp). An empty string is 0.
 struct Vec2Expression {
   std::string x;
   std::string y;
+  std::string z;
 };
 
 /// A point on a body or in the ground. body "" or "ground": the world point `at`, or the moving world

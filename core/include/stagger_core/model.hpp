@@ -133,8 +133,9 @@ class Model {
   /// SceneError for an unknown name or a body that is not rigid.
   Eigen::Vector3d angular_velocity(const std::string& body, const Eigen::VectorXd& q, const Eigen::VectorXd& v) const;
   /// The same in a spatial scene (m, 3): a rigid body's named point or centre of mass (point ""), or a
-  /// ground point `at`. In a planar scene (x, y, 0).
-  Eigen::Vector3d point_position3(const desc::PointRef& point, const Eigen::VectorXd& q, const FieldPath& path = {}) const;
+  /// ground point `at` or `at_t` (at t). In a planar scene (x, y, 0).
+  Eigen::Vector3d point_position3(const desc::PointRef& point, const Eigen::VectorXd& q, double t,
+                                  const FieldPath& path = {}) const;
 
  private:
   struct ConstraintEntry {

@@ -99,6 +99,24 @@ std::vector<JointCase> joint_cases() {
        1, true},
       {"DistanceSquared",
        R"pb(constraints { name: "j" distance { a { body: "a" point: "q" } b { body: "b" point: "p" } length: 0.7 } })pb", 1},
+      {"SphericalToAMovingGroundPoint",
+       R"pb(constraints { name: "j" spherical { a { body: "a" point: "q" } b { at_t { x: "0.2*sin(3*t)" y: "t^2" z: "0.1 + 0.3*cos(2*t)" } } } })pb",
+       3, true},
+      {"RevoluteOnAMovingGroundPoint",
+       R"pb(constraints { name: "j" revolute { a { at_t { x: "0.5*t" z: "exp(-t)" } } b { body: "b" point: "p" } axis_a { z: 1 } axis_b { x: 1 z: 1 } } })pb",
+       5, true},
+      {"CylindricalOnAMovingGroundPoint",
+       R"pb(constraints { name: "j" cylindrical { a { at_t { x: "0.2*cos(4*t)" y: "0.1*t" z: "-0.3" } } b { body: "b" point: "p" } axis_a { y: 1 } axis_b { x: 1 y: -1 z: 0.3 } } })pb",
+       4, true},
+      {"PointOnPlaneOfABodyAMovingGroundPoint",
+       R"pb(constraints { name: "j" point_on_plane { a { body: "a" point: "p" } b { at_t { x: "sin(t)" y: "0.4" z: "t^3" } } normal { x: 0.3 y: -1 z: 0.4 } } })pb",
+       1, true},
+      {"AMovingGroundPointOnALineOfABody",
+       R"pb(constraints { name: "j" point_on_line { point { at_t { x: "asin(0.1*sin(10*t))" y: "0.3" z: "t" } } line_body: "b" line_point { x: 0.1 } direction { x: 1 y: 2 z: -1 } } })pb",
+       2, true},
+      {"DistanceToAMovingGroundPoint",
+       R"pb(constraints { name: "j" distance { a { body: "a" point: "p" } b { at_t { x: "1 + 0.2*sin(5*t)" y: "-1" z: "0.5*t" } } length: 1.3 } })pb",
+       1, true},
       {"DistanceScaledToGround",
        R"pb(constraints { name: "j" distance { a { body: "a" point: "p" } b { at { x: 1 y: -1 z: 0.5 } } length: 1.3 form: SCALED } })pb",
        1},
@@ -219,6 +237,7 @@ INSTANTIATE_TEST_SUITE_P(
                       R"pb(forces { name: "f" point_force { point { body: "a" point: "q" } force { x: 3 y: -1 z: 2 } } })pb",
                       R"pb(forces { name: "s" spring { a { body: "a" point: "p" } b { body: "b" point: "p" } stiffness: 40 rest_length: 0.3 } })pb",
                       R"pb(forces { name: "s" spring { a { at { x: 1 } } b { body: "b" point: "p" } stiffness: 25 rest_length: 0.1 } })pb",
+                      R"pb(forces { name: "s" spring { a { at_t { x: "1 + sin(t)" z: "t" } } b { body: "b" point: "p" } stiffness: 25 rest_length: 0.1 } })pb",
                       R"pb(forces { name: "r" rotational_spring { body_a: "a" body_b: "b" axis_a { z: 1 } normal_a { x: 1 } normal_b { y: 1 } stiffness: 7 rest_angle: 0.4 } })pb",
                       R"pb(forces { name: "r" rotational_spring { body_b: "a" axis_a { x: 1 y: 1 } normal_a { z: 1 } normal_b { z: 1 x: 0.3 } stiffness: 3 } })pb"));
 
@@ -299,7 +318,7 @@ TEST(SpatialBody, InitialStateAndPointsAreInTheBodyFrameAsGiven) {
   desc::PointRef p;
   p.body = "a";
   p.point = "p";
-  EXPECT_LE((model.point_position3(p, model.initial_q()) - (x + R * l)).norm(), 1e-15);
+  EXPECT_LE((model.point_position3(p, model.initial_q(), 0.0) - (x + R * l)).norm(), 1e-15);
   EXPECT_NEAR(model.initial_q().segment<4>(3).norm(), 1.0, 1e-15);
   EXPECT_NEAR(model.kinetic_energy(model.initial_v()), 0.5 * 2 * v.squaredNorm() + 0.5 * w.dot(J * w), 1e-13);
   EXPECT_EQ(model.coordinate_names(), (std::vector<std::string>{"a.x", "a.y", "a.z", "a.e0", "a.e1", "a.e2", "a.e3"}));
@@ -327,7 +346,7 @@ TEST(SpatialBody, AccelerationIsEulersEquationsWithTheFullTensor) {
   VectorXd plus, minus;
   model.integrate(model.initial_q(), kFdStep * a, plus);
   model.integrate(model.initial_q(), -kFdStep * a, minus);
-  const Vector3d fd = (model.point_position3(p, plus) - model.point_position3(p, minus)) / (2 * kFdStep);
+  const Vector3d fd = (model.point_position3(p, plus, 0.0) - model.point_position3(p, minus, 0.0)) / (2 * kFdStep);
   EXPECT_LE((fd - expected).norm(), kFdRel * (1 + expected.norm())) << "fd " << fd.transpose() << " expected "
                                                                   << expected.transpose();
 }
@@ -403,8 +422,16 @@ TEST(SpatialScene, BadScenesNameTheField) {
        "bodies[0].points[0].local.z", "spatial"},
       {"same body", two + R"pb(constraints { name: "k" spherical { a { body: "a" point: "p" } b { body: "a" point: "q" } } })pb",
        "constraints[0].spherical.b", "same body"},
-      {"moving ground point", two + R"pb(constraints { name: "k" spherical { a { body: "a" } b { at_t { x: "t" } } } })pb",
-       "constraints[0].spherical.b.at_t", "planar scenes"},
+      {"a fixed and a moving ground point",
+       two + R"pb(constraints { name: "k" spherical { a { body: "a" } b { at {} at_t { x: "t" } } } })pb",
+       "constraints[0].spherical.b.at_t", "not both"},
+      {"a moving point on a body", two + R"pb(constraints { name: "k" spherical { a { body: "a" at_t { x: "t" } } b {} } })pb",
+       "constraints[0].spherical.a.at_t", "ground points"},
+      {"a bad path", two + R"pb(constraints { name: "k" spherical { a { body: "a" } b { at_t { z: "t +" } } } })pb",
+       "constraints[0].spherical.b.at_t.z", "column"},
+      {"z(t) in a planar scene",
+       R"pb(bodies { name: "p" planar { mass: 1 inertia: 1 } } constraints { name: "k" revolute { a { body: "p" } b { at_t { x: "t" z: "t" } } } })pb",
+       "constraints[0].revolute.b.at_t.z", "planar"},
       {"planar force", two + R"pb(forces { name: "f" torsional_spring { body_a: "a" body_b: "b" stiffness: 1 } })pb", "forces[0]",
        "planar kind"},
       {"a scalar torque", two + R"pb(forces { name: "f" torque { body: "a" torque: 1 } })pb", "forces[0].torque.torque", "moment"},
