@@ -7,6 +7,7 @@
 // answers Hello), counter us_per_link: flat in N when the set-up is linear (issue 12, item 10).
 // BM_Chain3dDirect/N: the spatial chain chain3d:N (rigid rods on ball joints), in-process.
 // Run: build/bin/chain_bench --benchmark_repetitions=3 --benchmark_report_aggregates_only=true
+#include <algorithm>
 #include <benchmark/benchmark.h>
 #include <sys/resource.h>
 
@@ -61,13 +62,16 @@ BENCHMARK(BM_ChainIpc)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->It
 void BM_ChainShm(benchmark::State& state) { run_chain(state, "shm"); }
 BENCHMARK(BM_ChainShm)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->Iterations(2);
 
-// The spatial chain (scene_model::chain3d_scene: N rigid rods on ball joints, 10 steps at its
-// h = min(1e-3, 0.1/N)), in-process: us per body per step (issue 13's target: <= 2 us at N = 10,000, and the
-// slope of the cost against N <= 1.1 from 100 to 10,000).
+// The spatial chain (scene_model::chain3d_scene: N rigid rods on ball joints, at its h = min(1e-3, 0.1/N)),
+// in-process: us per body per step (issue 13's target: <= 2 us at N = 10,000, and the slope of the cost against
+// N <= 1.1 from 100 to 10,000). 50 steps, not the scene's 10: the first step's symbolic work (S's pattern, the
+// ordering of its factor) is paid once per run, and 10 steps would count a fifth of it in every step.
 void BM_Chain3dDirect(benchmark::State& state) {
   using namespace stagger;
   const int links = static_cast<int>(state.range(0));
-  const coordinator::RunOptions options = bench::options_for(scene_model::chain3d_scene(links), "direct", "chain3d");
+  coordinator::RunOptions options = bench::options_for(scene_model::chain3d_scene(links), "direct", "chain3d");
+  options.overrides.end_time = 50 * std::min(1e-3, 0.1 / links);
+  options.overrides.output_interval = options.overrides.end_time;
   bench::Totals totals;
   if (!bench::run_all(state, options, totals)) return;
   state.counters["us_per_step"] = 1e6 * totals.loop_s / totals.steps;

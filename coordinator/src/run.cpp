@@ -181,6 +181,7 @@ class Run {
   Summary summary_;
   Totals totals_;
   Eigen::VectorXd q_, v_, lambda_, phi_, q_committed_;
+  scene_model::Model::SparseWorkspace rate_jacobian_;  // the velocity-level check's B, its pattern kept
   scene_model::InitialState init_;
   std::optional<Reference> reference_;
   CurveSetup curve_;
@@ -489,7 +490,6 @@ void Run::step_loop() {
 
 // A step's result: the commit's corrections, the checks, the figures, the events, the row.
 void Run::accept(std::int64_t k, double t, const core::StepResult& step) {
-  const int n = model_.n();
   const core::Commit& commit = step.commit;
   if (controlled_) {
     q_before_ = q_;
@@ -498,8 +498,12 @@ void Run::accept(std::int64_t k, double t, const core::StepResult& step) {
   }
   totals_.projections += commit.projection_iterations;
   summary_.projection_iterations_max = std::max(summary_.projection_iterations_max, commit.projection_iterations);
-  model_.integrate(step.q, commit.dq.size() != 0 ? commit.dq : Eigen::VectorXd::Zero(n), q_);
-  v_ = step.v + (commit.dv.size() != 0 ? commit.dv : Eigen::VectorXd::Zero(n));
+  // q (+) dq and v + dv where the constraint module corrected them; else the dynamics module's q and v as
+  // they are (the same state the module keeps).
+  if (commit.dq.size() != 0) model_.integrate(step.q, commit.dq, q_);
+  else q_ = step.q;
+  if (commit.dv.size() != 0) v_ = step.v + commit.dv;
+  else v_ = step.v;
   phi_ = (commit.dq.size() == 0 && commit.dv.size() == 0) ? step.phi : model_.phi(q_, v_, t);
   lambda_ = step.lambda;
   summary_.max_cond_s = std::max(summary_.max_cond_s, step.cond_s);
@@ -554,7 +558,7 @@ void Run::accept(std::int64_t k, double t, const core::StepResult& step) {
 void Run::check_velocity(std::int64_t k, double t) {
   if (model_.m() == 0) return;
   summary_.velocity_scale = std::max(summary_.velocity_scale, v_.cwiseAbs().maxCoeff());
-  const Eigen::VectorXd rate = scene_model::constraint_rate(model_, q_, v_, t);
+  const Eigen::VectorXd rate = scene_model::constraint_rate(model_, q_, v_, t, &rate_jacobian_);
   const double violation = rate.cwiseAbs().maxCoeff();
   // The alternating part: a quarter of the second difference over the last three steps (for a rate
   // that flips its sign each step, its amplitude; for a resolved oscillation of w h = 0.3, 2 % of it).

@@ -1,5 +1,6 @@
 #include "linalg.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <sstream>
@@ -9,6 +10,74 @@
 #include "stagger_core/error.hpp"
 
 namespace stagger::constraint {
+
+bool SchurAssembly::same_pattern(const Eigen::SparseMatrix<double>& B) const {
+  if (B.rows() != rows_ || B.cols() != cols_ || !B.isCompressed()) return false;
+  const auto n = static_cast<std::size_t>(B.cols());
+  const auto nnz = static_cast<std::size_t>(B.nonZeros());
+  return inner_.size() == nnz && std::equal(outer_.begin(), outer_.end(), B.outerIndexPtr(), B.outerIndexPtr() + n + 1) &&
+         std::equal(inner_.begin(), inner_.end(), B.innerIndexPtr(), B.innerIndexPtr() + nnz);
+}
+
+void SchurAssembly::build(const Eigen::SparseMatrix<double>& B) {
+  const Eigen::Index m = B.rows(), n = B.cols();
+  const int* outer = B.outerIndexPtr();
+  const int* inner = B.innerIndexPtr();
+  std::vector<Eigen::Triplet<double>> pattern;
+  for (Eigen::Index i = 0; i < m; ++i) pattern.emplace_back(static_cast<int>(i), static_cast<int>(i), 0.0);
+  for (Eigen::Index k = 0; k < n; ++k) {
+    for (int p = outer[k]; p < outer[k + 1]; ++p) {
+      for (int r = outer[k]; r < outer[k + 1]; ++r) pattern.emplace_back(inner[p], inner[r], 0.0);
+    }
+  }
+  A_.resize(m, m);
+  A_.setFromTriplets(pattern.begin(), pattern.end());
+  A_.makeCompressed();
+  auto index_of = [&](int i, int j) {
+    const int* begin = A_.innerIndexPtr() + A_.outerIndexPtr()[j];
+    const int* end = A_.innerIndexPtr() + A_.outerIndexPtr()[j + 1];
+    return static_cast<int>(std::lower_bound(begin, end, i) - A_.innerIndexPtr());
+  };
+  slot_.clear();
+  for (Eigen::Index k = 0; k < n; ++k) {
+    for (int p = outer[k]; p < outer[k + 1]; ++p) {
+      for (int r = outer[k]; r < outer[k + 1]; ++r) slot_.push_back(index_of(inner[p], inner[r]));  // A(i_p, i_r)
+    }
+  }
+  diag_.resize(static_cast<std::size_t>(m));
+  for (Eigen::Index i = 0; i < m; ++i) diag_[static_cast<std::size_t>(i)] = index_of(static_cast<int>(i), static_cast<int>(i));
+  outer_.assign(outer, outer + n + 1);
+  inner_.assign(inner, inner + B.nonZeros());
+  rows_ = m;
+  cols_ = n;
+}
+
+const Eigen::SparseMatrix<double>& SchurAssembly::compute(const Eigen::SparseMatrix<double>& B, const Eigen::VectorXd& w,
+                                                          double scale, const Eigen::VectorXd& d) {
+  rebuilt_ = !same_pattern(B);
+  if (rebuilt_) {
+    if (!B.isCompressed()) {
+      Eigen::SparseMatrix<double> compressed = B;
+      compressed.makeCompressed();
+      return compute(compressed, w, scale, d);
+    }
+    build(B);
+  }
+  double* a = A_.valuePtr();
+  std::fill(a, a + A_.nonZeros(), 0.0);
+  const double* b = B.valuePtr();
+  const int* outer = B.outerIndexPtr();
+  std::size_t s = 0;
+  for (Eigen::Index k = 0; k < B.cols(); ++k) {
+    for (int p = outer[k]; p < outer[k + 1]; ++p) {
+      const double x = b[p] * w[k];
+      for (int r = outer[k]; r < outer[k + 1]; ++r) a[slot_[s++]] += x * b[r];
+    }
+  }
+  for (Eigen::Index j = 0; j < A_.nonZeros(); ++j) a[j] = scale * a[j];
+  for (std::size_t i = 0; i < diag_.size(); ++i) a[diag_[i]] += d[static_cast<Eigen::Index>(i)];
+  return A_;
+}
 
 double condition_estimate(const Eigen::MatrixXd& S) {
   if (S.rows() == 0 || S.rows() > kConditionMaxRows) return 0.0;

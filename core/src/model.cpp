@@ -1,5 +1,6 @@
 #include "stagger_core/model.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <set>
@@ -478,6 +479,72 @@ Eigen::SparseMatrix<double> Model::B_sparse(const Eigen::VectorXd& q, double t) 
   return out;
 }
 
+namespace {
+// Writes the values of B into a kept pattern; a write that departs from it (another entry, or more of them)
+// marks the pattern stale, and B is then rebuilt from triplets.
+class SlotSink final : public JacobianSink {
+ public:
+  SlotSink(const std::vector<int>& row, const std::vector<int>& col, const std::vector<int>& slot, double* values)
+      : row_(row), col_(col), slot_(slot), values_(values) {}
+  void add(int row, int col, double value) override {
+    if (stale_) return;
+    if (next_ >= row_.size() || row_[next_] != row0 + row || col_[next_] != col) {
+      stale_ = true;
+      return;
+    }
+    values_[slot_[next_++]] += value;
+  }
+  bool matched() const { return !stale_ && next_ == row_.size(); }
+
+ private:
+  const std::vector<int>& row_;
+  const std::vector<int>& col_;
+  const std::vector<int>& slot_;
+  double* values_;
+  std::size_t next_ = 0;
+  bool stale_ = false;
+};
+}  // namespace
+
+const Eigen::SparseMatrix<double>& Model::B_sparse(const Eigen::VectorXd& q, double t, SparseWorkspace& ws) const {
+  require_state("Model::B_sparse", q);
+  Eigen::SparseMatrix<double>& B = ws.B_;
+  if (B.rows() == m_ && B.cols() == n_ && B.isCompressed() && !ws.slot_.empty()) {
+    std::fill(B.valuePtr(), B.valuePtr() + B.nonZeros(), 0.0);
+    SlotSink sink(ws.row_, ws.col_, ws.slot_, B.valuePtr());
+    for (std::size_t i = 0; i < constraints_.size(); ++i) {
+      sink.row0 = row_offset_[i];
+      constraints_[i]->jacobian(q, t, sink);
+    }
+    if (sink.matched()) return B;
+  }
+  // The pattern: B from triplets as B_sparse, then where each triplet landed (duplicates share a slot).
+  std::vector<Eigen::Triplet<double>> triplets;
+  triplets.reserve(static_cast<std::size_t>(m_) * (elements_->layout->spatial ? 8 : 6));
+  TripletSink sink(triplets);
+  for (std::size_t i = 0; i < constraints_.size(); ++i) {
+    sink.row0 = row_offset_[i];
+    constraints_[i]->jacobian(q, t, sink);
+  }
+  B.resize(m_, n_);
+  B.setFromTriplets(triplets.begin(), triplets.end());
+  B.makeCompressed();
+  ws.row_.resize(triplets.size());
+  ws.col_.resize(triplets.size());
+  ws.slot_.resize(triplets.size());
+  for (std::size_t k = 0; k < triplets.size(); ++k) {
+    const int r = triplets[k].row(), c = triplets[k].col();
+    ws.row_[k] = r;
+    ws.col_[k] = c;
+    const int* begin = B.innerIndexPtr() + B.outerIndexPtr()[c];
+    const int* end = B.innerIndexPtr() + B.outerIndexPtr()[c + 1];
+    ws.slot_[k] = static_cast<int>(std::lower_bound(begin, end, r) - B.innerIndexPtr());
+  }
+  if (ws.slot_.empty()) ws.row_.clear();
+  ++ws.builds_;
+  return B;
+}
+
 Eigen::VectorXd Model::phi_t(const Eigen::VectorXd& q, double t) const {
   require_state("Model::phi_t", q);
   Eigen::VectorXd out = Eigen::VectorXd::Zero(m_);
@@ -509,11 +576,14 @@ double Model::potential_energy(const Eigen::VectorXd& q, double t) const {
   return u;
 }
 
-Eigen::VectorXd constraint_rate(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) {
+Eigen::VectorXd constraint_rate(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t,
+                                Model::SparseWorkspace* ws) {
   if (model.m() == 0) return Eigen::VectorXd(0);
-  Eigen::VectorXd rate = (model.m() > kDenseMaxRows ? Eigen::VectorXd(model.B_sparse(q, t) * v)
-                                                    : Eigen::VectorXd(model.B(q, t) * v)) +
-                         model.phi_t(q, t);
+  Eigen::VectorXd rate;
+  if (model.m() <= kDenseMaxRows) rate = model.B(q, t) * v;
+  else if (ws != nullptr) rate = model.B_sparse(q, t, *ws) * v;
+  else rate = model.B_sparse(q, t) * v;
+  rate += model.phi_t(q, t);
   for (int r = 0; r < model.m(); ++r) {
     if (model.nonholonomic_rows()[static_cast<std::size_t>(r)]) rate[r] = 0.0;
   }

@@ -47,11 +47,8 @@ class Staggered final : public Solver {
     // Workspaces are members: their storage is reused from pass to pass.
     Eigen::MatrixXd& B = B_;
     Eigen::MatrixXd& S = S_;
-    Eigen::SparseMatrix<double> Bs, As;
-    if (sparse) {
-      Bs = model_.B_sparse(in.q, in.t);
-      As = (delta_ * delta_) * (Bs * model_.inv_mass().asDiagonal() * Bs.transpose());
-    } else {
+    const Eigen::SparseMatrix<double>& Bs = sparse ? model_.B_sparse(in.q, in.t, jacobian_) : empty_;
+    if (!sparse) {
       B = model_.B(in.q, in.t);
       S = scene_model::schur(model_, B);
     }
@@ -93,12 +90,11 @@ class Staggered final : public Solver {
     }
     PassOutput out;
     if (sparse) {
-      for (int i = 0; i < m; ++i) As.coeffRef(i, i) += diag[i];
-      // The symbolic factorization is kept while the pattern is (it changes only with the rows).
-      if (!llt_ready_ || pattern_rows_ != m || pattern_nonzeros_ != As.nonZeros()) {
+      // delta^2 S + diag in S's kept pattern; the symbolic factorization is kept while the pattern is (it
+      // changes only with the rows).
+      const Eigen::SparseMatrix<double>& As = schur_.compute(Bs, model_.inv_mass(), delta_ * delta_, diag);
+      if (!llt_ready_ || schur_.rebuilt()) {
         sparse_llt_.analyzePattern(As);
-        pattern_rows_ = m;
-        pattern_nonzeros_ = As.nonZeros();
         llt_ready_ = true;
       }
       sparse_llt_.factorize(As);
@@ -188,6 +184,7 @@ class Staggered final : public Solver {
       S.diagonal().array() += eps_p;
       return S;
     };
+    if (model_.m() > scene_model::kDenseMaxRows) return project_sparse(step, t, q0, v0, holo);
     Eigen::VectorXd q = q0, v = v0;
     CommitOutput out;
     std::vector<std::string> holo_names;
@@ -212,6 +209,63 @@ class Staggered final : public Solver {
     return out;
   }
 
+  // The same projections for a large scene (m > kDenseMaxRows): B sparse, eps_p I + S assembled in its kept
+  // pattern and factored by sparse Cholesky, the ordering kept while the pattern is.
+  CommitOutput project_sparse(std::int64_t step, double t, const Eigen::VectorXd& q0, const Eigen::VectorXd& v0,
+                              const std::vector<int>& holo) {
+    constexpr double kTolP = 1e-12;
+    constexpr int kMaxIterations = 3;
+    const Eigen::VectorXd& Minv = model_.inv_mass();
+    const int m = model_.m();
+    // The holonomic rows of B: B itself when every row is (no copy), else a selection.
+    Eigen::SparseMatrix<double> select(static_cast<Eigen::Index>(holo.size()), m), selected;
+    const bool all_rows = static_cast<int>(holo.size()) == m;
+    if (!all_rows) {
+      std::vector<Eigen::Triplet<double>> ones;
+      for (std::size_t r = 0; r < holo.size(); ++r) ones.emplace_back(static_cast<int>(r), holo[r], 1.0);
+      select.setFromTriplets(ones.begin(), ones.end());
+    }
+    auto solve = [&](const Eigen::SparseMatrix<double>& Bk, const Eigen::VectorXd& rhs, const char* what) {
+      const Eigen::VectorXd s_diag = Bk.cwiseAbs2() * Minv;  // diag(S)
+      const double eps_p = std::max(eps_, 1e-8 * (s_diag.size() ? s_diag.maxCoeff() : 0.0));
+      const Eigen::SparseMatrix<double>& A =
+          projection_schur_.compute(Bk, Minv, 1.0, Eigen::VectorXd::Constant(Bk.rows(), eps_p));
+      if (!projection_ready_ || projection_schur_.rebuilt()) {
+        projection_llt_.analyzePattern(A);
+        projection_ready_ = true;
+      }
+      projection_llt_.factorize(A);
+      if (projection_llt_.info() != Eigen::Success) {
+        throw Error(ErrorCode::solver_failed, std::string("constraint module: sparse Cholesky of ") + what +
+                                                  " failed (not positive definite)", step, t);
+      }
+      Eigen::VectorXd x = projection_llt_.solve(rhs);
+      require_finite(x, model_.row_names(), step, t);
+      return x;
+    };
+    Eigen::VectorXd q = q0, v = v0;
+    CommitOutput out;
+    for (int j = 0; j < kMaxIterations && !holo.empty(); ++j) {
+      const Eigen::VectorXd phi = model_.phi(q, v, t);
+      const Eigen::VectorXd P = all_rows ? phi : Eigen::VectorXd(phi(holo));
+      if (P.lpNorm<Eigen::Infinity>() <= kTolP) break;
+      const Eigen::SparseMatrix<double>& B = model_.B_sparse(q, t, projection_jacobian_);
+      if (!all_rows) selected = select * B;
+      const Eigen::SparseMatrix<double>& Bk = all_rows ? B : selected;
+      const Eigen::VectorXd mu = solve(Bk, P, "eps_p*I + S (position projection)");
+      model_.integrate(q, -Minv.cwiseProduct(Bk.transpose() * mu), q);
+      ++out.projection_iterations;
+    }
+    const Eigen::SparseMatrix<double>& B = model_.B_sparse(q, t, projection_jacobian_);
+    const Eigen::VectorXd rate = B * v + model_.phi_t(q, t);
+    const Eigen::VectorXd nu = solve(B, rate, "eps_p*I + S (velocity projection)");
+    v -= Minv.cwiseProduct(B.transpose() * nu);
+    out.dq = model_.difference(q, q0);
+    out.dv = v - v0;
+    out.f = B.transpose() * lambda_;
+    return out;
+  }
+
   const scene_model::Model& model_;
   double eps_, delta_, t0_;
 
@@ -227,11 +281,18 @@ class Staggered final : public Solver {
   Eigen::VectorXd rhs_, diag_, Bw_;
   Eigen::VectorXd q_free_;                   // a configuration (nq): hq (+) delta w, q (+) dq
   Eigen::LLT<Eigen::MatrixXd> llt_;
-  // Large scenes: the sparse factor, its symbolic part reused while the pattern is unchanged.
+  // Large scenes: B and delta^2 S + diag in their kept patterns, the sparse factor, its symbolic part reused
+  // while the pattern is unchanged.
+  scene_model::Model::SparseWorkspace jacobian_;
+  SchurAssembly schur_;
+  const Eigen::SparseMatrix<double> empty_;
   Eigen::SimplicialLLT<Eigen::SparseMatrix<double>> sparse_llt_;
   bool llt_ready_ = false;
-  int pattern_rows_ = 0;
-  Eigen::Index pattern_nonzeros_ = 0;
+  // staggered-projected in a large scene: the projections' B, eps_p I + S and factor (project_sparse).
+  scene_model::Model::SparseWorkspace projection_jacobian_;
+  SchurAssembly projection_schur_;
+  Eigen::SimplicialLLT<Eigen::SparseMatrix<double>> projection_llt_;
+  bool projection_ready_ = false;
 };
 
 }  // namespace

@@ -155,6 +155,16 @@ TEST(FourBar, FixedStepOneLoopAtTheUsualEpsFollowsTheBranch) {
   EXPECT_EQ(o.status, "ok");
 }
 
+// staggered-projected at the usual eps: after each step q and v are projected onto the rows (docs/method.md
+// 5.8), so the soft self-stress rows cannot let the cranks part. With 160 rows its projections are sparse
+// (m > kDenseMaxRows; 213 s for the run while they were dense, about 1 s in-process now). Measured: ok, 2.00
+// passes, max crank error 1.3e-4 rad.
+TEST(FourBar, ProjectedFortyLoopsFollowsTheBranch) {
+  const Outcome o = run_fourbar("fourbar-projected-40", 40, "--constraint-solver staggered-projected --eps 1e-8", kFixedStepBound);
+  expect_branch_or_where(o, kFixedStepBound);
+  EXPECT_EQ(o.status, "ok");
+}
+
 // ---------------------------------------------------------------------------------------------
 // Error control, --rtol 1e-6 (atol = rtol), the scene's other defaults.
 

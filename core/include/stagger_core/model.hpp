@@ -79,6 +79,23 @@ class Model {
   Eigen::MatrixXd B(const Eigen::VectorXd& q, double t) const;
   /// B as a sparse matrix (m x n), for large scenes.
   Eigen::SparseMatrix<double> B_sparse(const Eigen::VectorXd& q, double t) const;
+  /// The same into a caller's workspace that keeps B's sparsity pattern: while the elements write the same
+  /// entries in the same order (the same active rows), the values are summed in place, in the order the
+  /// triplets of B_sparse sum them (the same matrix bit for bit), with no allocation.
+  class SparseWorkspace {
+   public:
+    const Eigen::SparseMatrix<double>& matrix() const { return B_; }
+    /// How many times the pattern was made (the first call, and each change of it).
+    int builds() const { return builds_; }
+
+   private:
+    friend class Model;
+    Eigen::SparseMatrix<double> B_;
+    std::vector<int> row_, col_;  // the entries in the order the elements write them
+    std::vector<int> slot_;       // where each lands in B_'s values
+    int builds_ = 0;
+  };
+  const Eigen::SparseMatrix<double>& B_sparse(const Eigen::VectorXd& q, double t, SparseWorkspace& ws) const;
   /// Explicit time derivative dPhi/dt (m); zero for scleronomic and nonholonomic rows.
   Eigen::VectorXd phi_t(const Eigen::VectorXd& q, double t) const;
   /// Convective term g (m): Phi_dd = B a + g (holonomic), Phi_d = B a + g (nonholonomic).
@@ -200,7 +217,9 @@ Eigen::VectorXd impact_velocity_change(const Model& model, const Eigen::VectorXd
 /// The velocity-level violation of the holonomic rows, B v + dPhi/dt (m, each in its row's unit per
 /// second); 0 in the nonholonomic rows, whose Phi is already at the velocity level. Dense B up to
 /// kDenseMaxRows rows, sparse above.
-Eigen::VectorXd constraint_rate(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t);
+/// `ws`, where given, keeps the sparse B's pattern from call to call.
+Eigen::VectorXd constraint_rate(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t,
+                                Model::SparseWorkspace* ws = nullptr);
 
 /// The rank of B(q, t) (dense; singular values above 1e-9 of the largest): m for independent rows, less where
 /// they depend on each other (Bricard's linkage: 29 of 30 everywhere).

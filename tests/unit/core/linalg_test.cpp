@@ -3,8 +3,10 @@
 #include <cmath>
 #include <limits>
 #include <random>
+#include <vector>
 
 #include <Eigen/Eigenvalues>
+#include <Eigen/SparseCore>
 #include <gtest/gtest.h>
 
 #include "../../../core/src/linalg.hpp"
@@ -35,6 +37,39 @@ TEST(Linalg, ConditionClosedFormsMatchTheEigensolver) {
   Eigen::MatrixXd near(2, 2);
   near << 1.0, 1.0 - 1e-9, 1.0 - 1e-9, 1.0;
   EXPECT_NEAR(condition_estimate(near) / 2e9, 1.0, 1e-6);
+}
+
+// SchurAssembly against the expression it replaces, scale (B W B^T) + diag(d), evaluated by Eigen: the same
+// matrix bit for bit (difference exactly 0) for random sparse B (explicit zeros and empty rows included), at
+// new values in the same pattern (in place) and after the pattern changes (rebuilt, and said so).
+TEST(Linalg, SchurAssemblyIsEigensProductBitForBit) {
+  std::mt19937 rng(21);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::bernoulli_distribution entry(0.15);
+  SchurAssembly schur;
+  for (int trial = 0; trial < 12; ++trial) {
+    const int m = 30 + trial / 4, n = 50;  // three patterns, each met four times in a row
+    std::mt19937 pattern_rng(static_cast<unsigned>(m));
+    std::vector<Eigen::Triplet<double>> triplets;
+    for (int i = 0; i < m; ++i) {
+      if (i == 7) continue;  // a row without entries: its diagonal is d alone
+      for (int k = 0; k < n; ++k) {
+        if (entry(pattern_rng)) triplets.emplace_back(i, k, i == 3 ? 0.0 : u(rng));  // row 3: explicit zeros
+      }
+    }
+    Eigen::SparseMatrix<double> B(m, n);
+    B.setFromTriplets(triplets.begin(), triplets.end());
+    Eigen::VectorXd w(n), d(m);
+    for (int k = 0; k < n; ++k) w[k] = 0.5 + 0.5 * (u(rng) + 1.0);
+    for (int i = 0; i < m; ++i) d[i] = 1e-3 * (u(rng) + 1.5);
+    const double scale = 2.5e-7 * (1.0 + 0.1 * trial);
+    Eigen::SparseMatrix<double> expected = scale * (B * w.asDiagonal() * B.transpose());
+    for (int i = 0; i < m; ++i) expected.coeffRef(i, i) += d[i];
+    const Eigen::SparseMatrix<double>& A = schur.compute(B, w, scale, d);
+    EXPECT_EQ(schur.rebuilt(), trial % 4 == 0) << "trial " << trial;
+    EXPECT_EQ((Eigen::MatrixXd(A) - Eigen::MatrixXd(expected)).cwiseAbs().maxCoeff(), 0.0) << "trial " << trial;
+    EXPECT_GT(Eigen::MatrixXd(A).cwiseAbs().maxCoeff(), 1e-3) << "trial " << trial;
+  }
 }
 
 }  // namespace
