@@ -95,7 +95,13 @@ class Session {
         auto& solver = require_solver("Init");
         q_prev_ = wire::get(request.init().q(), model_.nq(), "Init.q");
         const Eigen::VectorXd v0 = wire::get(request.init().v(), n, "Init.v");
-        solver.init(q_prev_, v0, wire::get(request.init().lambda(), m, "Init.lambda"));
+        const Eigen::VectorXd lambda0 = wire::get(request.init().lambda(), m, "Init.lambda");
+        if (request.init().step() > 0) {  // a restart as step k (local extrapolation)
+          solver.restart(lambda0, q_prev_, v0, request.init().t());
+          committed_step_ = request.init().step();
+        } else {
+          solver.init(q_prev_, v0, lambda0);
+        }
         reply.mutable_ack();
         return;
       }

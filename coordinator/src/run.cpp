@@ -163,7 +163,19 @@ class Run {
   static constexpr int kVelocitySettleSteps = 10;  // after an event that added rows (check_velocity)
   static constexpr double kPhiWarnFactor = 100.0;     // with rtol: max |Phi| above this x (atol + rtol) warns
   static constexpr double kRoundingUlps = 8.0;  // the rounding allowed in q - q_predicted (local_error)
+  static constexpr double kProjectionTolerance = 1e-12;  // local extrapolation: max |Phi| after its projection
+  static constexpr int kProjectionIterations = 3;
   double local_error(const core::StepResult& step) const;
+  // Local extrapolation (--rtol with --extrapolate 2, docs/method.md 5.10): each step taken once at h and twice
+  // at h/2 from the same state, combined, put back on the rows, and both modules restarted from it.
+  struct RestartState {
+    Eigen::VectorXd q, v, a, lambda;
+  };
+  void restart_modules(const RestartState& state, std::int64_t k, double t);
+  double attempt(std::int64_t k, double t_next, double h, core::StepResult& step);
+  double extrapolated_attempt(std::int64_t k, double t_next, double h, core::StepResult& step);
+  void retract(std::int64_t k);
+  void settle(std::int64_t k);
   void write_dense(double t, const core::StepResult& step, const std::vector<int>& row_ids, const std::string& fired);
   std::string fire_events(std::int64_t k, double t, const core::Commit& commit);
   void check_velocity(std::int64_t k, double t);
@@ -202,6 +214,9 @@ class Run {
   // Error-controlled steps (settings_.rtol > 0): the state at the start of the step being accepted,
   // for the rows between its ends, and the next output time's index.
   bool controlled_ = false;
+  bool local_extrapolation_ = false;  // --rtol with --extrapolate 2
+  RestartState start_, combined_;     // local extrapolation: the committed step's state, and the candidate's
+  double extrapolation_order_ = 2.0;  // the controller's: 2 (error per unit step), 3 with local extrapolation
   double t_committed_ = 0.0;
   double t_step_ = 0.0;  // the end of the step being judged
   Eigen::VectorXd q_before_, v_before_, lambda_before_;
@@ -256,6 +271,19 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   summary_.nq = model_.nq();
   summary_.m = model_.m();
   controlled_ = settings_.rtol > 0.0;
+  local_extrapolation_ = controlled_ && options.extrapolate > 0;
+  if (local_extrapolation_ && options.extrapolate != 2) {
+    throw Error(ErrorCode::bad_scene, "--extrapolate " + std::to_string(options.extrapolate) +
+                                          " with rtol: local extrapolation has one level (--extrapolate 2)");
+  }
+  if (local_extrapolation_ && loaded_.scene.events_size() > 0) {
+    throw Error(ErrorCode::bad_scene, "--extrapolate with rtol: not with events yet (the h and h/2 steps would switch rows "
+                                      "at different times)");
+  }
+  if (local_extrapolation_) {
+    extrapolation_order_ = 3.0;
+    summary_.extrapolation = "local";
+  }
   settings_.restart_at_events = controlled_;
   summary_.rtol = settings_.rtol;
   summary_.atol = controlled_ ? settings_.atol : 0.0;
@@ -649,7 +677,7 @@ void Run::controlled_loop() {
   const double T = settings_.end_time;
   const double h_min = 1e-12 * std::max(1.0, std::abs(T));
   const double safety = 0.9, shrink_min = 0.2, grow_max = 5.0;
-  const double order = 2.0;  // the error per unit step is O(h^2)
+  const double order = extrapolation_order_;  // the error per unit step is O(h^2); with local extrapolation per step O(h^3)
   double t = t_committed_ = kT0 + 0.0;
   double h = std::min(settings_.h, T - t);
   double err_prev = 1.0;
@@ -664,12 +692,10 @@ void Run::controlled_loop() {
       t_next = T;
       h = T - t;
     }
-    runner_->step(k + 1, t_next, h, step);
-    t_step_ = t_next;
-    const double err = local_error(step);
+    const double err = attempt(k, t_next, h, step);
     if (!step.converged && h > h_min) {
       // Passes that did not converge are no solution of the step: a smaller step converges faster.
-      runner_->rollback(k + 1);
+      retract(k);
       ++summary_.rejected_steps;
       ++summary_.nonconverged_retakes;
       h = std::max(h_min, 0.25 * h);
@@ -677,7 +703,7 @@ void Run::controlled_loop() {
       continue;
     }
     if (!(err <= 1.0) && h > h_min) {
-      runner_->rollback(k + 1);
+      retract(k);
       ++summary_.rejected_steps;
       const double shrink = std::isfinite(err) ? safety * std::pow(err, -1.0 / order) : shrink_min;
       h = std::max(h_min, h * std::clamp(shrink, shrink_min, 0.9));
@@ -699,6 +725,7 @@ void Run::controlled_loop() {
                                                 ": the motion is not resolved here (an impact or a singular position?)",
                   k + 1, t_next);
     }
+    settle(k);
     ++k;
     v_prev_ = v_;
     const std::int64_t output_before = next_output_;
@@ -724,6 +751,102 @@ void Run::controlled_loop() {
     after_reject = false;
     t = t_committed_ = t_next;
   }
+}
+
+// One attempt at the step from t_committed_ to t_next into `step`; its error estimate (<= 1: acceptable).
+double Run::attempt(std::int64_t k, double t_next, double h, core::StepResult& step) {
+  t_step_ = t_next;
+  if (local_extrapolation_) return extrapolated_attempt(k, t_next, h, step);
+  runner_->step(k + 1, t_next, h, step);
+  return local_error(step);
+}
+
+// A rejected attempt: both modules back at step k.
+void Run::retract(std::int64_t k) {
+  if (!local_extrapolation_) {
+    runner_->rollback(k + 1);
+    return;
+  }
+  runner_->rollback(k + 2);  // the second half step's commit is dropped; the modules then start over at step k
+  restart_modules(start_, k, t_committed_);
+}
+
+// An accepted attempt: with local extrapolation both modules restart from the combined state as step k + 1.
+void Run::settle(std::int64_t k) {
+  if (!local_extrapolation_) return;
+  runner_->rollback(k + 2);
+  restart_modules(combined_, k + 1, t_step_);
+  start_ = combined_;
+}
+
+// Init at step k (docs/protocol.md): the dynamics module takes (q, v, a), the constraint solver restarts from
+// lambda at (q, v, t) with lambda_d = 0 (Solver::restart).
+void Run::restart_modules(const RestartState& state, std::int64_t k, double t) {
+  for (ModuleLink* link : {&modules_.dyn, &modules_.con}) {
+    wire::Request request;
+    wire::Init* init = request.mutable_init();
+    wire::put(state.q, init->mutable_q());
+    wire::put(state.v, init->mutable_v());
+    wire::put(state.a, init->mutable_a());
+    wire::put(state.lambda, init->mutable_lambda());
+    init->set_step(k);
+    init->set_t(t);
+    link->call(request, wire::Reply::kAck, "Init", k, t);
+  }
+}
+
+// Local extrapolation (docs/method.md 5.10). From the state of step k (q, v, a, lambda: consistent), one step of
+// h (y_1) and two of h/2 (y_2). The trapezoid is symmetric, so y_2 - y_1 = 3 c h^3 + O(h^5) and
+// y = y_2 (+) (y_2 (-) y_1)/3 is of fourth order in q and v. Only q and v are combined: the trapezoid carries an
+// error of alternating sign in a and lambda (R(inf) = -1), which the combination would amplify by 5/3 per step;
+// instead y is projected onto the rows (positions, then velocities) and a and lambda are its consistent ones
+// (the index-1 system), from which both modules restart. The estimate is that of y_2, |y_2 (-) y_1| / 3 in q per
+// step, of order 3 in h.
+double Run::extrapolated_attempt(std::int64_t k, double t_next, double h, core::StepResult& step) {
+  const double t0 = t_committed_;
+  if (start_.q.size() == 0) start_ = RestartState{q_, v_, init_.a, lambda_};
+  core::StepResult whole;
+  runner_->step(k + 1, t_next, h, whole);
+  runner_->rollback(k + 1);
+  runner_->step(k + 1, t0 + 0.5 * h, 0.5 * h, step);
+  const int passes = step.passes + whole.passes;
+  const bool converged = step.converged && whole.converged;
+  runner_->step(k + 2, t_next, 0.5 * h, step);
+  step.passes += passes;
+  step.converged = step.converged && converged;
+  // Each result with its commit's corrections (staggered-projected's projections).
+  const int n = model_.n();
+  auto corrected = [&](const core::StepResult& r, Eigen::VectorXd& q, Eigen::VectorXd& v) {
+    if (r.commit.dq.size() != 0) model_.integrate(r.q, r.commit.dq, q);
+    else q = r.q;
+    v = r.commit.dv.size() != 0 ? Eigen::VectorXd(r.v + r.commit.dv) : r.v;
+  };
+  Eigen::VectorXd q1, v1, q2, v2;
+  corrected(whole, q1, v1);
+  corrected(step, q2, v2);
+  const Eigen::VectorXd d = model_.difference(q2, q1);
+  double sum = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const int j = model_.velocity_coordinate(i);
+    const double size = j < 0 ? 1.0 : std::max(std::abs(q_[j]), std::abs(q2[j]));
+    const double e = d[i] / 3.0 / (settings_.atol + settings_.rtol * size);
+    sum += e * e;
+  }
+  RestartState& y = combined_;
+  model_.integrate(q2, d / 3.0, y.q);
+  y.v = v2 + (v2 - v1) / 3.0;
+  scene_model::project_position(model_, y.q, t_next, kProjectionTolerance, kProjectionIterations);
+  y.v += scene_model::impact_velocity_change(model_, y.q, y.v, t_next);
+  const scene_model::InitialState consistent = scene_model::consistent_initial_state(model_, y.q, y.v, t_next);
+  y.a = consistent.a;
+  y.lambda = consistent.lambda;
+  // The step as the run sees it: y, no corrections left to apply.
+  step.q = y.q;
+  step.v = y.v;
+  step.lambda = y.lambda;
+  step.phi = model_.phi(y.q, y.v, t_next);
+  step.commit = core::Commit{};
+  return n == 0 ? 0.0 : std::sqrt(sum / n);
 }
 
 // Event location (docs/method.md 5.12): an event whose residual, interpolated over the step by the cubic
@@ -920,7 +1043,10 @@ bool use_pass_link(const RunOptions& options, const Settings& settings) {
 }
 
 Summary run(const RunOptions& options) {
-  if (options.extrapolate > 0) return run_extrapolated(options);
+  // --extrapolate: Richardson over whole fixed-step runs; with rtol, local extrapolation inside the run.
+  if (options.extrapolate > 0 && !(resolve_settings(options.scene, options.overrides).rtol > 0.0)) {
+    return run_extrapolated(options);
+  }
   Run run(options, Clock::now());
   run.execute();
   run.finish();

@@ -634,6 +634,40 @@ InitialState consistent_initial_state(const Model& model, const Eigen::VectorXd&
   return s;
 }
 
+double project_position(const Model& model, Eigen::VectorXd& q, double t, double tol, int iterations) {
+  if (model.m() == 0) return 0.0;
+  const Eigen::VectorXd v0 = Eigen::VectorXd::Zero(model.n());  // Phi of the holonomic rows depends on q and t only
+  auto holonomic_phi = [&]() {
+    Eigen::VectorXd phi = model.phi(q, v0, t);
+    for (int r = 0; r < model.m(); ++r) {
+      if (model.nonholonomic_rows()[static_cast<std::size_t>(r)]) phi[r] = 0.0;
+    }
+    return phi;
+  };
+  Eigen::VectorXd phi = holonomic_phi();
+  for (int j = 0; j < iterations && phi.lpNorm<Eigen::Infinity>() > tol; ++j) {
+    Eigen::VectorXd mu;
+    Eigen::VectorXd step;
+    if (model.m() > kDenseMaxRows) {
+      const Eigen::SparseMatrix<double> B = model.B_sparse(q, t);
+      const Eigen::SparseMatrix<double> S = B * model.inv_mass().asDiagonal() * B.transpose();
+      Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(S);
+      if (ldlt.info() != Eigen::Success) {
+        throw Error(ErrorCode::solver_failed, "project_position: sparse factorization of S failed (dependent rows?)");
+      }
+      mu = ldlt.solve(phi);
+      step = -model.inv_mass().cwiseProduct(B.transpose() * mu);
+    } else {
+      const Eigen::MatrixXd B = model.B(q, t);
+      mu = Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd>(schur(model, B)).solve(phi);
+      step = -model.inv_mass().cwiseProduct(B.transpose() * mu);
+    }
+    model.integrate(q, step, q);
+    phi = holonomic_phi();
+  }
+  return phi.lpNorm<Eigen::Infinity>();
+}
+
 Eigen::VectorXd impact_velocity_change(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) {
   if (model.m() == 0) return Eigen::VectorXd::Zero(model.n());
   if (model.m() > kDenseMaxRows) {

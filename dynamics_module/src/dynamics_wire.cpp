@@ -94,7 +94,9 @@ class Session {
         auto& integrator = require_integrator("Init");
         const Eigen::VectorXd q = wire::get(request.init().q(), model_.nq(), "Init.q");
         const Eigen::VectorXd v = wire::get(request.init().v(), n, "Init.v");
-        integrator.init(q, v, wire::get(request.init().a(), n, "Init.a"));
+        const Eigen::VectorXd a = wire::get(request.init().a(), n, "Init.a");
+        if (request.init().step() > 0) integrator.restore(request.init().step(), q, v, a);  // a restart as step k
+        else integrator.init(q, v, a);
         reply.mutable_ack();
         return;
       }

@@ -100,7 +100,8 @@ void check_trace(const RunOptions& options);
 
 struct Summary {
   std::string scene, method, transport, status = "ok", out_dir;
-  std::string extrapolation;  // "" or "richardson-L" (L runs, h to h/2^(L-1); steps, messages, times summed)
+  std::string extrapolation;  // "", "richardson-L" (L runs, h to h/2^(L-1); steps, messages, times summed), or
+                              // "local" (--rtol with --extrapolate 2: each step at h and twice at h/2, combined)
   double h = 0, end_time = 0, eps = 0, tol = 0;
   int max_passes = 0, predictor = 1;
   std::string iteration = "fixed-point";

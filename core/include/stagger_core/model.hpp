@@ -214,6 +214,11 @@ InitialState consistent_initial_state(const Model& model, const Eigen::VectorXd&
 /// where S is rank deficient), so that B (v + dv) + dPhi/dt = 0; returns dv (n).
 Eigen::VectorXd impact_velocity_change(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t);
 
+/// q moved onto the holonomic rows, Phi(q, t) = 0, by Newton steps along M^-1 B^T on the configuration space:
+/// q (+)= -M^-1 B^T mu with S mu = Phi (the nonholonomic rows' entries 0; min-norm where S is singular), until
+/// max |Phi| <= tol or after `iterations`; returns the max |Phi| of the holonomic rows at the end.
+double project_position(const Model& model, Eigen::VectorXd& q, double t, double tol, int iterations);
+
 /// The velocity-level violation of the holonomic rows, B v + dPhi/dt (m, each in its row's unit per
 /// second); 0 in the nonholonomic rows, whose Phi is already at the velocity level. Dense B up to
 /// kDenseMaxRows rows, sparse above.

@@ -927,5 +927,26 @@ TEST(PointPosition, MatchesTheCranksClosedForm) {
   EXPECT_THROW((void)model.point_position(ground, VectorXd::Zero(3), 0.0), std::invalid_argument);
 }
 
+TEST(ProjectPosition, MovesThePendulumRadiallyOntoItsCircle) {
+  // Reference: the pendulum (a particle, |p|^2 = L^2 with L = 1, equal masses on x and y) projected along
+  // M^-1 B^T = its radial direction lands on L p / |p| (the closest point of the circle); a chain of 100
+  // (m > kDenseMaxRows: the sparse branch) ends with max |Phi| <= 1e-13 m^2 and moved by the perturbation's size.
+  const Model pendulum(load_scene_file(test::source_path("scenes/pendulum.pbtxt")).description());
+  VectorXd q(2);
+  q << 0.7, -0.9;
+  const VectorXd closest = q / q.norm();
+  const double left = project_position(pendulum, q, 0.0, 1e-14, 6);
+  EXPECT_LE(left, 1e-14);
+  EXPECT_LE((q - closest).cwiseAbs().maxCoeff(), 1e-14) << q.transpose();
+  const Model chain(chain_scene(100).description());
+  ASSERT_GT(chain.m(), kDenseMaxRows);
+  VectorXd qc = chain.initial_q() + 1e-4 * VectorXd::LinSpaced(chain.n(), -1.0, 1.0);
+  const VectorXd before = qc;
+  EXPECT_LE(project_position(chain, qc, 0.0, 1e-13, 4), 1e-13);
+  EXPECT_LE(chain.phi(qc, VectorXd::Zero(chain.n()), 0.0).cwiseAbs().maxCoeff(), 1e-13);
+  EXPECT_GT((qc - before).cwiseAbs().maxCoeff(), 1e-6);
+  EXPECT_LT((qc - before).cwiseAbs().maxCoeff(), 1e-3);
+}
+
 }  // namespace
 }  // namespace stagger::scene_model
