@@ -31,7 +31,7 @@ add_executable(coordinator_exe src/main.cpp)
 set_target_properties(coordinator_exe PROPERTIES OUTPUT_NAME coordinator)
 target_link_libraries(coordinator_exe PRIVATE coordinator dynamics constraint CLI11::CLI11 stagger_warnings)
 
-add_executable(sweep src/sweep_main.cpp)
+add_executable(sweep src/sweep_main.cpp src/sweep_parallel.cpp)
 target_link_libraries(sweep PRIVATE coordinator dynamics constraint CLI11::CLI11 stagger_warnings)
 if(TARGET ida_peer)
   target_link_libraries(sweep PRIVATE ida_peer)

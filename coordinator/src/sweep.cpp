@@ -6,6 +6,8 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <sstream>
+#include <stdexcept>
 
 #include "stagger_core/error.hpp"
 
@@ -115,45 +117,195 @@ SweepRow run_sweep_config(const SweepOptions& o, const SweepConfig& c, const sce
   return row;
 }
 
-std::vector<SweepRow> run_sweep(const SweepOptions& o, const ModuleSetup& modules,
-                                const std::function<void(int, std::vector<SweepRow>&)>& after_repeat,
-                                const std::function<void()>& tick) {
-  const std::vector<SweepConfig> grid = make_sweep_grid(o);
-  const SweepLabeller label(grid);
-  std::map<std::string, scene_model::LoadedScene> loaded;
-  for (const auto& sc : o.scenes) loaded.emplace(sc, scene_model::load_scene_file(sc));
-  fs::create_directories(o.out + "/runs");
+SweepJobs::SweepJobs(const SweepOptions& o, SweepPeers peers)
+    : o_(o), grid_(make_sweep_grid(o)), label_(grid_), peers_(std::move(peers)) {
+  for (const auto& sc : o.scenes) loaded_.emplace(sc, scene_model::load_scene_file(sc));
+}
+
+void SweepJobs::check(std::size_t job) const {
+  if (job < size()) return;
+  throw std::out_of_range("job " + std::to_string(job) + " is out of range: this sweep has " + std::to_string(size()) +
+                          " jobs, 0 to " + std::to_string(size() == 0 ? 0 : size() - 1) + " (" + std::to_string(o_.repeat) +
+                          " repetitions of " + std::to_string(per_repeat()) + " runs)");
+}
+
+SweepRow SweepJobs::run(std::size_t job, const ModuleSetup& modules) const {
+  check(job);
+  const int repeat = static_cast<int>(job / per_repeat());
+  const std::size_t k = job % per_repeat();
+  if (k >= grid_.size()) return peers_.run(repeat, k - grid_.size());
+  const SweepConfig& c = grid_[k];
+  return run_sweep_config(o_, c, loaded_.at(c.scene_file), label_(c), repeat, job, modules);
+}
+
+SweepRow SweepJobs::describe(std::size_t job, const std::string& status) const {
+  check(job);
+  const int repeat = static_cast<int>(job / per_repeat());
+  const std::size_t k = job % per_repeat();
+  SweepRow row;
+  if (k >= grid_.size()) {
+    row = peers_.describe(repeat, k - grid_.size());
+  } else {
+    const SweepConfig& c = grid_[k];
+    row = SweepRow{loaded_.at(c.scene_file).scene.name(), c.method, c.transport, c.iteration, label_(c), "", c.h, c.eps,
+                   c.tol, c.rtol, c.max_passes, c.predictor, repeat, {}};
+  }
+  row.status = row.s.status = status;
+  return row;
+}
+
+std::vector<SweepRow> run_sweep_jobs(const SweepJobs& jobs, const std::string& out_dir, const ModuleSetup& modules,
+                                     const std::function<void()>& tick) {
+  fs::remove_all(out_dir + "/rows");  // a row left by an earlier sweep in this folder is not this sweep's
+  fs::create_directories(out_dir + "/runs");
   std::vector<SweepRow> rows;
-  for (int r = 0; r < o.repeat && interrupt_signal() == 0; ++r) {
-    for (const SweepConfig& c : grid) {
-      if (interrupt_signal() != 0) break;
-      rows.push_back(run_sweep_config(o, c, loaded.at(c.scene_file), label(c), r, rows.size(), modules));
-      if (tick) tick();
-    }
-    if (after_repeat && interrupt_signal() == 0) after_repeat(r, rows);
+  for (std::size_t job = 0; job < jobs.size() && interrupt_signal() == 0; ++job) {
+    rows.push_back(jobs.run(job, modules));
+    write_sweep_row_file(out_dir, job, rows.back());
+    if (tick) tick();
   }
   return rows;
 }
 
-void write_sweep_csv(const std::string& path, const std::vector<SweepRow>& rows) {
-  const auto g = sweep_number;
-  std::ofstream csv(path);
-  csv << "scene,method,label,transport,iteration,h,rtol,eps,tol,max_passes,predictor,repeat,status,steps,passes_mean,"
+std::vector<SweepRow> run_sweep(const SweepOptions& o, const ModuleSetup& modules, const SweepPeers& peers,
+                                const std::function<void()>& tick) {
+  return run_sweep_jobs(SweepJobs(o, peers), o.out, modules, tick);
+}
+
+std::string sweep_csv_header() {
+  return "scene,method,label,transport,iteration,h,rtol,eps,tol,max_passes,predictor,repeat,status,steps,passes_mean,"
          "passes_max,nonconverged_steps,max_constraint_violation,max_energy_drift,trajectory_error_max,"
          "trajectory_error_end,wall_time_s,us_per_step,messages,bytes,max_cond_s,rejected_steps,h_min_used,h_max_used,"
-         "min_h_steps\n";
-  for (const SweepRow& r : rows) {
-    const double us = r.s.steps ? 1e6 * r.s.wall_time_s / static_cast<double>(r.s.steps) : 0.0;
-    std::string status = r.status;
-    std::replace(status.begin(), status.end(), ',', ';');
-    csv << r.scene << ',' << r.method << ',' << r.label << ',' << r.transport << ',' << r.iteration << ',' << g(r.h)
-        << ',' << g(r.rtol) << ',' << g(r.eps) << ',' << g(r.tol) << ',' << r.max_passes << ',' << r.predictor << ','
-        << r.repeat << ',' << status << ',' << r.s.steps << ',' << g(r.s.passes_mean) << ',' << r.s.passes_max << ','
-        << r.s.nonconverged_steps << ',' << g(r.s.max_constraint_violation) << ',' << opt(r.s.max_energy_drift) << ','
-        << opt(r.s.trajectory_error_max) << ',' << opt(r.s.trajectory_error_end) << ',' << g(r.s.wall_time_s) << ','
-        << g(us) << ',' << r.s.messages << ',' << r.s.bytes << ',' << g(r.s.max_cond_s) << ',' << r.s.rejected_steps << ','
-        << g(r.s.h_min_used) << ',' << g(r.s.h_max_used) << ',' << r.s.min_h_steps << '\n';
+         "min_h_steps";
+}
+
+std::string sweep_csv_line(const SweepRow& r) {
+  const auto g = sweep_number;
+  const double us = r.s.steps ? 1e6 * r.s.wall_time_s / static_cast<double>(r.s.steps) : 0.0;
+  std::string status = r.status;
+  std::replace(status.begin(), status.end(), ',', ';');
+  std::replace(status.begin(), status.end(), '\n', ' ');
+  std::ostringstream csv;
+  csv << r.scene << ',' << r.method << ',' << r.label << ',' << r.transport << ',' << r.iteration << ',' << g(r.h) << ','
+      << g(r.rtol) << ',' << g(r.eps) << ',' << g(r.tol) << ',' << r.max_passes << ',' << r.predictor << ',' << r.repeat
+      << ',' << status << ',' << r.s.steps << ',' << g(r.s.passes_mean) << ',' << r.s.passes_max << ','
+      << r.s.nonconverged_steps << ',' << g(r.s.max_constraint_violation) << ',' << opt(r.s.max_energy_drift) << ','
+      << opt(r.s.trajectory_error_max) << ',' << opt(r.s.trajectory_error_end) << ',' << g(r.s.wall_time_s) << ',' << g(us)
+      << ',' << r.s.messages << ',' << r.s.bytes << ',' << g(r.s.max_cond_s) << ',' << r.s.rejected_steps << ','
+      << g(r.s.h_min_used) << ',' << g(r.s.h_max_used) << ',' << r.s.min_h_steps;
+  return csv.str();
+}
+
+void write_sweep_csv(const std::string& path, const std::vector<SweepRow>& rows) {
+  std::ofstream csv(path);
+  csv << sweep_csv_header() << '\n';
+  for (const SweepRow& r : rows) csv << sweep_csv_line(r) << '\n';
+  if (!csv) throw Error(ErrorCode::io, path + ": could not be written");
+}
+
+void write_sweep_row_file(const std::string& out_dir, std::size_t job, const SweepRow& row) {
+  const std::string dir = out_dir + "/rows", path = dir + "/" + std::to_string(job) + ".csv";
+  fs::create_directories(dir);
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream f(tmp);
+    f << sweep_csv_header() << '\n' << sweep_csv_line(row) << '\n';
+    if (!f) throw Error(ErrorCode::io, tmp + ": could not be written");
   }
+  std::error_code ec;
+  fs::rename(tmp, path, ec);  // whole or absent: a merge never reads half a row
+  if (ec) throw Error(ErrorCode::io, path + ": could not be written (" + ec.message() + ")");
+}
+
+SweepMerge merge_sweep_rows(const std::string& out_dir, std::size_t jobs) {
+  SweepMerge merge;
+  std::string lines;
+  for (std::size_t job = 0; job < jobs; ++job) {
+    const std::string path = out_dir + "/rows/" + std::to_string(job) + ".csv";
+    std::ifstream in(path);
+    if (!in) {
+      merge.missing.push_back(job);
+      continue;
+    }
+    std::string header, line, extra;
+    std::getline(in, header);
+    std::getline(in, line);
+    while (extra.empty() && std::getline(in, extra)) {
+    }
+    if (header != sweep_csv_header()) {
+      throw Error(ErrorCode::io, path + ": its first line is not sweep.csv's header (a row file of another version of sweep?)");
+    }
+    if (line.empty() || !extra.empty()) throw Error(ErrorCode::io, path + ": expected one row under the header");
+    lines += line + '\n';
+    ++merge.rows;
+  }
+  const std::string path = out_dir + "/sweep.csv";
+  std::ofstream csv(path);
+  csv << sweep_csv_header() << '\n' << lines;
+  if (!csv) throw Error(ErrorCode::io, path + ": could not be written");
+  return merge;
+}
+
+namespace {
+
+std::vector<std::string> split_csv(const std::string& line) {
+  std::vector<std::string> cells;
+  std::string cell;
+  std::stringstream ss(line);
+  while (std::getline(ss, cell, ',')) cells.push_back(cell);
+  if (!line.empty() && line.back() == ',') cells.emplace_back();
+  return cells;
+}
+
+// Row `cells` (sweep.csv's columns, in order) into a SweepRow; throws std::invalid_argument naming a bad cell.
+SweepRow parse_row(const std::vector<std::string>& cells, const std::vector<std::string>& names) {
+  auto number = [&](std::size_t i) {
+    char* end = nullptr;
+    const double x = std::strtod(cells[i].c_str(), &end);
+    if (cells[i].empty() || *end != '\0') throw std::invalid_argument(names[i] + " is '" + cells[i] + "', not a number");
+    return x;
+  };
+  auto optional = [&](std::size_t i) { return cells[i].empty() ? std::optional<double>() : number(i); };
+  auto whole = [&](std::size_t i) { return static_cast<std::int64_t>(number(i)); };
+  SweepRow r;
+  r.scene = cells[0], r.method = cells[1], r.label = cells[2], r.transport = cells[3], r.iteration = cells[4];
+  r.h = number(5), r.rtol = number(6), r.eps = number(7), r.tol = number(8);
+  r.max_passes = static_cast<int>(whole(9)), r.predictor = static_cast<int>(whole(10)), r.repeat = static_cast<int>(whole(11));
+  r.status = r.s.status = cells[12];
+  r.s.steps = whole(13), r.s.passes_mean = number(14), r.s.passes_max = static_cast<int>(whole(15));
+  r.s.nonconverged_steps = whole(16), r.s.max_constraint_violation = number(17);
+  r.s.max_energy_drift = optional(18), r.s.trajectory_error_max = optional(19), r.s.trajectory_error_end = optional(20);
+  r.s.wall_time_s = number(21);  // 22: us_per_step, derived
+  r.s.messages = static_cast<std::uint64_t>(number(23)), r.s.bytes = static_cast<std::uint64_t>(number(24));
+  r.s.max_cond_s = number(25), r.s.rejected_steps = whole(26), r.s.h_min_used = number(27), r.s.h_max_used = number(28);
+  r.s.min_h_steps = whole(29);
+  return r;
+}
+
+}  // namespace
+
+std::vector<SweepRow> read_sweep_csv(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw Error(ErrorCode::io, path + ": cannot be read");
+  std::string line;
+  std::getline(in, line);
+  if (line != sweep_csv_header()) throw Error(ErrorCode::io, path + ": its first line is not sweep.csv's header");
+  const std::vector<std::string> names = split_csv(line);
+  std::vector<SweepRow> rows;
+  for (int number = 2; std::getline(in, line); ++number) {
+    if (line.empty()) continue;
+    const std::vector<std::string> cells = split_csv(line);
+    const std::string where = path + " line " + std::to_string(number);
+    if (cells.size() != names.size()) {
+      throw Error(ErrorCode::io, where + ": " + std::to_string(cells.size()) + " cells, expected " + std::to_string(names.size()));
+    }
+    try {
+      rows.push_back(parse_row(cells, names));
+    } catch (const std::invalid_argument& e) {
+      throw Error(ErrorCode::io, where + ": " + e.what());
+    }
+  }
+  return rows;
 }
 
 }  // namespace stagger::coordinator

@@ -3,7 +3,10 @@
 // trajectory of the scene, where tests/reference/ref_<scene>.csv exists), medians over the
 // repetitions in the diagrams. `--rtol` runs the coordinator with error-controlled steps (docs/method.md
 // 5.10), one curve over rtol. With the IDA peer built (SUNDIALS), `--ida-rtol` adds IDA-GGL runs of the
-// same scenes through the same shared model.
+// same scenes through the same shared model. Every row is a job writing OUT/rows/<K>.csv: run here one after
+// the other (the default, -j 1), by N processes of `sweep --job K` (-j N), or written as commands for GNU
+// parallel and a Slurm array (--write-jobs DIR); sweep.csv is always their merge (--merge DIR), in the
+// sequential order (docs/scaling.md).
 #include <unistd.h>
 
 #include <algorithm>
@@ -15,6 +18,8 @@
 #include <functional>
 #include <fstream>
 #include <map>
+#include <memory>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -27,6 +32,7 @@
 #include "coordinator/sweep.hpp"
 #include "module_link.hpp"
 #include "report.hpp"
+#include "sweep_parallel.hpp"
 #include "scene_io/reference.hpp"
 #include "stagger_core/model.hpp"
 #include "stagger/cli_checks.hpp"
@@ -130,6 +136,12 @@ class SweepProgress {
   std::chrono::steady_clock::time_point start_;
 };
 
+// A peer's row without results: "ida-ggl" at rtol = atol `value`, or "simbody" at accuracy `value`.
+Row peer_row(const std::string& scene, const std::string& peer, double value, int repeat) {
+  const std::string label = peer == "ida-ggl" ? "IDA-GGL (dense)" : "Simbody (RK-Merson)";
+  return Row{scene, peer, "in-process", "", label, "", 0.0, 0.0, 0.0, value, 0, 0, repeat, {}};
+}
+
 #ifdef STAGGER_HAVE_IDA
 Row run_ida(const SweepOptions& o, const scene_model::LoadedScene& scene, double rtol, int repeat) {
   ida_peer::Result result;
@@ -144,9 +156,8 @@ Row run_ida(const SweepOptions& o, const scene_model::LoadedScene& scene, double
   } catch (const Error& e) {
     result.status = e.what();  // IDA could not be set up for this run; the sweep goes on
   }
-  Row row{scene.scene.name(), "ida-ggl", "in-process", "", "IDA-GGL (dense)", result.status, 0.0, 0.0, 0.0,
-          rtol, 0, 0, repeat, {}};
-  row.s.status = result.status;
+  Row row = peer_row(scene.scene.name(), "ida-ggl", rtol, repeat);
+  row.status = row.s.status = result.status;
   row.s.steps = result.steps;
   row.s.rejected_steps = result.failed_steps;
   row.s.wall_time_s = result.wall_time_s;
@@ -165,7 +176,7 @@ Row run_simbody(const SweepOptions& o, const std::string& scene_file, const scen
                 int repeat) {
   const std::string name = scene.scene.name();
   const std::string dir = o.out + "/runs/simbody-" + name + "-" + g(accuracy) + "-r" + std::to_string(repeat);
-  Row row{name, "simbody", "in-process", "", "Simbody (RK-Merson)", "", 0.0, 0.0, 0.0, accuracy, 0, 0, repeat, {}};
+  Row row = peer_row(name, "simbody", accuracy, repeat);
   std::vector<std::string> argv{coordinator::self_dir() + "/simbody_peer", "--scene", scene_file, "--accuracy", g(accuracy), "--out", dir};
   if (o.end_time) argv.insert(argv.end(), {"--end-time", g(*o.end_time)});
   coordinator::ChildProcess peer("simbody_peer", argv);
@@ -201,31 +212,36 @@ Row run_simbody(const SweepOptions& o, const std::string& scene_file, const scen
   return row;
 }
 
-// Every run of the grid, `repeat` times, and the IDA and Simbody runs. Throws for a scene that does not load.
-std::vector<Row> run_all(const SweepOptions& o) {
-  SweepProgress progress(static_cast<std::size_t>(o.repeat) *
-                         (coordinator::make_sweep_grid(o).size() +
-                          o.scenes.size() * (o.ida_rtols.size() + o.simbody_accuracies.size())));
-  std::map<std::string, scene_model::LoadedScene> scenes;  // loaded once, for the IDA and the Simbody rows
-  for (const auto& sc : o.scenes) scenes.emplace(sc, scene_model::load_scene_file(sc));
-  // The peers' rows of repetition r: IDA-GGL's (where built), then Simbody's.
-  auto peers = [&](int r, std::vector<Row>& rows) {
-    for (const auto& sc : o.scenes) {
+// The peers' rows of each repetition (coordinator::SweepPeers): for each scene IDA-GGL's (where built),
+// then Simbody's. Their scenes are loaded once, when a peer row first needs one.
+coordinator::SweepPeers make_peers(const SweepOptions& o) {
+  std::size_t ida = 0;
 #ifdef STAGGER_HAVE_IDA
-      for (double rtol : o.ida_rtols) {
-        rows.push_back(run_ida(o, scenes.at(sc), rtol, r));
-        progress.tick();
-      }
+  ida = o.ida_rtols.size();
 #endif
-      for (double accuracy : o.simbody_accuracies) {
-        rows.push_back(run_simbody(o, sc, scenes.at(sc), accuracy, r));
-        progress.tick();
-      }
-    }
+  const std::size_t per_scene = ida + o.simbody_accuracies.size();
+  auto scenes = std::make_shared<std::map<std::string, scene_model::LoadedScene>>();
+  auto scene = [scenes](const std::string& file) -> const scene_model::LoadedScene& {
+    auto it = scenes->find(file);
+    if (it == scenes->end()) it = scenes->emplace(file, scene_model::load_scene_file(file)).first;
+    return it->second;
   };
-  std::vector<Row> rows = coordinator::run_sweep(o, coordinator::use_builtin_modules, peers, [&] { progress.tick(); });
-  progress.finish();
-  return rows;
+  coordinator::SweepPeers peers;
+  peers.per_repeat = o.scenes.size() * per_scene;
+  peers.describe = [=, &o](int r, std::size_t k) {
+    const std::size_t j = k % per_scene;
+    const std::string name = scene(o.scenes[k / per_scene]).scene.name();
+    return j < ida ? peer_row(name, "ida-ggl", o.ida_rtols[j], r) : peer_row(name, "simbody", o.simbody_accuracies[j - ida], r);
+  };
+  peers.run = [=, &o](int r, std::size_t k) {
+    const std::size_t j = k % per_scene;
+    const std::string& file = o.scenes[k / per_scene];
+#ifdef STAGGER_HAVE_IDA
+    if (j < ida) return run_ida(o, scene(file), o.ida_rtols[j], r);
+#endif
+    return run_simbody(o, file, scene(file), o.simbody_accuracies[j - ida], r);
+  };
+  return peers;
 }
 
 // A point of a curve: the wall times of its repetitions (their median is plotted) and its first row.
@@ -289,39 +305,38 @@ void draw_scene(const SweepOptions& o, const std::string& gnuplot, const std::st
   if (how != "exited with status 0") std::fprintf(stderr, "sweep: gnuplot %s on %s\n", how.c_str(), script.c_str());
 }
 
-}  // namespace
+// How this sweep runs (the command line's choice).
+struct Mode {
+  int workers = 1;                  // -j
+  std::optional<std::int64_t> job;  // --job K
+  std::string write_jobs, merge;    // --write-jobs DIR, --merge DIR
+  std::int64_t job_timeout_s = 86'400;
+};
 
-int main(int argc, char** argv) {
-  CLI::App app{"Stagger sweep: a grid of runs, one CSV row each, and work-precision diagrams (gnuplot).", "sweep"};
-  app.footer("Exit status: 0 when every run ended ok; 1 when any run failed or was refused (sweep.csv and the diagrams "
-             "are still written, the status column says why; stderr says how many); 2 for bad options or a scene "
-             "that does not load.");
-  SweepOptions o;
-  add_options(app, o);
-  CLI11_PARSE(app, argc, argv);
-  o.step_given = app.count("--step") > 0;
-  o.eps_given = app.count("--eps") > 0;
-  o.tol_given = app.count("--tol") > 0;
-  o.passes_given = app.count("--max-passes") > 0;
-#ifndef STAGGER_HAVE_IDA
-  if (!o.ida_rtols.empty()) {
-    std::fprintf(stderr, "sweep: this build has no IDA peer (install libsundials-dev: bash scripts/setup-peer.sh)\n");
-    return 2;
-  }
-#endif
-  if (!o.simbody_accuracies.empty() && !fs::exists(coordinator::self_dir() + "/simbody_peer")) {
-    std::fprintf(stderr, "sweep: this build has no Simbody peer (install libsimbody-dev: bash scripts/setup-peer.sh)\n");
-    return 2;
-  }
-  fs::create_directories(o.out + "/runs");
-  std::vector<Row> rows;
-  try {
-    rows = run_all(o);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "\nsweep: %s\n", e.what());
-    return 2;
-  }
-  coordinator::write_sweep_csv(o.out + "/sweep.csv", rows);
+void add_mode_options(CLI::App& app, Mode& m) {
+  auto* j = app.add_option("-j,--jobs", m.workers,
+                           "run the grid on N local processes (sweep --job K each); the same rows as a sequential sweep")
+                ->check(wire::whole_number(1, 1024, ""));
+  auto* job = app.add_option("--job", m.job, "run only job K (line K + 1 of OUT/jobs.txt) into OUT/rows/K.csv")
+                  ->check(wire::whole_number(0, 1'000'000'000, ""));
+  auto* write = app.add_option("--write-jobs", m.write_jobs,
+                               "write DIR/jobs.txt (a command per job, for GNU parallel) and DIR/slurm.sh (a Slurm "
+                               "array) and run nothing; then sweep --merge DIR");
+  auto* merge = app.add_option("--merge", m.merge,
+                               "rebuild DIR/sweep.csv, the diagrams and report.html from DIR/rows/ (the jobs of DIR/jobs.txt)");
+  app.add_option("--job-timeout", m.job_timeout_s, "with -j: a job still running after this many seconds is killed")
+      ->check(wire::whole_number(1, 86'400 * 30, "seconds"));
+  j->excludes(job)->excludes(write)->excludes(merge);
+  job->excludes(write)->excludes(merge);
+  write->excludes(merge);
+}
+
+// After the rows: sweep.csv merged from OUT/rows/ in the sequential order, the diagrams, report.html, and the
+// exit status (0 every run ok, 1 any failed or a job wrote no row, 128 + the signal when interrupted).
+int finish(SweepOptions o, std::size_t jobs) {
+  const coordinator::SweepMerge merge = coordinator::merge_sweep_rows(o.out, jobs);
+  const std::vector<Row> rows = coordinator::read_sweep_csv(o.out + "/sweep.csv");
+  for (const Row& r : rows) o.repeat = std::max(o.repeat, r.repeat + 1);  // --merge: the diagrams' "median of"
   const std::string gnuplot = find_gnuplot();
   for (const auto& [scene, labels] : make_curves(rows)) draw_scene(o, gnuplot, scene, labels);
   std::fprintf(stderr, "sweep: %zu runs -> %s/sweep.csv%s\n", rows.size(), o.out.c_str(),
@@ -338,11 +353,109 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "sweep: %lld of %zu runs finished with non-converged steps (status ok_with_warnings, column "
                          "nonconverged_steps of sweep.csv)\n", static_cast<long long>(warned), rows.size());
   }
+  if (!merge.missing.empty()) {
+    std::string list;
+    for (std::size_t k = 0; k < merge.missing.size() && k < 20; ++k) list += (k ? ", " : "") + std::to_string(merge.missing[k]);
+    std::fprintf(stderr, "sweep: %zu of %zu jobs wrote no row (%s/rows/K.csv), not in sweep.csv: %s%s (the command of job "
+                         "K is line K + 1 of %s/jobs.txt)\n", merge.missing.size(), jobs, o.out.c_str(), list.c_str(),
+                 merge.missing.size() > 20 ? ", ..." : "", o.out.c_str());
+  }
+  if (coordinator::interrupt_signal() != 0) return 128 + coordinator::interrupt_signal();
   const auto failed = std::count_if(rows.begin(), rows.end(), [](const Row& r) { return !coordinator::finished(r.status); });
-  if (failed == 0) return 0;
+  if (failed == 0) return merge.missing.empty() ? 0 : 1;
   const Row& first = *std::find_if(rows.begin(), rows.end(), [](const Row& r) { return !coordinator::finished(r.status); });
   std::fprintf(stderr, "sweep: %lld of %zu runs failed (the status column of %s/sweep.csv); the first, %s %s h=%s: %s\n",
                static_cast<long long>(failed), rows.size(), o.out.c_str(), first.scene.c_str(), first.label.c_str(),
                g(first.h).c_str(), first.status.c_str());
   return 1;
+}
+
+// --job K: one row into OUT/rows/K.csv. Exit status 0 when it ended ok, 1 when it failed, 128 + the signal
+// when interrupted, 2 for a K past the sweep's jobs.
+int run_one_job(const SweepOptions& o, const coordinator::SweepJobs& jobs, std::size_t job) {
+  if (job >= jobs.size()) {
+    std::fprintf(stderr, "sweep: --job %zu: out of range: this sweep has %zu jobs, 0 to %zu (--repeat %d x %zu runs)\n", job,
+                 jobs.size(), jobs.size() == 0 ? 0 : jobs.size() - 1, o.repeat, jobs.per_repeat());
+    return 2;
+  }
+  fs::create_directories(o.out + "/runs");
+  const Row row = jobs.run(job, coordinator::use_builtin_modules);
+  coordinator::write_sweep_row_file(o.out, job, row);
+  if (coordinator::interrupt_signal() != 0) return 128 + coordinator::interrupt_signal();
+  return coordinator::finished(row.status) ? 0 : 1;
+}
+
+// Every mode but --merge: the grid's jobs run here (-j 1), by N processes (-j N), one (--job K), or
+// written down for GNU parallel and Slurm (--write-jobs).
+int run_mode(SweepOptions& o, const Mode& m) {
+  if (!m.write_jobs.empty()) o.out = m.write_jobs;
+  const coordinator::SweepPeers peers = make_peers(o);
+  const coordinator::SweepJobs jobs(o, peers);
+  if (m.job) return run_one_job(o, jobs, static_cast<std::size_t>(*m.job));
+  fs::remove_all(o.out + "/rows");  // a row left by an earlier sweep in this folder is not this sweep's
+  fs::create_directories(o.out);
+  const std::vector<std::string> argv = coordinator::sweep_job_argv(o, o.out);
+  coordinator::write_sweep_jobs(o.out, argv, jobs.size(), !m.write_jobs.empty());
+  if (!m.write_jobs.empty()) {
+    std::fprintf(stderr, "sweep: %zu jobs -> %s/jobs.txt (GNU parallel: parallel -j N :::: %s/jobs.txt) and %s/slurm.sh "
+                         "(sbatch); then: sweep --merge %s\n", jobs.size(), o.out.c_str(), o.out.c_str(), o.out.c_str(),
+                 o.out.c_str());
+    return 0;
+  }
+  SweepProgress progress(jobs.size());
+  if (m.workers > 1) {
+    coordinator::run_sweep_parallel(jobs, o.out, argv, m.workers, std::chrono::seconds(m.job_timeout_s),
+                                    [&] { progress.tick(); });
+  } else {
+    coordinator::run_sweep_jobs(jobs, o.out, coordinator::use_builtin_modules, [&] { progress.tick(); });
+  }
+  progress.finish();
+  return finish(o, jobs.size());
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Stagger sweep: a grid of runs, one CSV row each, and work-precision diagrams (gnuplot).", "sweep"};
+  app.footer("Exit status: 0 when every run ended ok; 1 when any run failed or was refused (sweep.csv and the diagrams "
+             "are still written, the status column says why; stderr says how many) or a job wrote no row; 2 for bad "
+             "options or a scene that does not load; 128 + the signal when interrupted (the rows so far are kept).");
+  SweepOptions o;
+  Mode mode;
+  add_options(app, o);
+  add_mode_options(app, mode);
+  CLI11_PARSE(app, argc, argv);
+  o.step_given = app.count("--step") > 0;
+  o.eps_given = app.count("--eps") > 0;
+  o.tol_given = app.count("--tol") > 0;
+  o.passes_given = app.count("--max-passes") > 0;
+#ifndef STAGGER_HAVE_IDA
+  if (!o.ida_rtols.empty()) {
+    std::fprintf(stderr, "sweep: this build has no IDA peer (install libsundials-dev: bash scripts/setup-peer.sh)\n");
+    return 2;
+  }
+#endif
+  if (!o.simbody_accuracies.empty() && !fs::exists(coordinator::self_dir() + "/simbody_peer")) {
+    std::fprintf(stderr, "sweep: this build has no Simbody peer (install libsimbody-dev: bash scripts/setup-peer.sh)\n");
+    return 2;
+  }
+  coordinator::install_interrupt_handlers();  // a signal ends the run in progress; the rows so far are kept
+  try {
+    if (!mode.merge.empty()) {
+      for (const CLI::Option* option : app.get_options()) {
+        const std::string name = option->get_name();
+        if (option->count() > 0 && name != "--merge" && name != "--report") {
+          std::fprintf(stderr, "sweep: --merge takes the sweep from DIR/jobs.txt and DIR/rows/: %s cannot go with it\n",
+                       name.c_str());
+          return 2;
+        }
+      }
+      o.out = mode.merge;
+      return finish(o, coordinator::read_sweep_job_count(o.out));
+    }
+    return run_mode(o, mode);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "\nsweep: %s\n", e.what());
+    return 2;
+  }
 }

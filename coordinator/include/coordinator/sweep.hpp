@@ -1,10 +1,13 @@
 // The sweep tool's grid as a library: every combination of the given settings, run through the coordinator,
-// one row each (sweep.csv). The sweep executable (sweep_main.cpp) adds its command line, the IDA-GGL runs
-// and the gnuplot diagrams; the Python module's stagger.sweep runs the same grid.
+// one row each (sweep.csv). Each row is a job (SweepJobs) that writes OUT/rows/<K>.csv; sweep.csv is their
+// merge in the sequential order, whichever processes ran them. The sweep executable (sweep_main.cpp) adds
+// its command line, the IDA-GGL and Simbody runs, the gnuplot diagrams, and the jobs run by other processes
+// (-j N, GNU parallel, Slurm: sweep_parallel.hpp); the Python module's stagger.sweep runs the same grid.
 #pragma once
 
 #include <cstddef>
 #include <functional>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -72,12 +75,69 @@ std::string sweep_reference(const SweepOptions& o, const std::string& name);
 SweepRow run_sweep_config(const SweepOptions& o, const SweepConfig& c, const scene_model::LoadedScene& scene,
                           const std::string& label, int repeat, std::size_t index, const ModuleSetup& modules);
 
-/// Every run of the grid, o.repeat times; after each repetition `after_repeat(repeat, rows)` may add rows (the
-/// sweep tool's IDA runs), and `tick` is called after every run. Stops after the run in progress when a signal
-/// asked to (interrupt_signal). Throws stagger::Error(bad_scene) for a scene that does not load.
-std::vector<SweepRow> run_sweep(const SweepOptions& o, const ModuleSetup& modules,
-                                const std::function<void(int, std::vector<SweepRow>&)>& after_repeat,
+/// The runs a sweep adds to each repetition beside the grid's (the sweep tool's IDA-GGL and Simbody rows):
+/// how many, the k-th of repetition r as a row without results (its settings: `describe`), and its run.
+struct SweepPeers {
+  std::size_t per_repeat = 0;
+  std::function<SweepRow(int repeat, std::size_t k)> describe, run;
+};
+
+/// The rows of a sweep as jobs, in sweep.csv's order: for each repetition the grid, then the peers' rows.
+/// Job K is the K-th row of a sequential sweep and runs into o.out/runs/<K>, whichever process runs it
+/// (`sweep -j N`, a line of OUT/jobs.txt for GNU parallel, a Slurm array task). Loads the scenes once.
+class SweepJobs {
+ public:
+  /// Throws stagger::Error(bad_scene) for a scene that does not load.
+  SweepJobs(const SweepOptions& o, SweepPeers peers);
+  std::size_t size() const { return static_cast<std::size_t>(o_.repeat) * per_repeat(); }
+  std::size_t per_repeat() const { return grid_.size() + peers_.per_repeat; }
+  /// Job `job`'s row (a refused configuration is a row with its reason). Throws std::out_of_range naming
+  /// the job and the range for job >= size().
+  SweepRow run(std::size_t job, const ModuleSetup& modules) const;
+  /// Job `job`'s row without results: its settings and `status` (a job that wrote no row).
+  SweepRow describe(std::size_t job, const std::string& status) const;
+
+ private:
+  void check(std::size_t job) const;
+  SweepOptions o_;
+  std::vector<SweepConfig> grid_;
+  SweepLabeller label_;
+  std::map<std::string, scene_model::LoadedScene> loaded_;
+  SweepPeers peers_;
+};
+
+/// Every job in order, in this process (the sequential sweep): each row is written to out_dir/rows/<K>.csv
+/// as it comes (out_dir/rows is emptied first) and returned; `tick` is called after every run. Stops after
+/// the run in progress when a signal asked to (interrupt_signal).
+std::vector<SweepRow> run_sweep_jobs(const SweepJobs& jobs, const std::string& out_dir, const ModuleSetup& modules,
+                                     const std::function<void()>& tick = {});
+
+/// run_sweep_jobs of SweepJobs(o, peers) into o.out. Throws stagger::Error(bad_scene) for a scene that does not load.
+std::vector<SweepRow> run_sweep(const SweepOptions& o, const ModuleSetup& modules, const SweepPeers& peers,
                                 const std::function<void()>& tick = {});
+
+/// sweep.csv's first line (no newline).
+std::string sweep_csv_header();
+/// A row as sweep.csv's line (no newline).
+std::string sweep_csv_line(const SweepRow& row);
+
+/// out_dir/rows/<job>.csv: sweep.csv's header and the row, written whole (a temporary file renamed).
+void write_sweep_row_file(const std::string& out_dir, std::size_t job, const SweepRow& row);
+
+/// What merge_sweep_rows found.
+struct SweepMerge {
+  std::size_t rows = 0;
+  std::vector<std::size_t> missing;  // jobs that wrote no row, in order
+};
+
+/// Writes out_dir/sweep.csv from out_dir/rows/0.csv ... <jobs - 1>.csv, in that order (the order of a
+/// sequential sweep; each line as its job wrote it). A job without its file is left out and named in
+/// `missing`. Throws Error(io) naming the file for a row file that is not one row under sweep.csv's header.
+SweepMerge merge_sweep_rows(const std::string& out_dir, std::size_t jobs);
+
+/// sweep.csv read back: the columns write_sweep_csv writes, into rows (us_per_step is not kept: it follows
+/// from wall_time_s and steps). Throws Error(io) naming the file and line for a line it cannot read.
+std::vector<SweepRow> read_sweep_csv(const std::string& path);
 
 /// Writes sweep.csv: one row per run.
 void write_sweep_csv(const std::string& path, const std::vector<SweepRow>& rows);
