@@ -336,7 +336,8 @@ void add_mode_options(CLI::App& app, Mode& m) {
 int finish(SweepOptions o, std::size_t jobs) {
   const coordinator::SweepMerge merge = coordinator::merge_sweep_rows(o.out, jobs);
   const std::vector<Row> rows = coordinator::read_sweep_csv(o.out + "/sweep.csv");
-  for (const Row& r : rows) o.repeat = std::max(o.repeat, r.repeat + 1);  // --merge: the diagrams' "median of"
+  o.repeat = 1;  // the diagrams' "median of": the repetitions in sweep.csv (--merge knows no --repeat)
+  for (const Row& r : rows) o.repeat = std::max(o.repeat, r.repeat + 1);
   const std::string gnuplot = find_gnuplot();
   for (const auto& [scene, labels] : make_curves(rows)) draw_scene(o, gnuplot, scene, labels);
   std::fprintf(stderr, "sweep: %zu runs -> %s/sweep.csv%s\n", rows.size(), o.out.c_str(),

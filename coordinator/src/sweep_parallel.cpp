@@ -81,8 +81,11 @@ void write_sweep_jobs(const std::string& out_dir, const std::vector<std::string>
   std::ofstream list(path);
   for (std::size_t k = 0; k < jobs; ++k) list << command << " --job " << k << '\n';
   if (!list) throw Error(ErrorCode::io, path + ": could not be written");
-  if (!slurm) return;
   const std::string script = out_dir + "/slurm.sh";
+  if (!slurm) {
+    fs::remove(script);  // an earlier --write-jobs's, for other jobs
+    return;
+  }
   std::ofstream sh(script);
   sh << "#!/bin/bash\n"
      << "# A Slurm job array: task K runs job K of the sweep (line K + 1 of jobs.txt) and writes rows/K.csv.\n"

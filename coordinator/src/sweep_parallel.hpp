@@ -22,7 +22,8 @@ std::vector<std::string> sweep_job_argv(const SweepOptions& o, const std::string
 std::string shell_line(const std::vector<std::string>& argv);
 
 /// out_dir/jobs.txt (line K + 1: the command of job K) and, with `slurm`, out_dir/slurm.sh (an array
-/// 0..jobs-1 running the same command with $SLURM_ARRAY_TASK_ID). Throws Error(io) naming the file.
+/// 0..jobs-1 running the same command with $SLURM_ARRAY_TASK_ID; without, an old one is removed). Throws Error(io)
+/// naming the file.
 void write_sweep_jobs(const std::string& out_dir, const std::vector<std::string>& argv, std::size_t jobs, bool slurm);
 
 /// The number of jobs in out_dir/jobs.txt (its non-empty lines). Throws Error(io) naming the file.
