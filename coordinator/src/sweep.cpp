@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <sstream>
 #include <stdexcept>
@@ -152,6 +153,17 @@ SweepRow SweepJobs::describe(std::size_t job, const std::string& status) const {
   }
   row.status = row.s.status = status;
   return row;
+}
+
+double SweepJobs::cost(std::size_t job) const {
+  check(job);
+  const std::size_t k = job % per_repeat();
+  if (k >= grid_.size()) return std::numeric_limits<double>::infinity();
+  const SweepConfig& c = grid_[k];
+  const auto& solver = loaded_.at(c.scene_file).scene.solver();
+  const double end_time = o_.end_time.value_or(solver.has_end_time() ? solver.end_time() : 1.0);
+  const double runs = c.extrapolate > 0 ? static_cast<double>((1 << c.extrapolate) - 1) : 1.0;  // h, h/2, ...
+  return runs * end_time / c.h;
 }
 
 std::vector<SweepRow> run_sweep_jobs(const SweepJobs& jobs, const std::string& out_dir, const ModuleSetup& modules,

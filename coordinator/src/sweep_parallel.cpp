@@ -3,6 +3,7 @@
 
 #include <signal.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -137,6 +138,9 @@ void close_job(const SweepJobs& jobs, const std::string& out_dir, std::size_t jo
 void run_sweep_parallel(const SweepJobs& jobs, const std::string& out_dir, const std::vector<std::string>& argv,
                         int workers, std::chrono::seconds timeout, const std::function<void()>& tick) {
   using clock = std::chrono::steady_clock;
+  std::vector<std::size_t> order(jobs.size());  // the long jobs first: the last to end are short ones
+  for (std::size_t k = 0; k < order.size(); ++k) order[k] = k;
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return jobs.cost(a) > jobs.cost(b); });
   std::vector<Worker> running;
   std::size_t next = 0;
   bool stopping = false;
@@ -150,8 +154,9 @@ void run_sweep_parallel(const SweepJobs& jobs, const std::string& out_dir, const
     }
     while (!stopping && static_cast<int>(running.size()) < workers && next < jobs.size()) {
       std::vector<std::string> job_argv = argv;
-      job_argv.insert(job_argv.end(), {"--job", std::to_string(next)});
-      running.push_back({next++, std::make_unique<ChildProcess>("sweep --job", job_argv), clock::now() + timeout});
+      const std::size_t job = order[next++];
+      job_argv.insert(job_argv.end(), {"--job", std::to_string(job)});
+      running.push_back({job, std::make_unique<ChildProcess>("sweep --job", job_argv), clock::now() + timeout});
     }
     if (running.empty()) break;
     for (auto w = running.begin(); w != running.end();) {
@@ -168,7 +173,7 @@ void run_sweep_parallel(const SweepJobs& jobs, const std::string& out_dir, const
       w = running.erase(w);
       if (tick) tick();
     }
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
   }
 }
 

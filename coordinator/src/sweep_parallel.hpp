@@ -29,7 +29,8 @@ void write_sweep_jobs(const std::string& out_dir, const std::vector<std::string>
 /// The number of jobs in out_dir/jobs.txt (its non-empty lines). Throws Error(io) naming the file.
 std::size_t read_sweep_job_count(const std::string& out_dir);
 
-/// Runs every job of `jobs` as a process `argv --job K`, at most `workers` at a time, the lowest K first.
+/// Runs every job of `jobs` as a process `argv --job K`, at most `workers` at a time, the costliest first
+/// (SweepJobs::cost; the rows' order is the merge's, not this).
 /// A process that ends without its row file, or runs past `timeout` (then killed), gets a row with its
 /// status (SweepJobs::describe). At a signal (interrupt_signal) no job starts and the running ones get
 /// SIGINT: they end their runs as interrupted and write those rows; any still running 30 s later is killed.

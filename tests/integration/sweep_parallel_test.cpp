@@ -182,25 +182,26 @@ TEST(SweepParallel, AJobPastItsTimeoutIsKilledAndItsRowSaysSo) {
   fs::remove_all(dir);
 }
 
-// SIGINT to `sweep -j 2` while jobs 2 and 3 run: they end as interrupted and write their rows, job 4 never starts;
-// sweep.csv has the rows so far and the exit status is 128 + SIGINT.
+// SIGINT to `sweep -j 2` while it runs jobs 1 and 2 (the two long ones, started first): they end as interrupted
+// and write their rows, jobs 0 and 3 never start; sweep.csv has the rows so far and the exit status is 128 + SIGINT.
 TEST(SweepParallel, AnInterruptStopsTheWorkersAndKeepsTheRowsSoFar) {
   const std::string dir = fresh_dir("sweep-j-interrupt");
   const std::string sweep = bin_path("sweep") + " --scene " + source_path("scenes/pendulum.pbtxt") +
-                            " --step 0.05,0.04,0.00005,0.00004,0.02 --end-time 400 --repeat 1 --no-report -j 2 --out " + dir;
-  // Wait (at most 30 s) for the rows of jobs 0 and 1 and for two running workers, then interrupt the parent.
-  const std::string script = sweep + " & p=$!; for i in $(seq 600); do [ -f " + dir + "/rows/1.csv ] && [ -f " + dir +
-                             "/rows/0.csv ] && [ $(pgrep -P $p | wc -l) -ge 2 ] && break; sleep 0.05; done; kill -INT $p; "
-                             "wait $p; echo \"exit=$?\"";
+                            " --step 0.05,0.00004,0.00005,0.04 --end-time 400 --repeat 1 --no-report -j 2 --out " + dir;
+  // Wait (at most 30 s) until both workers have begun their runs (runs/1 and runs/2), then interrupt the parent.
+  const std::string script = sweep + " & p=$!; for i in $(seq 600); do [ -d " + dir + "/runs/1 ] && [ -d " + dir +
+                             "/runs/2 ] && break; sleep 0.05; done; sleep 0.2; kill -INT $p; wait $p; echo \"exit=$?\"";
   const CommandResult r = run_command("bash -c '" + script + "'");
   EXPECT_NE(r.output.find("exit=130"), std::string::npos) << r.output;
   const std::vector<std::string> got = lines(dir + "/sweep.csv");
-  ASSERT_EQ(got.size(), 5u) << r.output;
-  EXPECT_EQ(cells(got[1]).at(12), "ok");
-  EXPECT_EQ(cells(got[2]).at(12), "ok");
-  for (int k : {3, 4}) EXPECT_EQ(cells(got[k]).at(12).rfind("interrupted: stopped by SIGINT", 0), 0u) << got[k];
-  EXPECT_NE(r.output.find("not in sweep.csv: 4 "), std::string::npos) << r.output;
-  EXPECT_FALSE(fs::exists(dir + "/rows/4.csv"));
+  ASSERT_EQ(got.size(), 3u) << r.output;
+  EXPECT_EQ(cells(got[1]).at(5), "4e-05");
+  EXPECT_EQ(cells(got[2]).at(5), "5e-05");
+  for (int k : {1, 2}) EXPECT_EQ(cells(got[k]).at(12).rfind("interrupted: stopped by SIGINT after step", 0), 0u) << got[k];
+  for (int k : {1, 2}) EXPECT_GT(std::stod(cells(got[k]).at(13)), 0.0) << "steps before the interrupt: " << got[k];
+  EXPECT_NE(r.output.find("2 of 4 jobs wrote no row"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("not in sweep.csv: 0, 3 "), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(dir + "/rows/0.csv"));
   fs::remove_all(dir);
 }
 

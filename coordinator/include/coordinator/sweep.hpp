@@ -96,6 +96,9 @@ class SweepJobs {
   SweepRow run(std::size_t job, const ModuleSetup& modules) const;
   /// Job `job`'s row without results: its settings and `status` (a job that wrote no row).
   SweepRow describe(std::size_t job, const std::string& status) const;
+  /// A guess of job `job`'s cost, to start the long ones first: its steps, T / h (the first step of an
+  /// error-controlled run; times the runs of an extrapolated one); a peer's row, whose cost is unknown, +infinity.
+  double cost(std::size_t job) const;
 
  private:
   void check(std::size_t job) const;
