@@ -92,6 +92,32 @@ TEST(SweepParallel, TwoProcessesGiveTheSequentialRows) {
   fs::remove_all(dir);
 }
 
+// The peers' rows are jobs like the grid's: with -j 2 the Simbody rows (simbody_peer) come out in their places.
+TEST(SweepParallel, ThePeersRowsAreJobsToo) {
+  if (!fs::exists(bin_path("simbody_peer"))) GTEST_SKIP() << "simbody_peer is not built (libsimbody-dev absent)";
+  const std::string dir = fresh_dir("sweep-j-simbody");
+  const std::string sweep = bin_path("sweep") + " --scene " + source_path("scenes/heavy_top.pbtxt") + " --reference-dir " +
+                            source_path("tests/reference") +
+                            " --step 0.001 --simbody-accuracy 1e-4,1e-6 --end-time 1 --repeat 2 --no-report";
+  const CommandResult one = run_command(sweep + " --out " + dir + "/j1");
+  ASSERT_EQ(one.exit_code, 0) << one.output;
+  const CommandResult two = run_command(sweep + " -j 2 --out " + dir + "/j2");
+  ASSERT_EQ(two.exit_code, 0) << two.output;
+  const std::vector<std::string> got = rows_without_times(dir + "/j2/sweep.csv");
+  ASSERT_EQ(got.size(), 7u);  // per repetition: Stagger's row, then Simbody's two
+  EXPECT_EQ(got, rows_without_times(dir + "/j1/sweep.csv"));
+  const Csv csv(dir + "/j2/sweep.csv");
+  const std::vector<std::string> lines_j2 = lines(dir + "/j2/sweep.csv");
+  for (std::size_t k = 0; k < 6; ++k) {
+    EXPECT_EQ(cells(lines_j2[k + 1]).at(1), k % 3 == 0 ? "staggered" : "simbody") << lines_j2[k + 1];
+    EXPECT_GT(csv.at(k, "trajectory_error_max"), 0.0) << lines_j2[k + 1];
+  }
+  EXPECT_EQ(csv.at(1, "rtol"), 1e-4);
+  EXPECT_EQ(csv.at(2, "rtol"), 1e-6);
+  EXPECT_LT(csv.at(2, "trajectory_error_max"), csv.at(1, "trajectory_error_max"));
+  fs::remove_all(dir);
+}
+
 TEST(SweepParallel, GnuParallelRunsTheJobsAndTheMergeRebuildsSweepCsv) {
   if (::access("/usr/bin/parallel", X_OK) != 0) {
     GTEST_SKIP() << "GNU parallel is not installed (/usr/bin/parallel; Debian: apt-get install parallel, or bash scripts/setup.sh)";
