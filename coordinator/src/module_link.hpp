@@ -16,6 +16,7 @@
 #include "coordinator/run.hpp"
 #include "stagger/channel.hpp"
 #include "stagger/record.hpp"
+#include "stagger/vectors.hpp"
 
 namespace stagger::coordinator {
 
@@ -161,5 +162,19 @@ class ModuleLink {
   void check_reply(bool answered, const wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
                    std::int64_t step, double t);
 };
+
+/// Init (docs/protocol.md): the module's state at step `step` (0: the initial state at t0) and time t.
+inline void send_init(ModuleLink& link, const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eigen::VectorXd& a,
+                      const Eigen::VectorXd& lambda, std::int64_t step, double t) {
+  wire::Request request;
+  wire::Init* init = request.mutable_init();
+  wire::put(q, init->mutable_q());
+  wire::put(v, init->mutable_v());
+  wire::put(a, init->mutable_a());
+  wire::put(lambda, init->mutable_lambda());
+  init->set_step(step);
+  init->set_t(t);
+  link.call(request, wire::Reply::kAck, "Init", step, t);
+}
 
 }  // namespace stagger::coordinator

@@ -234,13 +234,7 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
                                             std::to_string(r.n()) + ", m " + std::to_string(r.m()) + ")");
     }
     if (shm && !dynamics) s.shm.unlink();  // both modules mapped both segments
-    wire::Request init_request;
-    wire::Init* in = init_request.mutable_init();
-    wire::put(d.q, in->mutable_q());
-    wire::put(d.v, in->mutable_v());
-    wire::put(d.a, in->mutable_a());
-    wire::put(d.lambda, in->mutable_lambda());
-    link->call(init_request, wire::Reply::kAck, "Init", 0, d.t0);
+    send_init(*link, d.q, d.v, d.a, d.lambda, 0, d.t0);
     if (d.checkpoint) {
       wire::Request restore;
       *restore.mutable_restore()->mutable_state() = dynamics ? d.checkpoint->dynamics() : d.checkpoint->constraint();

@@ -782,17 +782,7 @@ void Run::settle(std::int64_t k) {
 // Init at step k (docs/protocol.md): the dynamics module takes (q, v, a), the constraint solver restarts from
 // lambda at (q, v, t) with lambda_d = 0 (Solver::restart).
 void Run::restart_modules(const RestartState& state, std::int64_t k, double t) {
-  for (ModuleLink* link : {&modules_.dyn, &modules_.con}) {
-    wire::Request request;
-    wire::Init* init = request.mutable_init();
-    wire::put(state.q, init->mutable_q());
-    wire::put(state.v, init->mutable_v());
-    wire::put(state.a, init->mutable_a());
-    wire::put(state.lambda, init->mutable_lambda());
-    init->set_step(k);
-    init->set_t(t);
-    link->call(request, wire::Reply::kAck, "Init", k, t);
-  }
+  for (ModuleLink* link : {&modules_.dyn, &modules_.con}) send_init(*link, state.q, state.v, state.a, state.lambda, k, t);
 }
 
 // Local extrapolation (docs/method.md 5.10). From the state of step k (q, v, a, lambda: consistent), one step of

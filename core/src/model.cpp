@@ -463,8 +463,7 @@ Eigen::MatrixXd Model::B(const Eigen::VectorXd& q, double t) const {
   return out;
 }
 
-Eigen::SparseMatrix<double> Model::B_sparse(const Eigen::VectorXd& q, double t) const {
-  require_state("Model::B_sparse", q);
+std::vector<Eigen::Triplet<double>> Model::jacobian_triplets(const Eigen::VectorXd& q, double t) const {
   std::vector<Eigen::Triplet<double>> triplets;
   // Entries per row: up to 6 on two planar bodies; a spatial point row has 4 on each of two rigid bodies, a
   // rotation row up to 6 (reserved once: no reallocation while the elements write).
@@ -474,6 +473,12 @@ Eigen::SparseMatrix<double> Model::B_sparse(const Eigen::VectorXd& q, double t) 
     sink.row0 = row_offset_[i];
     constraints_[i]->jacobian(q, t, sink);
   }
+  return triplets;
+}
+
+Eigen::SparseMatrix<double> Model::B_sparse(const Eigen::VectorXd& q, double t) const {
+  require_state("Model::B_sparse", q);
+  const std::vector<Eigen::Triplet<double>> triplets = jacobian_triplets(q, t);
   Eigen::SparseMatrix<double> out(m_, n_);
   out.setFromTriplets(triplets.begin(), triplets.end());  // duplicates are summed
   return out;
@@ -519,13 +524,7 @@ const Eigen::SparseMatrix<double>& Model::B_sparse(const Eigen::VectorXd& q, dou
     if (sink.matched()) return B;
   }
   // The pattern: B from triplets as B_sparse, then where each triplet landed (duplicates share a slot).
-  std::vector<Eigen::Triplet<double>> triplets;
-  triplets.reserve(static_cast<std::size_t>(m_) * (elements_->layout->spatial ? 8 : 6));
-  TripletSink sink(triplets);
-  for (std::size_t i = 0; i < constraints_.size(); ++i) {
-    sink.row0 = row_offset_[i];
-    constraints_[i]->jacobian(q, t, sink);
-  }
+  const std::vector<Eigen::Triplet<double>> triplets = jacobian_triplets(q, t);
   B.resize(m_, n_);
   B.setFromTriplets(triplets.begin(), triplets.end());
   B.makeCompressed();

@@ -155,6 +155,8 @@ class Model {
                                   const FieldPath& path = {}) const;
 
  private:
+  /// B's entries as the elements write them, in order (duplicates not yet summed).
+  std::vector<Eigen::Triplet<double>> jacobian_triplets(const Eigen::VectorXd& q, double t) const;
   struct ConstraintEntry {
     std::string name;
     std::shared_ptr<const ConstraintElement> element;
