@@ -191,20 +191,21 @@ TEST(SweepParallel, AJobIndexOutOfRangeIsRefused) {
 }
 
 // A job that runs past --job-timeout is killed and its row says so; the others' rows stand. Job 1 takes 10^7
-// steps (seconds on any machine), job 0 and job 2 10^4 and 2 x 10^4.
+// steps (seconds on any machine), job 0 and job 2 10^3 and 2 x 10^3 (well inside the 2 s under the sanitizers,
+// where 2 x 10^4 steps once took longer than the 1 s this test had).
 TEST(SweepParallel, AJobPastItsTimeoutIsKilledAndItsRowSaysSo) {
   const std::string dir = fresh_dir("sweep-job-timeout");
   const CommandResult r = run_command(bin_path("sweep") + " --scene " + source_path("scenes/pendulum.pbtxt") +
-                                      " --step 0.05,0.00005,0.025 --end-time 500 --repeat 1 --no-report -j 2 --job-timeout 1 --out " + dir);
+                                      " --step 0.05,0.000005,0.025 --end-time 50 --repeat 1 --no-report -j 2 --job-timeout 2 --out " + dir);
   EXPECT_EQ(r.exit_code, 1) << r.output;
   const std::vector<std::string> got = lines(dir + "/sweep.csv");
   ASSERT_EQ(got.size(), 4u) << r.output;
   EXPECT_EQ(cells(got[1]).at(12), "ok");
-  EXPECT_EQ(cells(got[2]).at(12), "failed: sweep --job 1 killed by signal 9 (SIGKILL) after --job-timeout 1 s and wrote no row "
+  EXPECT_EQ(cells(got[2]).at(12), "failed: sweep --job 1 killed by signal 9 (SIGKILL) after --job-timeout 2 s and wrote no row "
                                   "(its message is on stderr)");
-  EXPECT_EQ(cells(got[2]).at(5), "5e-05");  // the row of job 1 has its configuration
+  EXPECT_EQ(cells(got[2]).at(5), "5e-06");  // the row of job 1 has its configuration
   EXPECT_EQ(cells(got[3]).at(12), "ok");
-  EXPECT_EQ(cells(got[3]).at(13), "20000");
+  EXPECT_EQ(cells(got[3]).at(13), "2000");
   fs::remove_all(dir);
 }
 
