@@ -166,6 +166,15 @@ class Run {
   static constexpr double kProjectionTolerance = 1e-12;  // local extrapolation: max |Phi| after its projection
   static constexpr int kProjectionIterations = 3;
   double local_error(const core::StepResult& step) const;
+  /// The size of velocity i's coordinate (a rigid body's rotation: 1 rad) at q.
+  double coordinate_size(const Eigen::VectorXd& q, int i) const {
+    const int j = model_.velocity_coordinate(i);
+    return j < 0 ? 1.0 : std::abs(q[j]);
+  }
+  /// atol + rtol max(|q^n_i|, |q^{n+1}_i|): what the error of velocity i's coordinate is measured by.
+  double error_scale(const Eigen::VectorXd& q_next, int i) const {
+    return settings_.atol + settings_.rtol * std::max(coordinate_size(q_, i), coordinate_size(q_next, i));
+  }
   // Local extrapolation (--rtol with --extrapolate 2, docs/method.md 5.10): each step taken once at h and twice
   // at h/2 from the same state, combined, put back on the rows, and both modules restarted from it.
   struct RestartState {
@@ -817,9 +826,7 @@ double Run::extrapolated_attempt(std::int64_t k, double t_next, double h, core::
   const Eigen::VectorXd d = model_.difference(q2, q1);
   double sum = 0.0;
   for (int i = 0; i < n; ++i) {
-    const int j = model_.velocity_coordinate(i);
-    const double size = j < 0 ? 1.0 : std::max(std::abs(q_[j]), std::abs(q2[j]));
-    const double e = d[i] / 3.0 / (settings_.atol + settings_.rtol * size);
+    const double e = d[i] / 3.0 / error_scale(q2, i);
     sum += e * e;
   }
   RestartState& y = combined_;
@@ -869,12 +876,8 @@ double Run::local_error(const core::StepResult& step) const {
   // Per velocity: the size of its coordinate (a rigid body's rotation: 1 rad), and the predictor's error on the
   // configuration space (Model::difference: q^{n+1} - q_p in a planar scene).
   const Eigen::VectorXd predicted = differences ? Eigen::VectorXd() : model_.difference(step.q, step.q_predicted);
-  auto size_of = [&](const Eigen::VectorXd& q, int i) {
-    const int j = model_.velocity_coordinate(i);
-    return j < 0 ? 1.0 : std::abs(q[j]);
-  };
   for (int i = 0; i < n; ++i) {
-    const double scale = settings_.atol + settings_.rtol * std::max(size_of(q_, i), size_of(step.q, i));
+    const double scale = error_scale(step.q, i);
     double e = 0.0;
     if (differences) {
       const double D = (step.v[i] - v_[i]) / h - (v_[i] - v_prev_[i]) / h_prev_;
@@ -882,7 +885,7 @@ double Run::local_error(const core::StepResult& step) const {
     } else {
       const double d = predicted[i];
       const double noise = kRoundingUlps * std::numeric_limits<double>::epsilon() *
-                           std::max(size_of(step.q, i), size_of(step.q_predicted, i));
+                           std::max(coordinate_size(step.q, i), coordinate_size(step.q_predicted, i));
       e = std::copysign(std::max(std::abs(d) - noise, 0.0), d) / 3.0 / scale;
     }
     sum += e * e;

@@ -633,6 +633,28 @@ InitialState consistent_initial_state(const Model& model, const Eigen::VectorXd&
   return s;
 }
 
+namespace {
+// -M^-1 B^T mu with S mu = rhs(B), S = B M^-1 B^T at (q, t): the M-orthogonal correction that removes rhs along
+// the rows (a sparse LDLT above kDenseMaxRows rows, else the minimum-norm dense solve). `who` names the caller in
+// the error of a failed factorization.
+template <class Rhs>
+Eigen::VectorXd schur_correction(const Model& model, const Eigen::VectorXd& q, double t, const Rhs& rhs, const char* who) {
+  if (model.m() > kDenseMaxRows) {
+    const Eigen::SparseMatrix<double> B = model.B_sparse(q, t);
+    const Eigen::SparseMatrix<double> S = B * model.inv_mass().asDiagonal() * B.transpose();
+    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(S);
+    if (ldlt.info() != Eigen::Success) {
+      throw Error(ErrorCode::solver_failed, std::string(who) + ": sparse factorization of S failed (dependent rows?)");
+    }
+    const Eigen::VectorXd mu = ldlt.solve(rhs(B));
+    return -model.inv_mass().cwiseProduct(B.transpose() * mu);
+  }
+  const Eigen::MatrixXd B = model.B(q, t);
+  const Eigen::VectorXd mu = Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd>(schur(model, B)).solve(rhs(B));
+  return -model.inv_mass().cwiseProduct(B.transpose() * mu);
+}
+}  // namespace
+
 double project_position(const Model& model, Eigen::VectorXd& q, double t, double tol, int iterations) {
   if (model.m() == 0) return 0.0;
   const Eigen::VectorXd v0 = Eigen::VectorXd::Zero(model.n());  // Phi of the holonomic rows depends on q and t only
@@ -645,23 +667,7 @@ double project_position(const Model& model, Eigen::VectorXd& q, double t, double
   };
   Eigen::VectorXd phi = holonomic_phi();
   for (int j = 0; j < iterations && phi.lpNorm<Eigen::Infinity>() > tol; ++j) {
-    Eigen::VectorXd mu;
-    Eigen::VectorXd step;
-    if (model.m() > kDenseMaxRows) {
-      const Eigen::SparseMatrix<double> B = model.B_sparse(q, t);
-      const Eigen::SparseMatrix<double> S = B * model.inv_mass().asDiagonal() * B.transpose();
-      Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(S);
-      if (ldlt.info() != Eigen::Success) {
-        throw Error(ErrorCode::solver_failed, "project_position: sparse factorization of S failed (dependent rows?)");
-      }
-      mu = ldlt.solve(phi);
-      step = -model.inv_mass().cwiseProduct(B.transpose() * mu);
-    } else {
-      const Eigen::MatrixXd B = model.B(q, t);
-      mu = Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd>(schur(model, B)).solve(phi);
-      step = -model.inv_mass().cwiseProduct(B.transpose() * mu);
-    }
-    model.integrate(q, step, q);
+    model.integrate(q, schur_correction(model, q, t, [&](const auto&) { return phi; }, "project_position"), q);
     phi = holonomic_phi();
   }
   return phi.lpNorm<Eigen::Infinity>();
@@ -669,20 +675,8 @@ double project_position(const Model& model, Eigen::VectorXd& q, double t, double
 
 Eigen::VectorXd impact_velocity_change(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& v, double t) {
   if (model.m() == 0) return Eigen::VectorXd::Zero(model.n());
-  if (model.m() > kDenseMaxRows) {
-    const Eigen::SparseMatrix<double> B = model.B_sparse(q, t);
-    const Eigen::SparseMatrix<double> S = B * model.inv_mass().asDiagonal() * B.transpose();
-    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(S);
-    if (ldlt.info() != Eigen::Success) {
-      throw Error(ErrorCode::solver_failed, "impact_velocity_change: sparse factorization of S failed (dependent rows?)");
-    }
-    const Eigen::VectorXd mu = ldlt.solve(B * v + model.phi_t(q, t));
-    return -model.inv_mass().cwiseProduct(B.transpose() * mu);
-  }
-  const Eigen::MatrixXd B = model.B(q, t);
-  const Eigen::VectorXd mu =
-      Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd>(schur(model, B)).solve(B * v + model.phi_t(q, t));
-  return -model.inv_mass().cwiseProduct(B.transpose() * mu);
+  return schur_correction(
+      model, q, t, [&](const auto& B) { return Eigen::VectorXd(B * v + model.phi_t(q, t)); }, "impact_velocity_change");
 }
 
 }  // namespace stagger::scene_model
