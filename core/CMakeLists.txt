@@ -4,6 +4,7 @@
 add_library(stagger_core STATIC
   src/error.cpp
   src/stepper.cpp
+  src/subsystems.cpp
   src/scene_error.cpp
   src/model.cpp
   src/layout.cpp

@@ -81,6 +81,10 @@ int main(int argc, char** argv) {
                  "2: (4 y_{h/2} - y_h)/3); the runs in OUT/h, OUT/h2, ... With --rtol: 2 only, local extrapolation (each "
                  "step at h and twice at h/2, combined, order 4; docs/method.md 5.10)")
       ->check(CLI::Range(2, 4));
+  app.add_option("--subsystems", options.subsystems,
+                 "one dynamics module per subsystem (docs/scaling.md): 0 the scene's bodies' `subsystem` fields (default), "
+                 "1 one module for the whole scene, K > 1 a scene without them split into K groups of consecutive bodies")
+      ->check(CLI::Range(0, 1024));
   std::string resume_dir;
   std::string pass_link = "on";
   app.add_option("--pass-link", pass_link,

@@ -78,8 +78,36 @@ void ModuleLink::call_into(wire::Request& request, wire::Reply& reply, wire::Rep
     // named as this module): say during what.
     throw Error(e.code(), std::string(e.what()) + " during " + what, step, t);
   }
-  if (recorder_ && answered) recorder_->write(role_, request, reply);
-  if (trace_ && answered) {
+  if (answered) note(request, reply, step);
+  check_reply(answered, reply, expected, what, step, t);
+}
+
+void ModuleLink::send(wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
+                      std::int64_t step, double t) {
+  bool sent = false;
+  try {
+    sent = client_->send(request, reply);
+  } catch (const Error& e) {
+    throw Error(e.code(), std::string(e.what()) + " during " + what, step, t);
+  }
+  if (!sent) check_reply(false, reply, expected, what, step, t);  // the timeout, named
+}
+
+void ModuleLink::receive(const wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
+                         std::int64_t step, double t) {
+  bool answered = false;
+  try {
+    answered = client_->receive(request, reply);
+  } catch (const Error& e) {
+    throw Error(e.code(), std::string(e.what()) + " during " + what, step, t);
+  }
+  if (answered) note(request, reply, step);
+  check_reply(answered, reply, expected, what, step, t);
+}
+
+void ModuleLink::note(const wire::Request& request, const wire::Reply& reply, std::int64_t step) {
+  if (recorder_) recorder_->write(role_, request, reply);
+  if (trace_) {
     wire::Request req = request;
     wire::Reply rep = reply;
     req.clear_seq();
@@ -90,7 +118,6 @@ void ModuleLink::call_into(wire::Request& request, wire::Reply& reply, wire::Rep
                  req_field ? req_field->name().c_str() : "?", req.ByteSizeLong(),
                  rep_field ? rep_field->name().c_str() : "?", rep.ByteSizeLong());
   }
-  check_reply(answered, reply, expected, what, step, t);
 }
 
 void ModuleLink::receive_into(std::uint64_t seq, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,

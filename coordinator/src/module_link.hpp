@@ -9,6 +9,7 @@
 #include <optional>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <zmq.hpp>
 
@@ -24,6 +25,7 @@ namespace stagger::coordinator {
 // endpoints only). Off loopback there is no connection in the clear.
 struct CurveSetup {
   std::optional<wire::CurveClient> dynamics, constraint;
+  std::vector<std::optional<wire::CurveClient>> more_dynamics;  // subsystems 2..K of a tcp launch
 };
 
 /// The CURVE clients for the modules the coordinator connects to; refuses endpoints off loopback
@@ -43,7 +45,9 @@ void throw_if_interrupted();
 // One module: its process or thread, and the coordinator's socket to it.
 class ModuleLink {
  public:
-  explicit ModuleLink(std::string role) : role_(std::move(role)) {}
+  /// `label`: which one of several modules of a role ("subsystem 'a'"), for every message naming it.
+  explicit ModuleLink(std::string role, std::string label = "") : role_(std::move(role)), label_(std::move(label)) {}
+  void set_label(std::string label) { label_ = std::move(label); }
   ~ModuleLink() { join(); }
 
   /// extra: more arguments (the per-run CURVE key files of a tcp launch).
@@ -51,7 +55,7 @@ class ModuleLink {
                       const std::vector<std::string>& extra = {}) {
     std::vector<std::string> args{exe, "--scene", scene_path, "--endpoint", endpoint};
     args.insert(args.end(), extra.begin(), extra.end());
-    child_ = std::make_unique<ChildProcess>(role_ + " module", std::move(args));
+    child_ = std::make_unique<ChildProcess>(title(), std::move(args));
     client_->set_liveness_check([this] {
       throw_if_interrupted();
       child_->require_alive();
@@ -85,11 +89,11 @@ class ModuleLink {
     });
   }
 
-  void open_direct(wire::InPlaceHandler handler) { client_ = std::make_unique<wire::Client>(role_ + " module", std::move(handler)); }
+  void open_direct(wire::InPlaceHandler handler) { client_ = std::make_unique<wire::Client>(title(), std::move(handler)); }
 
   void open(zmq::context_t& ctx, const std::string& endpoint, bool bind, std::chrono::milliseconds timeout,
             const std::optional<wire::CurveClient>& curve = std::nullopt) {
-    client_ = std::make_unique<wire::Client>(ctx, role_ + " module", endpoint, bind, timeout, curve);
+    client_ = std::make_unique<wire::Client>(ctx, title(), endpoint, bind, timeout, curve);
     client_->set_liveness_check([] { throw_if_interrupted(); });
     timeout_ = timeout;
   }
@@ -125,14 +129,21 @@ class ModuleLink {
   void call_into(wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
                  std::int64_t step, double t);
 
+  /// call_into in two halves (requests to several modules at once): send() sends the request (transport
+  /// direct: answers it into `reply` at once), receive() waits for that reply and checks it.
+  void send(wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
+            std::int64_t step, double t);
+  void receive(const wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
+               std::int64_t step, double t);
+
   /// Transport shm: the next of the replies to the request of sequence number `seq` (a Step batch),
   /// checked as call_into checks its reply.
   void receive_into(std::uint64_t seq, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
                     std::int64_t step, double t);
 
-  std::string describe() const {
-    return child_ ? role_ + " module (pid " + std::to_string(child_->pid()) + ")" : role_ + " module";
-  }
+  std::string describe() const { return child_ ? title() + " (pid " + std::to_string(child_->pid()) + ")" : title(); }
+  /// "dynamics module", "dynamics module of subsystem 'a'".
+  std::string title() const { return role_ + " module" + (label_.empty() ? "" : " of " + label_); }
 
   /// Orderly end: Shutdown, then wait for the process (or thread) to go.
   void shutdown();
@@ -149,6 +160,7 @@ class ModuleLink {
 
  private:
   std::string role_;
+  std::string label_;
   std::unique_ptr<wire::Client> client_;
   std::unique_ptr<ChildProcess> child_;
   std::thread thread_;
@@ -158,6 +170,8 @@ class ModuleLink {
   wire::Recorder* recorder_ = nullptr;
   ModuleLink* peer_ = nullptr;  // the other module, on the pass link (watch_also)
 
+  // The trace line and the record of an answered request.
+  void note(const wire::Request& request, const wire::Reply& reply, std::int64_t step);
   // What call_into and receive_into do with the answer: a timeout, an ErrorReply, the wrong type.
   void check_reply(bool answered, const wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
                    std::int64_t step, double t);

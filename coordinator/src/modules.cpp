@@ -86,10 +86,17 @@ void name_segments(SharedMemory& shm) {
   shm.token = wire::shm::random_token();
 }
 
+// The endpoint and key-file suffix of subsystem i's dynamics module: "" for the first, "-2", "-3", ...
+std::string part_suffix(std::size_t i) { return i == 0 ? "" : "-" + std::to_string(i + 1); }
+
 void launch(const RunOptions& options, CurveSetup& curve, const std::string& scene_path, ModuleSet& s) {
   ModuleLink& dyn = s.dyn;
   ModuleLink& con = s.con;
   if (!options.dynamics_endpoint.empty() || !options.constraint_endpoint.empty()) {
+    if (s.split()) {
+      throw Error(ErrorCode::bad_scene, "a scene split into subsystems: the coordinator launches its dynamics modules "
+                                        "itself (--dynamics-endpoint connects to one; use --subsystems 1 for that)");
+    }
     if (options.dynamics_endpoint.empty() || options.constraint_endpoint.empty()) {
       throw Error(ErrorCode::bad_scene, "--dynamics-endpoint and --constraint-endpoint go together");
     }
@@ -100,7 +107,7 @@ void launch(const RunOptions& options, CurveSetup& curve, const std::string& sce
     if (!options.direct_dynamics || !options.direct_constraint) {
       throw Error(ErrorCode::bad_scene, "transport direct is not available in this program");
     }
-    dyn.open_direct(options.direct_dynamics(scene_path));
+    for (ModuleLink* link : s.dynamics()) link->open_direct(options.direct_dynamics(scene_path));
     con.open_direct(options.direct_constraint(scene_path));
   } else if (options.transport == "inproc") {
     if (!options.inproc_dynamics || !options.inproc_constraint) {
@@ -108,9 +115,12 @@ void launch(const RunOptions& options, CurveSetup& curve, const std::string& sce
     }
     static std::atomic<int> counter{0};
     const std::string id = std::to_string(::getpid()) + "-" + std::to_string(counter++);
-    dyn.open(s.ctx, "inproc://stagger-dynamics-" + id, true, options.timeout);
+    const std::vector<ModuleLink*> dynamics = s.dynamics();
+    for (std::size_t i = 0; i < dynamics.size(); ++i) {
+      dynamics[i]->open(s.ctx, "inproc://stagger-dynamics-" + id + part_suffix(i), true, options.timeout);
+    }
     con.open(s.ctx, "inproc://stagger-constraint-" + id, true, options.timeout);
-    dyn.launch_thread(options.inproc_dynamics, s.ctx, dyn.endpoint(), scene_path);
+    for (ModuleLink* link : dynamics) link->launch_thread(options.inproc_dynamics, s.ctx, link->endpoint(), scene_path);
     con.launch_thread(options.inproc_constraint, s.ctx, con.endpoint(), scene_path);
   } else if (options.transport == "ipc" || options.transport == "shm" || options.transport == "tcp") {
     remove_stale_run_dirs();
@@ -119,23 +129,34 @@ void launch(const RunOptions& options, CurveSetup& curve, const std::string& sce
     if (!::mkdtemp(tmpl)) throw Error(ErrorCode::io, "cannot create a private run directory in /tmp");
     s.ipc_dir.path = tmpl;
     std::ofstream(s.ipc_dir.path + "/owner") << ::getpid() << "\n";  // for remove_stale_run_dirs
-    std::string dyn_ep = "tcp://127.0.0.1:*", con_ep = "tcp://127.0.0.1:*";
-    std::vector<std::string> dyn_keys, con_keys;
+    const std::vector<ModuleLink*> dynamics = s.dynamics();
+    curve.more_dynamics.assign(dynamics.size() - 1, std::nullopt);
+    const auto dyn_curve = [&](std::size_t i) -> std::optional<wire::CurveClient>& {
+      return i == 0 ? curve.dynamics : curve.more_dynamics[i - 1];
+    };
+    std::vector<std::string> dyn_eps(dynamics.size(), "tcp://127.0.0.1:*");
+    std::string con_ep = "tcp://127.0.0.1:*";
+    std::vector<std::vector<std::string>> dyn_keys(dynamics.size());
+    std::vector<std::string> con_keys;
     if (options.transport != "tcp") {  // shm: its handshake over ipc
-      dyn_ep = "ipc://" + s.ipc_dir.path + "/dynamics";
+      for (std::size_t i = 0; i < dynamics.size(); ++i) dyn_eps[i] = "ipc://" + s.ipc_dir.path + "/dynamics" + part_suffix(i);
       con_ep = "ipc://" + s.ipc_dir.path + "/constraint";
     } else {
       // Loopback tcp is open to every local process: per-run CURVE keys, handed over in the private folder.
       const wire::CurveKeyPair coordinator = wire::make_key_pair();
       std::ofstream(s.ipc_dir.path + "/coordinator.pub") << "public-key = \"" << coordinator.public_key << "\"\n";
-      dyn_keys = run_keys(s.ipc_dir.path, "dynamics", coordinator, curve.dynamics);
+      for (std::size_t i = 0; i < dynamics.size(); ++i) {
+        dyn_keys[i] = run_keys(s.ipc_dir.path, "dynamics" + part_suffix(i), coordinator, dyn_curve(i));
+      }
       con_keys = run_keys(s.ipc_dir.path, "constraint", coordinator, curve.constraint);
     }
-    dyn.open(s.ctx, dyn_ep, true, options.timeout, curve.dynamics);
+    for (std::size_t i = 0; i < dynamics.size(); ++i) dynamics[i]->open(s.ctx, dyn_eps[i], true, options.timeout, dyn_curve(i));
     con.open(s.ctx, con_ep, true, options.timeout, curve.constraint);
     const std::string dir = options.module_dir.empty() ? self_dir() : options.module_dir;
-    dyn.launch_process(options.dynamics_exe.empty() ? dir + "/dynamics_module" : options.dynamics_exe, dyn.endpoint(),
-                       scene_path, dyn_keys);
+    for (std::size_t i = 0; i < dynamics.size(); ++i) {
+      dynamics[i]->launch_process(options.dynamics_exe.empty() ? dir + "/dynamics_module" : options.dynamics_exe,
+                                  dynamics[i]->endpoint(), scene_path, dyn_keys[i]);
+    }
     con.launch_process(options.constraint_exe.empty() ? dir + "/constraint_module" : options.constraint_exe, con.endpoint(),
                        scene_path, con_keys);
   } else {
@@ -145,8 +166,29 @@ void launch(const RunOptions& options, CurveSetup& curve, const std::string& sce
 
 }  // namespace
 
+std::vector<SubsystemPart> plan_subsystems(const scene_model::LoadedScene& loaded, const scene_model::Model& whole, int even) {
+  std::vector<SubsystemPart> parts;
+  try {
+    const scene_model::Partition p = scene_model::partition(loaded.description(), even);
+    if (!p.split()) return {SubsystemPart{}};
+    for (std::size_t i = 0; i < p.names.size(); ++i) {
+      const scene_model::Model model(scene_model::subsystem_scene(loaded.description(), p, static_cast<int>(i)));
+      parts.push_back(SubsystemPart{p.names[i], scene_model::subsystem_index(whole, model), model.n(), model.nq()});
+    }
+  } catch (const scene_model::SceneError& e) {
+    throw Error(ErrorCode::bad_scene, loaded.where(e.path()) + ": " + e.what());
+  }
+  return parts;
+}
+
 void start_modules(const RunOptions& options, CurveSetup& curve, const std::string& scene_path, bool& pass_link,
                    ModuleSet& s) {
+  if (s.split()) {
+    s.dyn.set_label("subsystem '" + s.parts[0].name + "'");
+    for (std::size_t i = 1; i < s.parts.size(); ++i) {
+      s.more_dyn.push_back(std::make_unique<ModuleLink>("dynamics", "subsystem '" + s.parts[i].name + "'"));
+    }
+  }
   launch(options, curve, scene_path, s);
   // The pass link: the dynamics module binds it, the constraint module connects to it.
   if (pass_link) {
@@ -180,15 +222,24 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
   const bool shm = !s.shm.dyn_name.empty();
   if (shm) create_segments(s.shm, d);
   std::uint64_t dynamics_session = 0;  // for the constraint module's requests on the pass link
-  for (ModuleLink* link : {&s.dyn, &s.con}) {
-    const bool dynamics = link == &s.dyn;
+  const std::vector<ModuleLink*> links = s.all();
+  for (std::size_t i = 0; i < links.size(); ++i) {
+    ModuleLink* link = links[i];
+    const bool dynamics = link != &s.con;
+    // A subsystem's dynamics module: its own n, no rows, its part of the initial state.
+    const SubsystemPart* part = dynamics && s.split() ? &s.parts[i] : nullptr;
+    const int n = part ? part->n : d.n, m = part ? 0 : d.m;
     wire::Request request;
     wire::Hello* hello = request.mutable_hello();
     hello->set_protocol_version(wire::kProtocolVersion);
     hello->set_expected_role(dynamics ? "dynamics" : "constraint");
     hello->set_scene_digest(d.digest);
-    hello->set_n(d.n);
-    hello->set_m(d.m);
+    hello->set_n(n);
+    hello->set_m(m);
+    if (part) {
+      hello->set_subsystem(part->name);
+      hello->set_subsystems(s.even);
+    }
     hello->set_h(d.h);
     hello->set_t0(d.t0);
     wire::put(static_cast<const core::SolverConfig&>(settings), hello->mutable_solver());
@@ -227,14 +278,20 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
                                             wire::hex_digest(r.scene_digest()) + ", the coordinator's is " +
                                             wire::hex_digest(d.digest));
     }
-    if (r.protocol_version() != wire::kProtocolVersion || r.role() != hello->expected_role() || r.n() != d.n ||
-        r.m() != d.m) {
+    if (r.protocol_version() != wire::kProtocolVersion || r.role() != hello->expected_role() || r.n() != n ||
+        r.m() != m) {
       throw Error(ErrorCode::handshake, link->describe() + ": HelloReply does not match (role '" + r.role() +
                                             "', protocol " + std::to_string(r.protocol_version()) + ", n " +
                                             std::to_string(r.n()) + ", m " + std::to_string(r.m()) + ")");
     }
     if (shm && !dynamics) s.shm.unlink();  // both modules mapped both segments
-    send_init(*link, d.q, d.v, d.a, d.lambda, 0, d.t0);
+    if (part) {
+      send_init(*link, scene_model::gather(d.q, part->index.q), scene_model::gather(d.v, part->index.v),
+                scene_model::gather(d.a, part->index.v),
+                Eigen::VectorXd(), 0, d.t0);
+    } else {
+      send_init(*link, d.q, d.v, d.a, d.lambda, 0, d.t0);
+    }
     if (d.checkpoint) {
       wire::Request restore;
       *restore.mutable_restore()->mutable_state() = dynamics ? d.checkpoint->dynamics() : d.checkpoint->constraint();
@@ -245,20 +302,19 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
 }
 
 wire::ChannelStats stop_modules(ModuleSet& s, bool failed) {
-  for (ModuleLink* link : {&s.dyn, &s.con}) {
+  const std::vector<ModuleLink*> links = s.all();
+  for (ModuleLink* link : links) {
     if (failed) link->kill();
     else link->shutdown();
   }
   wire::ChannelStats stats;
-  for (ModuleLink* link : {&s.dyn, &s.con}) {
+  for (ModuleLink* link : links) {
     stats.messages += link->stats().messages;
     stats.bytes += link->stats().bytes;
   }
-  s.dyn.close_socket();
-  s.con.close_socket();
+  for (ModuleLink* link : links) link->close_socket();
   s.ctx.shutdown();
-  s.dyn.join();
-  s.con.join();
+  for (ModuleLink* link : links) link->join();
   return stats;
 }
 

@@ -3,7 +3,9 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string>
+#include <vector>
 
 #include <Eigen/Core>
 #include <zmq.hpp>
@@ -11,6 +13,8 @@
 #include "coordinator/run.hpp"
 #include "module_link.hpp"
 #include "stagger/shm.hpp"
+#include "stagger_core/subsystems.hpp"
+#include "scene_io/scene.hpp"
 #include "stagger_proto/messages.pb.h"
 
 namespace stagger::coordinator {
@@ -40,9 +44,40 @@ struct SharedMemory {
   }
 };
 
+/// One dynamics module's part of a scene split into subsystems (docs/scaling.md "Subsystems").
+struct SubsystemPart {
+  std::string name;                   // "": the whole scene (not split)
+  scene_model::SubsystemIndex index;  // where its q and v sit in the whole scene's
+  int n = 0, nq = 0;                  // its velocities and coordinates
+};
+
+/// The scene's subsystems with RunOptions::subsystems `even` (stagger_core/subsystems.hpp): one part
+/// named "" when the scene is not split. Builds each part's model, so that a force between
+/// subsystems or an event is refused (Error(bad_scene), naming the scene's file and line) before any
+/// module starts.
+std::vector<SubsystemPart> plan_subsystems(const scene_model::LoadedScene& loaded, const scene_model::Model& whole, int even);
+
 struct ModuleSet {
   zmq::context_t ctx{1};
   ModuleLink dyn{"dynamics"}, con{"constraint"};
+  // A scene split into K subsystems: the parts (one, named "", when not split), Hello.subsystems, and
+  // the dynamics modules of parts 1..K-1 (dyn is part 0's).
+  std::vector<SubsystemPart> parts;
+  std::uint32_t even = 0;
+  std::vector<std::unique_ptr<ModuleLink>> more_dyn;
+  bool split() const { return parts.size() > 1; }
+  /// Every dynamics module, part by part.
+  std::vector<ModuleLink*> dynamics() {
+    std::vector<ModuleLink*> out{&dyn};
+    for (auto& link : more_dyn) out.push_back(link.get());
+    return out;
+  }
+  /// Every module: the dynamics modules, then the constraint module.
+  std::vector<ModuleLink*> all() {
+    std::vector<ModuleLink*> out = dynamics();
+    out.push_back(&con);
+    return out;
+  }
   TempDir ipc_dir;
   SharedMemory shm;           // transport shm only
   std::string peer_endpoint;  // where the dynamics module binds the pass link ("" none)

@@ -50,6 +50,18 @@ std::string json_number(double x) {
 
 std::string json_optional(const std::optional<double>& x) { return x ? json_number(*x) : "null"; }
 
+std::string json_strings(const std::vector<std::string>& xs) {
+  std::string out = "[";
+  for (const std::string& x : xs) out += (out.size() > 1 ? ", " : "") + json_string(x);
+  return out + "]";
+}
+
+std::string json_integers(const std::vector<std::int64_t>& xs) {
+  std::string out = "[";
+  for (std::int64_t x : xs) out += (out.size() > 1 ? ", " : "") + std::to_string(x);
+  return out + "]";
+}
+
 std::string find_in_path(const std::string& program) {
   const char* path = std::getenv("PATH");
   std::stringstream dirs(path ? path : "/usr/bin:/bin");
@@ -277,6 +289,8 @@ std::string summary_json(const Summary& s) {
       << "  \"bytes\": " << s.bytes << ",\n"
       << "  \"dynamics_pid\": " << s.dynamics_pid << ",\n"
       << "  \"constraint_pid\": " << s.constraint_pid << ",\n"
+      << "  \"subsystems\": " << json_strings(s.subsystems) << ",\n"
+      << "  \"subsystem_pids\": " << json_integers(s.subsystem_pids) << ",\n"
       << "  \"plot\": " << json_string(s.plot) << ",\n"
       << "  \"status\": " << json_string(s.status) << "\n"
       << "}\n";

@@ -3,6 +3,7 @@
 #include "ports.hpp"
 
 #include <algorithm>
+#include <utility>
 
 #include "stagger_core/error.hpp"
 #include "stagger/fault.hpp"
@@ -61,6 +62,90 @@ const core::PassPoint& WireDynamics::call_point(const char* what) {
   link_.call_into(request_, reply_, wire::Reply::kPoint, what, k_, t_);
   wire::get_into(reply_.point(), nq_, n_, point_);
   return point_;
+}
+
+SplitDynamics::SplitDynamics(const std::vector<ModuleLink*>& links, const std::vector<SubsystemPart>& parts, int nq, int n)
+    : slots_(parts.size()), nq_(nq), n_(n) {
+  for (std::size_t i = 0; i < parts.size(); ++i) {
+    slots_[i].link = links.at(i);
+    slots_[i].part = &parts[i];
+  }
+  for (Eigen::VectorXd* x : {&point_.q, &point_.hq}) x->setZero(nq);
+  for (Eigen::VectorXd* x : {&point_.v, &point_.w, &point_.a_free}) x->setZero(n);
+}
+
+template <class Fill>
+void SplitDynamics::exchange(const char* what, wire::Reply::BodyCase expected, Fill fill) {
+  for (Slot& slot : slots_) {
+    fill(slot);
+    slot.link->send(slot.request, slot.reply, expected, what, k_, t_);
+  }
+  for (Slot& slot : slots_) slot.link->receive(slot.request, slot.reply, expected, what, k_, t_);
+}
+
+template <class Fill>
+const core::PassPoint& SplitDynamics::exchange_point(const char* what, Fill fill) {
+  exchange(what, wire::Reply::kPoint, fill);
+  for (Slot& slot : slots_) {
+    const scene_model::SubsystemIndex& at = slot.part->index;
+    wire::get_into(slot.reply.point(), slot.part->nq, slot.part->n, slot.point);
+    scene_model::scatter(slot.point.q, at.q, point_.q);
+    scene_model::scatter(slot.point.hq, at.q, point_.hq);
+    scene_model::scatter(slot.point.v, at.v, point_.v);
+    scene_model::scatter(slot.point.w, at.v, point_.w);
+    scene_model::scatter(slot.point.a_free, at.v, point_.a_free);
+  }
+  return point_;
+}
+
+void SplitDynamics::put_part(const core::Commit& commit, Slot& slot, wire::Doubles* dq, wire::Doubles* dv, wire::Doubles* f) {
+  const std::vector<int>& at = slot.part->index.v;
+  const std::pair<const Eigen::VectorXd*, wire::Doubles*> fields[] = {{&commit.dq, dq}, {&commit.dv, dv}, {&commit.f, f}};
+  for (const auto& [whole, out] : fields) {
+    if (whole->size() == 0) continue;
+    scene_model::gather_into(*whole, at, slot.buffer);
+    wire::put(slot.buffer, out);
+  }
+}
+
+const core::PassPoint& SplitDynamics::predict(std::int64_t k, double t, double h, int predictor, const core::Commit* previous) {
+  k_ = k;
+  t_ = t;
+  return exchange_point("Predict", [&](Slot& slot) {
+    wire::Predict* p = wire::fresh(slot.request.mutable_predict());
+    p->set_step(k);
+    p->set_t(t);
+    p->set_h(h);
+    p->set_predictor(predictor);
+    if (previous) {
+      p->set_commit_previous(true);
+      put_part(*previous, slot, p->mutable_dq(), p->mutable_dv(), p->mutable_f());
+    }
+  });
+}
+
+const core::PassPoint& SplitDynamics::evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) {
+  return exchange_point("Evaluate", [&](Slot& slot) {
+    wire::Evaluate* e = slot.request.mutable_evaluate();
+    scene_model::gather_into(q, slot.part->index.q, slot.buffer);
+    wire::put(slot.buffer, e->mutable_q());
+    scene_model::gather_into(v, slot.part->index.v, slot.buffer);
+    wire::put(slot.buffer, e->mutable_v());
+  });
+}
+
+const core::PassPoint& SplitDynamics::apply(const Eigen::VectorXd& f) {
+  return exchange_point("Apply", [&](Slot& slot) {
+    scene_model::gather_into(f, slot.part->index.v, slot.buffer);
+    wire::put(slot.buffer, slot.request.mutable_apply()->mutable_f());
+  });
+}
+
+void SplitDynamics::commit(const core::Commit& commit) {
+  exchange("Commit", wire::Reply::kAck, [&](Slot& slot) {
+    wire::Commit* c = wire::fresh(slot.request.mutable_commit());
+    put_part(commit, slot, c->mutable_dq(), c->mutable_dv(), c->mutable_f());
+  });
 }
 
 const core::PassForce& WireConstraint::pass(std::int64_t k, double t, double h, const core::PassPoint& at) {

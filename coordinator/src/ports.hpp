@@ -5,8 +5,10 @@
 
 #include <cstdint>
 #include <memory>
+#include <vector>
 
 #include "module_link.hpp"
+#include "modules.hpp"
 #include "stagger_core/model.hpp"
 #include "stagger_core/stepper.hpp"
 
@@ -32,6 +34,44 @@ class WireDynamics final : public core::DynamicsPort {
   double t_ = 0.0;
   wire::Request request_;  // its storage kept from call to call (transport direct)
   wire::Reply reply_;
+  core::PassPoint point_;
+};
+
+/// The dynamics modules of a scene split into subsystems as one dynamics port (docs/scaling.md
+/// "Subsystems"): each request goes to every module before any reply is read, so that the modules
+/// work at once; f and a commit's corrections are cut into each module's part (its velocities), the
+/// points they answer are put together into the whole scene's.
+class SplitDynamics final : public core::DynamicsPort {
+ public:
+  /// links[i] is the module of parts[i] (both outlive this port).
+  SplitDynamics(const std::vector<ModuleLink*>& links, const std::vector<SubsystemPart>& parts, int nq, int n);
+  const core::PassPoint& predict(std::int64_t k, double t, double h, int predictor, const core::Commit* previous) override;
+  const core::PassPoint& evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) override;
+  const core::PassPoint& apply(const Eigen::VectorXd& f) override;
+  void commit(const core::Commit& commit) override;
+
+ private:
+  struct Slot {
+    ModuleLink* link = nullptr;
+    const SubsystemPart* part = nullptr;
+    wire::Request request;  // storage kept from call to call
+    wire::Reply reply;
+    core::PassPoint point;
+    Eigen::VectorXd buffer;  // a part of a whole vector
+  };
+  // fill(slot) writes each slot's request; all are sent, then every reply (of type `expected`) read.
+  template <class Fill>
+  void exchange(const char* what, wire::Reply::BodyCase expected, Fill fill);
+  // The exchange of a request answered by a point: the parts put together into point_.
+  template <class Fill>
+  const core::PassPoint& exchange_point(const char* what, Fill fill);
+  // A commit's corrections, each module's part (its velocities).
+  void put_part(const core::Commit& commit, Slot& slot, wire::Doubles* dq, wire::Doubles* dv, wire::Doubles* f);
+
+  std::vector<Slot> slots_;
+  int nq_, n_;
+  std::int64_t k_ = 0;
+  double t_ = 0.0;
   core::PassPoint point_;
 };
 

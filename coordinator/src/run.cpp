@@ -151,6 +151,7 @@ class Run {
   void judge();
   void judge_steps();
   void choose_for_tolerance();
+  void plan_split();
   void controlled_loop();
   bool locate_event(const core::StepResult& step, double h, double* h_cut);
   /// The time (s) within which an error-controlled step locates an event: rtol max(1 s, |t|) (at least 1e-14 s).
@@ -217,6 +218,7 @@ class Run {
   std::unique_ptr<wire::Recorder> recorder_;
   ModuleSet modules_;
   std::unique_ptr<WireDynamics> dynamics_port_;
+  std::unique_ptr<SplitDynamics> split_port_;  // a scene split into subsystems: every dynamics module
   std::unique_ptr<WireConstraint> constraint_port_;
   std::unique_ptr<core::StepRunner> runner_;
   PassLinkRunner* pass_link_runner_ = nullptr;  // runner_, when the pass link carries the steps
@@ -266,6 +268,7 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
       events_(*events_ptr_),
       progress_(options.progress) {
   settings_.pass_link = use_pass_link(options, settings_);
+  plan_split();
   summary_.scene = loaded_.scene.name().empty() ? "scene" : loaded_.scene.name();
   summary_.method = settings_.method;
   summary_.transport = options.dynamics_endpoint.empty() ? options.transport : "connect";
@@ -327,12 +330,31 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
     std::fprintf(trace_.get(), "module,step,request,request_bytes,reply,reply_bytes\n");
   }
   modules_.dyn.set_trace(trace_.get());
-  modules_.con.set_trace(trace_.get());
+  modules_.con.set_trace(trace_.get());  // the other subsystems' links get it when they are made (start())
   if (options.record) {
     recorder_ = std::make_unique<wire::Recorder>(out_dir_ + "/messages.rec");
     modules_.dyn.set_recorder(recorder_.get());
     modules_.con.set_recorder(recorder_.get());
   }
+}
+
+// Subsystems (docs/scaling.md): the parts, checked before any module starts, and what does not go with them yet.
+void Run::plan_split() {
+  modules_.parts = plan_subsystems(loaded_, model_, options_.subsystems);
+  modules_.even = static_cast<std::uint32_t>(std::max(options_.subsystems, 0));
+  if (!modules_.split()) return;
+  const auto refuse = [&](bool given, const std::string& what) {
+    if (given) {
+      throw Error(ErrorCode::bad_scene, "a scene split into " + std::to_string(modules_.parts.size()) +
+                                            " subsystems: not with " + what + " yet (docs/scaling.md \"Subsystems\")");
+    }
+  };
+  refuse(options_.transport == "shm", "--transport shm (ipc, tcp, inproc and direct carry them)");
+  refuse(options_.record, "--record (a recording replays one dynamics module)");
+  refuse(options_.checkpoint_every > 0 || options_.resume, "checkpoints (--checkpoint-every, --resume)");
+  refuse(settings_.rtol > 0.0 && options_.extrapolate > 0, "local extrapolation (--rtol with --extrapolate)");
+  settings_.pass_link = false;  // the coordinator sends each pass to every dynamics module at once
+  for (const SubsystemPart& part : modules_.parts) summary_.subsystems.push_back(part.name);
 }
 
 // With rtol: eps, the pass tolerance and the pass limit from the tolerance and the scene, where not given
@@ -420,9 +442,17 @@ void Run::start() {
   start_modules(options_, curve_, scene_path_, settings_.pass_link, modules_);
   summary_.dynamics_pid = modules_.dyn.pid();
   summary_.constraint_pid = modules_.con.pid();
-  write_file(out_dir_ + "/pids", "coordinator " + std::to_string(::getpid()) + "\ndynamics " +
-                                     std::to_string(modules_.dyn.pid()) + "\nconstraint " +
-                                     std::to_string(modules_.con.pid()) + "\n");
+  std::string pids = "coordinator " + std::to_string(::getpid()) + "\ndynamics " + std::to_string(modules_.dyn.pid()) + "\n";
+  if (modules_.split()) {
+    for (ModuleLink* link : modules_.dynamics()) {
+      summary_.subsystem_pids.push_back(link->pid());
+      link->set_trace(trace_.get());
+    }
+    for (std::size_t i = 1; i < modules_.more_dyn.size() + 1; ++i) {
+      pids += "dynamics " + std::to_string(summary_.subsystem_pids[i]) + "\n";
+    }
+  }
+  write_file(out_dir_ + "/pids", pids + "constraint " + std::to_string(modules_.con.pid()) + "\n");
   HandshakeData data;
   data.digest = digest_;
   data.n = model_.n();
@@ -458,7 +488,12 @@ void Run::start() {
     runner_ = std::move(runner);
   } else {
     constraint_port_ = std::make_unique<WireConstraint>(modules_.con, model_);
-    runner_ = std::make_unique<core::Stepper>(model_, *dynamics_port_, *constraint_port_, stepping);
+    core::DynamicsPort* dynamics = dynamics_port_.get();
+    if (modules_.split()) {
+      split_port_ = std::make_unique<SplitDynamics>(modules_.dynamics(), modules_.parts, model_.nq(), model_.n());
+      dynamics = split_port_.get();
+    }
+    runner_ = std::make_unique<core::Stepper>(model_, *dynamics, *constraint_port_, stepping);
   }
   if (fault::armed("coordinator")) runner_ = std::make_unique<FaultyRunner>(std::move(runner_));
 }

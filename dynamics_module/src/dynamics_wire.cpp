@@ -1,4 +1,5 @@
 // The transport edge of the dynamics module: Request -> Integrator -> Reply.
+#include <algorithm>
 #include <cstdio>
 #include <memory>
 #include <optional>
@@ -7,6 +8,7 @@
 #include "dynamics_module/server.hpp"
 #include "stagger_core/events.hpp"
 #include "stagger_core/model.hpp"
+#include "stagger_core/subsystems.hpp"
 #include "scene_io/scene.hpp"
 #include "stagger/module_session.hpp"
 #include "stagger/points.hpp"
@@ -24,8 +26,8 @@ class Session {
   Session(const std::string& scene_path, zmq::context_t* ctx, std::shared_ptr<wire::ModuleSecurity> security)
       : Session(scene_model::load_scene_file(scene_path), ctx, std::move(security)) {}
   Session(const scene_model::LoadedScene& loaded, zmq::context_t* ctx, std::shared_ptr<wire::ModuleSecurity> security)
-      : model_(loaded.description()), events_(loaded.description(), model_), digest_(scene_model::scene_digest(loaded.scene)),
-        ctx_(ctx), security_(std::move(security)) {}
+      : description_(loaded.description()), model_(description_), events_(description_, model_),
+        digest_(scene_model::scene_digest(loaded.scene)), ctx_(ctx), security_(std::move(security)) {}
 
   /// The pass-link socket once the handshake bound it (served by the same loop), else null.
   zmq::socket_t* peer() { return peer_ ? &*peer_ : nullptr; }
@@ -50,7 +52,8 @@ class Session {
     const int n = model_.n();
     switch (request.body_case()) {
       case wire::Request::kHello:
-        *reply.mutable_hello() = wire::answer_hello(request.hello(), "dynamics", digest_, n, model_.m());
+        select_subsystem(request.hello());  // n and m are then the subsystem's
+        *reply.mutable_hello() = wire::answer_hello(request.hello(), "dynamics", digest_, model_.n(), model_.m());
         integrator_ = std::make_unique<Integrator>(model_, request.hello().h(), request.hello().t0());
         segment_.reset();
         if (!request.hello().shm_segment().empty()) {
@@ -169,6 +172,36 @@ class Session {
   }
 
  private:
+  // Hello.subsystem and .subsystems (docs/scaling.md "Subsystems"): from now on this module integrates
+  // that subsystem's bodies alone (its own scene: stagger_core/subsystems.hpp), or the whole scene.
+  void select_subsystem(const wire::Hello& hello) {
+    if (hello.subsystem() == subsystem_ && hello.subsystems() == subsystems_) return;
+    integrator_.reset();  // it refers to model_
+    const int even = static_cast<int>(hello.subsystems());
+    try {
+      if (hello.subsystem().empty()) {
+        part_ = description_;
+      } else {
+        const scene_model::Partition p = scene_model::partition(description_, even);
+        const auto it = std::find(p.names.begin(), p.names.end(), hello.subsystem());
+        if (it == p.names.end() || hello.subsystem().empty()) {
+          std::string names;
+          for (const std::string& name : p.names) names += (names.empty() ? "'" : ", '") + name + "'";
+          throw Error(ErrorCode::handshake, "dynamics module: Hello.subsystem '" + hello.subsystem() +
+                                                "' is not a subsystem of this scene (with Hello.subsystems " +
+                                                std::to_string(even) + " its subsystems are " + names + ")");
+        }
+        part_ = scene_model::subsystem_scene(description_, p, static_cast<int>(it - p.names.begin()));
+      }
+      model_ = scene_model::Model(part_);
+      events_ = scene_model::EventMonitor(part_, model_);
+    } catch (const scene_model::SceneError& e) {
+      throw Error(ErrorCode::handshake, std::string("dynamics module: Hello.subsystem '") + hello.subsystem() + "': " + e.what());
+    }
+    subsystem_ = hello.subsystem();
+    subsystems_ = hello.subsystems();
+  }
+
   // Commits, then applies the scene's events at the committed q: the forces they add or remove
   // are this module's part (the constraint rows are the constraint module's).
   void commit(Integrator& integrator, const Eigen::VectorXd& dq, const Eigen::VectorXd& dv, const Eigen::VectorXd& f) {
@@ -192,6 +225,10 @@ class Session {
   }
 
 
+  scene_model::SceneDescription description_;  // the whole scene, as loaded
+  scene_model::SceneDescription part_;         // the subsystem's (Hello.subsystem), or the whole
+  std::string subsystem_;                      // Hello.subsystem ("": the whole scene)
+  std::uint32_t subsystems_ = 0;               // Hello.subsystems
   scene_model::Model model_;  // the integrator holds a reference: replaced in place on an event
   scene_model::EventMonitor events_;
   std::uint64_t digest_;

@@ -133,6 +133,16 @@ std::optional<Reply> Client::call(Request& request) {
 }
 
 bool Client::call_into(Request& request, Reply& reply) {
+  if (segment_) {
+    request.set_seq(++seq_);
+    if (session_ != 0) request.set_session(session_);
+    return call_shm(request, reply);
+  }
+  return send(request, reply) && receive(request, reply);
+}
+
+bool Client::send(Request& request, Reply& reply) {
+  if (segment_) throw Error(ErrorCode::bad_message, name_ + ": a request without its reply needs a socket transport, not shm");
   request.set_seq(++seq_);
   if (session_ != 0) request.set_session(session_);
   if (direct_) {
@@ -141,7 +151,6 @@ bool Client::call_into(Request& request, Reply& reply) {
     stats_.bytes += request.ByteSizeLong() + reply.ByteSizeLong();
     return true;
   }
-  if (segment_) return call_shm(request, reply);
   const std::string out = request.SerializeAsString();
   const auto deadline = std::chrono::steady_clock::now() + timeout_;
   // A REQ socket without a connected peer cannot send: wait for one, watching the peer process.
@@ -149,6 +158,12 @@ bool Client::call_into(Request& request, Reply& reply) {
   if (!socket_.send(zmq::buffer(out), zmq::send_flags::dontwait)) return false;
   stats_.messages += 1;
   stats_.bytes += out.size();
+  return true;
+}
+
+bool Client::receive(const Request& request, Reply& reply) {
+  if (direct_) return true;  // answered in send()
+  const auto deadline = std::chrono::steady_clock::now() + timeout_;
   zmq::message_t in;
   for (;;) {
     if (!wait_for(ZMQ_POLLIN, deadline)) return false;

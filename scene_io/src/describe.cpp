@@ -61,6 +61,7 @@ desc::Body body(const scene::Body& b) {
   out.velocity_names = list(b.velocity_names());
   out.initial_position = list(b.initial_position());
   out.initial_velocity = list(b.initial_velocity());
+  out.subsystem = b.subsystem();
   return out;
 }
 

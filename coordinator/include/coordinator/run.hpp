@@ -83,6 +83,9 @@ struct RunOptions {
   // "fail" stops it at that step (solver_failed, exit 1). Never "ok".
   std::string on_nonconverged = "warn";
   bool progress = true;              // on stderr, when it is a terminal and the run is long
+  // Subsystems (docs/scaling.md): 0 the scene's own (its bodies' `subsystem` fields), 1 none (one
+  // dynamics module), K > 1 a scene without them split into K groups of consecutive bodies.
+  int subsystems = 0;
   int extrapolate = 0;               // Richardson over this many runs (h, h/2, ...; 0: off; run_extrapolated)
   InprocServer inproc_dynamics, inproc_constraint;
   DirectHandler direct_dynamics, direct_constraint;
@@ -144,6 +147,10 @@ struct Summary {
   std::uint64_t messages = 0, bytes = 0;
   std::string plot;                          // the PNG, or why there is none
   std::int64_t dynamics_pid = 0, constraint_pid = 0;
+  // A scene split into subsystems (docs/scaling.md): their names and their dynamics modules' pids, part
+  // by part (dynamics_pid is the first's); empty when the scene is not split.
+  std::vector<std::string> subsystems;
+  std::vector<std::int64_t> subsystem_pids;
 };
 
 /// SIGINT, SIGTERM and SIGHUP ask the run to stop: it ends after the step in progress (or the wait in

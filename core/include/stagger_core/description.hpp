@@ -83,6 +83,7 @@ struct Body {
   std::vector<std::string> velocity_names;
   std::vector<double> initial_position;       // one per coordinate, or none (0)
   std::vector<double> initial_velocity;
+  std::string subsystem;  // "" : none (stagger_core/subsystems.hpp)
 };
 
 /// A world point that moves on a prescribed path: x(t), y(t) (and z(t) in a spatial scene) as expressions of t

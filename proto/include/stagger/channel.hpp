@@ -91,6 +91,13 @@ class Client {
   /// As call(), into `reply` (whose storage is reused on transport direct); false on timeout.
   [[nodiscard]] bool call_into(Request& request, Reply& reply);
 
+  /// call_into in two halves, so that requests to several modules are handled at once (the dynamics
+  /// modules of a scene split into subsystems): send() sends `request` (transport direct: handles it
+  /// into `reply` at once), receive() waits for its reply into `reply`. false: timed out (the send, or
+  /// the reply). Not over shared memory.
+  [[nodiscard]] bool send(Request& request, Reply& reply);
+  [[nodiscard]] bool receive(const Request& request, Reply& reply);
+
   /// Transport shm: the next reply to the request of sequence number `seq` that has more than one
   /// (a Step with count > 1: one StepDone per step); false on timeout.
   [[nodiscard]] bool receive_into(std::uint64_t seq, Reply& reply);

@@ -1,0 +1,130 @@
+// Subsystems: see stagger_core/subsystems.hpp and docs/scaling.md "Subsystems".
+#include "stagger_core/subsystems.hpp"
+
+#include <algorithm>
+#include <unordered_map>
+
+#include "stagger_core/scene_error.hpp"
+
+namespace stagger::scene_model {
+
+namespace {
+
+FieldPath at(const char* field, std::size_t i) { return FieldPath{}.child(field, static_cast<int>(i)); }
+
+bool ground(const std::string& body) { return body.empty() || body == "ground"; }
+
+// The bodies a force acts on (the ground not counted); gravity: none named, it acts on every body.
+std::vector<std::string> force_bodies(const desc::Force& f) {
+  struct Visit {
+    std::vector<std::string> operator()(const std::monostate&) const { return {}; }
+    std::vector<std::string> operator()(const desc::Gravity&) const { return {}; }
+    std::vector<std::string> operator()(const desc::PointForce& x) const { return {x.point.body}; }
+    std::vector<std::string> operator()(const desc::Torque& x) const { return {x.body}; }
+    std::vector<std::string> operator()(const desc::Spring& x) const { return {x.a.body, x.b.body}; }
+    std::vector<std::string> operator()(const desc::TorsionalSpring& x) const { return {x.body_a, x.body_b}; }
+    std::vector<std::string> operator()(const desc::RotationalSpring& x) const { return {x.body_a, x.body_b}; }
+  };
+  std::vector<std::string> bodies = std::visit(Visit{}, f.kind);
+  bodies.erase(std::remove_if(bodies.begin(), bodies.end(), ground), bodies.end());
+  return bodies;
+}
+
+}  // namespace
+
+Partition partition(const SceneDescription& scene, int even) {
+  Partition p;
+  const std::size_t count = scene.bodies.size();
+  std::size_t named = 0;
+  for (const desc::Body& b : scene.bodies) named += b.subsystem.empty() ? 0 : 1;
+  p.of_body.resize(count, 0);
+  if (even == 1 || (even == 0 && named == 0)) {  // one dynamics module for the whole scene
+    p.names.push_back("");
+    return p;
+  }
+  if (even > 1) {
+    if (named != 0) {
+      throw SceneError(at("bodies", 0).child("subsystem"), "--subsystems " + std::to_string(even) +
+                                                               " splits a scene whose bodies name no subsystem; this one's do "
+                                                               "(--subsystems 1: the whole scene in one dynamics module)");
+    }
+    if (static_cast<std::size_t>(even) > count) {
+      throw SceneError(FieldPath{}.child("bodies"), "--subsystems " + std::to_string(even) + ": the scene has only " +
+                                                         std::to_string(count) + " bodies");
+    }
+    for (int s = 0; s < even; ++s) p.names.push_back(std::to_string(s + 1));
+    // Body i goes to group floor(i K / N): the groups differ in size by one at most.
+    for (std::size_t i = 0; i < count; ++i) p.of_body[i] = static_cast<int>(i * static_cast<std::size_t>(even) / count);
+    return p;
+  }
+  if (named != count) {
+    for (std::size_t i = 0; i < count; ++i) {
+      if (scene.bodies[i].subsystem.empty()) {
+        throw SceneError(at("bodies", i).child("subsystem"),
+                         "body '" + scene.bodies[i].name + "' names no subsystem, other bodies do: every body names one, or none");
+      }
+    }
+  }
+  std::unordered_map<std::string, int> index;
+  for (std::size_t i = 0; i < count; ++i) {
+    const auto [it, fresh] = index.emplace(scene.bodies[i].subsystem, static_cast<int>(p.names.size()));
+    if (fresh) p.names.push_back(scene.bodies[i].subsystem);
+    p.of_body[i] = it->second;
+  }
+  return p;
+}
+
+SceneDescription subsystem_scene(const SceneDescription& scene, const Partition& p, int index) {
+  std::unordered_map<std::string, int> subsystem_of;
+  for (std::size_t i = 0; i < scene.bodies.size(); ++i) subsystem_of[scene.bodies[i].name] = p.of_body[i];
+  SceneDescription out;
+  out.name = scene.name + (p.names[static_cast<std::size_t>(index)].empty() ? "" : "/" + p.names[static_cast<std::size_t>(index)]);
+  out.description = scene.description;
+  out.solver = scene.solver;
+  for (std::size_t i = 0; i < scene.bodies.size(); ++i) {
+    if (p.of_body[i] == index) out.bodies.push_back(scene.bodies[i]);
+  }
+  if (p.split() && !scene.events.empty()) {
+    throw SceneError(at("events", 0), "event '" + scene.events[0].name +
+                                          "': events are not supported in a scene split into subsystems yet (each "
+                                          "dynamics module sees only its own bodies' q)");
+  }
+  for (std::size_t i = 0; i < scene.forces.size(); ++i) {
+    const desc::Force& f = scene.forces[i];
+    const std::vector<std::string> bodies = force_bodies(f);
+    int where = -1;  // the subsystem of the force's bodies (-1: no body named)
+    for (const std::string& body : bodies) {
+      const auto it = subsystem_of.find(body);
+      if (it == subsystem_of.end()) continue;  // an unknown body: the model names it
+      if (where >= 0 && it->second != where) {
+        throw SceneError(at("forces", i), "force '" + f.name + "' acts between subsystems '" +
+                                              p.names[static_cast<std::size_t>(where)] + "' and '" +
+                                              p.names[static_cast<std::size_t>(it->second)] +
+                                              "': subsystems meet through constraints only (put both bodies in one "
+                                              "subsystem, or join them with a joint)");
+      }
+      where = it->second;
+    }
+    if (where == index || (bodies.empty() && where < 0)) out.forces.push_back(f);
+  }
+  return out;
+}
+
+SubsystemIndex subsystem_index(const Model& whole, const Model& part) {
+  const auto place = [](const std::vector<std::string>& all, const std::vector<std::string>& some, const char* what) {
+    std::unordered_map<std::string, int> of;
+    for (std::size_t i = 0; i < all.size(); ++i) of.emplace(all[i], static_cast<int>(i));
+    std::vector<int> out;
+    out.reserve(some.size());
+    for (const std::string& name : some) {
+      const auto it = of.find(name);
+      if (it == of.end()) throw SceneError(FieldPath{}, std::string("the subsystem's ") + what + " '" + name + "' is not the scene's");
+      out.push_back(it->second);
+    }
+    return out;
+  };
+  return SubsystemIndex{place(whole.coordinate_names(), part.coordinate_names(), "coordinate"),
+                        place(whole.velocity_names(), part.velocity_names(), "velocity")};
+}
+
+}  // namespace stagger::scene_model
