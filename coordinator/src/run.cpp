@@ -343,16 +343,19 @@ void Run::plan_split() {
   modules_.parts = plan_subsystems(loaded_, model_, options_.subsystems);
   modules_.even = static_cast<std::uint32_t>(std::max(options_.subsystems, 0));
   if (!modules_.split()) return;
-  const auto refuse = [&](bool given, const std::string& what) {
+  const auto refuse = [&](bool given, const std::string& what, const std::string& why) {
     if (given) {
       throw Error(ErrorCode::bad_scene, "a scene split into " + std::to_string(modules_.parts.size()) +
-                                            " subsystems: not with " + what + " yet (docs/scaling.md \"Subsystems\")");
+                                            " subsystems: not with " + what + " yet (" + why +
+                                            "; docs/scaling.md \"Subsystems\")");
     }
   };
-  refuse(options_.transport == "shm", "--transport shm (ipc, tcp, inproc and direct carry them)");
-  refuse(options_.record, "--record (a recording replays one dynamics module)");
-  refuse(options_.checkpoint_every > 0 || options_.resume, "checkpoints (--checkpoint-every, --resume)");
-  refuse(settings_.rtol > 0.0 && options_.extrapolate > 0, "local extrapolation (--rtol with --extrapolate)");
+  refuse(options_.transport == "shm", "--transport shm", "ipc, tcp, inproc and direct carry them");
+  refuse(options_.record, "--record", "a recording replays one dynamics module");
+  refuse(options_.checkpoint_every > 0 || options_.resume, "checkpoints (--checkpoint-every, --resume)",
+         "a checkpoint holds one dynamics module's state");
+  refuse(settings_.rtol > 0.0 && options_.extrapolate > 0, "local extrapolation (--rtol with --extrapolate 2)",
+         "its restart sends one dynamics module the combined state");
   settings_.pass_link = false;  // the coordinator sends each pass to every dynamics module at once
   for (const SubsystemPart& part : modules_.parts) summary_.subsystems.push_back(part.name);
 }

@@ -121,6 +121,8 @@ class Summary {
     return v;
   }
   bool has(const std::string& key) const { return raw_.count(key) != 0; }
+  /// The value as written (a list: "[1, 2]").
+  const std::string& raw(const std::string& key) const { return raw_.at(key); }
 
  private:
   std::map<std::string, std::string> raw_;

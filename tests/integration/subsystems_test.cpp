@@ -1,0 +1,214 @@
+// Issue 14, subsystems: a scene's bodies integrated by several dynamics module processes (one per
+// subsystem, each with its own M and Q only), the constraint module holding every row, the coordinator
+// sending each pass to every dynamics module before it reads any reply (docs/scaling.md "Subsystems").
+// Through the real coordinator and its K + 1 module processes over real local sockets.
+//
+// Same answer: M is block diagonal by bodies, so the split changes no arithmetic of the one-module run
+// (each module computes its bodies' M^-1 Q and its part of a = M^-1 (Q - f) exactly as the whole
+// scene's module does; the constraint module's S = B M^-1 B^T is unchanged): the trajectories must be
+// the same bit for bit (the CSV prints every double with 17 digits), over every transport.
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <fstream>
+#include <map>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "test_support.hpp"
+
+namespace stagger::test {
+namespace {
+
+const std::string kCrankScene = source_path("scenes/slider_crank_subsystems.pbtxt");
+const std::string kCrank = "--scene " + kCrankScene + " --reference " + source_path("tests/reference/ref_slider_crank.csv");
+
+// The scene's two subsystems (crank, rod) over each transport, and --subsystems 1 (one module for the
+// whole scene, the pass link on where the transport has one): one trajectory.
+TEST(Subsystems, CrankInTwoSubsystemsIsTheOneModuleRunBitForBit) {
+  const std::string whole = fresh_dir("sub-crank-whole");
+  const CommandResult one = run_coordinator(kCrank + " --subsystems 1 --transport ipc", whole);
+  ASSERT_EQ(one.exit_code, 0) << one.output;
+  const std::string expected = slurp(whole + "/trajectory.csv");
+  ASSERT_GT(expected.size(), 10000u);
+  const Summary s1(whole + "/summary.json");
+  EXPECT_EQ(s1.raw("subsystems"), "[]");
+  for (const char* transport : {"ipc", "tcp", "inproc", "direct"}) {
+    const std::string out = fresh_dir(std::string("sub-crank-") + transport);
+    const CommandResult r = run_coordinator(kCrank + " --transport " + transport, out);
+    ASSERT_EQ(r.exit_code, 0) << transport << ": " << r.output;
+    const Summary s(out + "/summary.json");
+    EXPECT_EQ(s.text("status"), "ok");
+    EXPECT_EQ(s.raw("subsystems"), "[\"crank\", \"rod\"]");
+    EXPECT_EQ(s.text("pass_link"), "false");  // the coordinator carries each pass to both modules
+    EXPECT_EQ(slurp(out + "/trajectory.csv"), expected) << transport << " in two subsystems differs from one module";
+    // The same accuracy against the reference, of course (the paper's h = 0.01: 2.3e-2 rad at most).
+    EXPECT_EQ(s.number("trajectory_error_max"), s1.number("trajectory_error_max"));
+    EXPECT_LE(s.number("trajectory_error_max"), 0.025);
+  }
+}
+
+// Three processes become four: two dynamics modules (their own pids, in summary.json and OUT/pids) and the
+// constraint module; the messages are the protocol's: per pass Pass and an Apply to each dynamics module,
+// per step a Predict to each and ConCommit; Hello and Init to every module, the last Commit to each dynamics
+// module, Shutdown to every module.
+TEST(Subsystems, EachSubsystemIsAProcessAndTheMessagesAreTheProtocols) {
+  const std::string out = fresh_dir("sub-crank-messages");
+  const CommandResult r = run_coordinator(kCrank + " --transport ipc --end-time 1", out);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const Summary s(out + "/summary.json");
+  std::ifstream pids(out + "/pids");
+  std::map<std::string, std::vector<long>> by_role;
+  std::string role;
+  long pid = 0;
+  while (pids >> role >> pid) by_role[role].push_back(pid);
+  ASSERT_EQ(by_role["dynamics"].size(), 2u);
+  ASSERT_EQ(by_role["constraint"].size(), 1u);
+  EXPECT_NE(by_role["dynamics"][0], by_role["dynamics"][1]);
+  EXPECT_NE(by_role["dynamics"][0], by_role["constraint"][0]);
+  EXPECT_NE(by_role["dynamics"][1], static_cast<long>(::getpid()));
+  EXPECT_EQ(s.raw("subsystem_pids"),
+            "[" + std::to_string(by_role["dynamics"][0]) + ", " + std::to_string(by_role["dynamics"][1]) + "]");
+  const double k = 2, steps = s.number("steps"), passes = s.number("passes_mean") * steps;
+  EXPECT_EQ(s.number("messages"), (2 + 2 * k) * passes + (2 * k + 2) * steps + 8 * k + 6)
+      << "passes " << passes << ", steps " << steps;
+}
+
+// A generated chain split evenly (--subsystems K), fixed point, Newton and error-controlled steps: the
+// one-module trajectory, bit for bit. A spatial chain too (quaternions: 7 coordinates, 6 velocities a body).
+TEST(Subsystems, ChainsSplitEvenlyGiveTheOneModuleTrajectory) {
+  struct Case {
+    const char* label;
+    std::string args;
+    std::vector<int> splits;
+  };
+  const std::vector<Case> cases = {
+      {"chain", "--scene chain:30 --end-time 0.5", {2, 3, 7}},
+      {"newton", "--scene chain:8 --end-time 0.05 --iteration newton", {2}},
+      {"rtol", "--scene chain:10 --end-time 0.5 --rtol 1e-6", {3}},
+      {"chain3d", "--scene chain3d:9 --end-time 0.1", {3}},
+  };
+  for (const Case& c : cases) {
+    const std::string whole = fresh_dir(std::string("sub-") + c.label + "-1");
+    const CommandResult one = run_coordinator(c.args + " --transport direct", whole);
+    ASSERT_EQ(one.exit_code, 0) << c.label << ": " << one.output;
+    const std::string expected = slurp(whole + "/trajectory.csv");
+    for (int k : c.splits) {
+      const std::string out = fresh_dir(std::string("sub-") + c.label + "-" + std::to_string(k));
+      const CommandResult r = run_coordinator(c.args + " --transport ipc --subsystems " + std::to_string(k), out);
+      ASSERT_EQ(r.exit_code, 0) << c.label << " K = " << k << ": " << r.output;
+      EXPECT_EQ(Summary(out + "/summary.json").raw("subsystem_pids").size() > 2, true);
+      EXPECT_EQ(slurp(out + "/trajectory.csv"), expected) << c.label << " in " << k << " subsystems";
+    }
+  }
+}
+
+// A scene file of one's own with a subsystem error: file and line named, no module started.
+std::string crank_with(const std::string& name, const std::string& from, const std::string& to) {
+  std::string text = slurp(kCrankScene);
+  const auto at = text.find(from);
+  if (at == std::string::npos) throw std::runtime_error("not in the scene: " + from);
+  text.replace(at, from.size(), to);
+  const std::string path = fresh_dir("sub-bad-" + name) + "/" + name + ".pbtxt";
+  std::ofstream(path) << text;
+  return path;
+}
+
+int line_of(const std::string& path, const std::string& needle) {
+  std::ifstream in(path);
+  std::string line;
+  for (int k = 1; std::getline(in, line); ++k) {
+    if (line.find(needle) != std::string::npos) return k;
+  }
+  return -1;
+}
+
+TEST(Subsystems, BadSubsystemsAreRefusedNamingFileAndLine) {
+  // A spring between the crank and the rod: subsystems meet through constraints only.
+  const std::string spring = crank_with("spring", "solver {", R"(forces {
+  name: "coupling"
+  spring { a { body: "crank" point: "pin" } b { body: "rod" point: "crank_end" } stiffness: 10 }
+}
+solver {)");
+  {
+    const std::string out = fresh_dir("sub-bad-spring-run");
+    const CommandResult r = run_coordinator("--scene " + spring + " --end-time 0.1", out);
+    EXPECT_EQ(r.exit_code, 2) << r.output;  // bad input
+    EXPECT_NE(r.output.find(spring + ":" + std::to_string(line_of(spring, "name: \"coupling\"") - 1)), std::string::npos)
+        << r.output;
+    EXPECT_NE(r.output.find("force 'coupling' acts between subsystems 'crank' and 'rod'"), std::string::npos) << r.output;
+  }
+  // One body names a subsystem, the other none.
+  const std::string partial = crank_with("partial", "  subsystem: \"rod\"\n", "");
+  {
+    const std::string out = fresh_dir("sub-bad-partial-run");
+    const CommandResult r = run_coordinator("--scene " + partial + " --end-time 0.1", out);
+    EXPECT_EQ(r.exit_code, 2) << r.output;  // bad input
+    EXPECT_NE(r.output.find("body 'rod' names no subsystem, other bodies do"), std::string::npos) << r.output;
+    // The field is absent: the line of the body that lacks it.
+    EXPECT_NE(r.output.find(partial + ":" + std::to_string(line_of(partial, "name: \"rod\"") - 1) + ":"), std::string::npos)
+        << r.output;
+  }
+  // --subsystems K on a scene that names its own; more subsystems than bodies; shm not yet.
+  const struct {
+    std::string args, message;
+  } flags[] = {
+      {"--scene " + kCrankScene + " --subsystems 2", "splits a scene whose bodies name no subsystem; this one's do"},
+      {"--scene chain:5 --subsystems 6", "--subsystems 6: the scene has only 5 bodies"},
+      {"--scene " + kCrankScene + " --transport shm", "a scene split into 2 subsystems: not with --transport shm yet"},
+      {"--scene " + kCrankScene + " --record", "not with --record yet"},
+      {"--scene " + kCrankScene + " --checkpoint-every 10", "not with checkpoints (--checkpoint-every, --resume) yet"},
+  };
+  for (const auto& f : flags) {
+    const std::string out = fresh_dir("sub-bad-flag");
+    const CommandResult r = run_coordinator(f.args + " --end-time 0.1", out);
+    EXPECT_EQ(r.exit_code, 2) << f.args << ": " << r.output;
+    EXPECT_NE(r.output.find(f.message), std::string::npos) << f.args << ": " << r.output;
+  }
+}
+
+// One subsystem's process killed mid-run: the run stops within a few seconds naming that module (its
+// subsystem and pid), the rows committed so far stay readable, and no module process is left.
+TEST(Subsystems, AKilledSubsystemModuleIsNamedAndTheRowsKept) {
+  const std::string out = fresh_dir("sub-kill");
+  const pid_t coordinator = spawn({bin_path("coordinator"), "--no-plot", "--no-report", "--out", out, "--scene", "chain:40",
+                                   "--subsystems", "2", "--end-time", "1000", "--output-interval", "0.01"},
+                                  out + ".log");
+  std::vector<long> dynamics;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+  while (std::chrono::steady_clock::now() < deadline) {
+    std::ifstream pids(out + "/pids");
+    std::string role;
+    long pid = 0;
+    dynamics.clear();
+    while (pids >> role >> pid) {
+      if (role == "dynamics") dynamics.push_back(pid);
+    }
+    const std::string rows = slurp(out + "/trajectory.csv");
+    if (dynamics.size() == 2 && std::count(rows.begin(), rows.end(), '\n') > 20) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ASSERT_EQ(dynamics.size(), 2u);
+  const auto killed_at = std::chrono::steady_clock::now();
+  ::kill(static_cast<pid_t>(dynamics[1]), SIGKILL);
+  int status = 0;
+  ASSERT_EQ(::waitpid(coordinator, &status, 0), coordinator);
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - killed_at).count();
+  EXPECT_LE(took, 5.0);
+  EXPECT_EQ(WEXITSTATUS(status), 1);
+  const std::string log = slurp(out + ".log");
+  EXPECT_NE(log.find("dynamics module of subsystem '2' (pid " + std::to_string(dynamics[1]) + ")"), std::string::npos) << log;
+  const Csv rows(out + "/trajectory.csv");
+  EXPECT_GT(rows.rows(), 10u);
+  EXPECT_NE(Summary(out + "/summary.json").text("status").find("subsystem '2'"), std::string::npos);
+  for (long pid : dynamics) EXPECT_NE(::kill(static_cast<pid_t>(pid), 0) == 0 && pid != dynamics[1], true) << pid;
+}
+
+}  // namespace
+}  // namespace stagger::test
