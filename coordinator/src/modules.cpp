@@ -7,6 +7,7 @@
 #include <cerrno>
 #include <cstdio>
 
+#include <algorithm>
 #include <atomic>
 #include <filesystem>
 #include <fstream>
@@ -252,6 +253,9 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
       if (d.curve->dynamics && !dynamics) hello->set_peer_server_key(d.curve->dynamics->server_public_key);
     }
     hello->set_client(client_name());
+    // A module this coordinator can no longer reach (killed, its host gone) takes a new session after three
+    // of its receive timeouts without a request (the longest silence of a live coordinator is one: a Hello).
+    hello->set_session_timeout_ms(static_cast<std::uint32_t>(std::max<std::int64_t>(3 * d.timeout.count(), 1000)));
     if (!dynamics) hello->set_peer_session(dynamics_session);
     if (shm) {
       hello->set_shm_segment(dynamics ? s.shm.dyn_name : s.shm.con_name);

@@ -56,8 +56,29 @@ std::uint64_t random_token() {
 
 }  // namespace
 
-bool SessionGate::admit(const Request& request, Reply& refusal) const {
-  if (token_ == 0 || request.session() == token_) return true;
+bool SessionGate::admit(const Request& request, Reply& refusal) {
+  const auto now = std::chrono::steady_clock::now();
+  if (token_ != 0 && expiry_.count() > 0 && now - last_ > expiry_) {
+    std::fprintf(stderr, "%s module: the session with %s (since %s UTC) ended: no request for %lld ms "
+                         "(Hello.session_timeout_ms); waiting for a new one\n",
+                 role_.c_str(), holder_.c_str(), since_.c_str(), static_cast<long long>(expiry_.count()));
+    expired_ = token_;
+    expired_holder_ = holder_;
+    token_ = 0;
+  }
+  if (token_ == 0 && request.session() != 0 && request.session() == expired_ && !request.has_hello()) {
+    refusal.Clear();
+    ErrorReply* error = refusal.mutable_error();
+    error->set_code(ErrorReply::BAD_MESSAGE);
+    error->set_message(role_ + " module: request '" + body_name(request) + "' refused: its session (with " + expired_holder_ +
+                       ") ended after " + std::to_string(expiry_.count()) + " ms without a request; nothing changed");
+    error->set_origin(role_);
+    return false;
+  }
+  if (token_ == 0 || request.session() == token_) {
+    if (token_ != 0) last_ = now;
+    return true;
+  }
   refusal.Clear();
   ErrorReply* error = refusal.mutable_error();
   if (request.has_hello()) {
@@ -74,6 +95,9 @@ bool SessionGate::admit(const Request& request, Reply& refusal) const {
 }
 
 void SessionGate::answered(const Request& request, Reply& reply) {
+  // The silence that ends a session is counted from the session's last answer (a Step of many passes, or a
+  // batch of steps, may take long: that is not the coordinator's silence).
+  last_ = std::chrono::steady_clock::now();
   if (reply.has_error()) return;
   if (request.has_hello() && reply.has_hello()) {
     if (token_ == 0) {
@@ -84,6 +108,8 @@ void SessionGate::answered(const Request& request, Reply& reply) {
       std::strftime(when, sizeof when, "%H:%M:%S", std::gmtime(&now));
       since_ = when;
     }
+    expiry_ = std::chrono::milliseconds(request.hello().session_timeout_ms());
+    last_ = std::chrono::steady_clock::now();
     reply.mutable_hello()->set_session(token_);
   } else if (request.has_shutdown()) {
     token_ = 0;

@@ -271,6 +271,48 @@ TEST(BoundModules, OneSessionAtATimeOthersAreRefusedAndTheRunGoesOn) {
   fs::remove_all(dir);
 }
 
+// Issue 14: a coordinator killed mid-run (or whose host went away) must not keep bound modules busy. Its
+// session ends after Hello.session_timeout_ms without a request (three of its receive timeouts: 3 s with
+// --timeout-ms 1000); until then a second coordinator is refused naming the first, after it the next run
+// goes through on the same module processes, and a module says on stderr which session ended and why.
+TEST(BoundModules, ASessionWhoseCoordinatorIsGoneEndsAndTheNextOneRuns) {
+  const std::string dir = fresh_dir("gone-session");
+  BoundModules modules(dir);
+  ASSERT_GT(modules.dyn_port, 0);
+  const auto command = [&](const std::string& out, const std::string& end_time) {
+    std::vector<std::string> c = modules.coordinator(out, end_time);
+    c.back() = "1000";  // --timeout-ms 1000: the sessions end after 3 s of silence
+    return c;
+  };
+  const pid_t first = spawn(command(dir + "/first", "600"), dir + "/first.log");
+  const auto deadline = Clock::now() + std::chrono::seconds(30);
+  while (Clock::now() < deadline && slurp(dir + "/first/trajectory.csv").find("\n0.5,") == std::string::npos) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  ::kill(first, SIGKILL);
+  ::waitpid(first, nullptr, 0);
+  const auto killed = Clock::now();
+  // At once: the session is the dead coordinator's.
+  const pid_t second = spawn(command(dir + "/second", "1"), dir + "/second.log");
+  EXPECT_NE(exit_of(second), 0);
+  EXPECT_NE(slurp(dir + "/second.log").find("busy: in a session with coordinator pid " + std::to_string(first)),
+            std::string::npos) << slurp(dir + "/second.log");
+  EXPECT_LT(std::chrono::duration<double>(Clock::now() - killed).count(), 3.0) << "too slow to see the busy module";
+  // After its 3 s of silence: the next run, on the same processes.
+  std::this_thread::sleep_until(killed + std::chrono::milliseconds(3300));
+  const pid_t third = spawn(command(dir + "/third", "1"), dir + "/third.log");
+  EXPECT_EQ(exit_of(third), 0) << slurp(dir + "/third.log");
+  EXPECT_EQ(Summary(dir + "/third/summary.json").text("status"), "ok");
+  for (const char* role : {"dynamics", "constraint"}) {
+    const std::string log = slurp(dir + "/" + role + ".log");
+    EXPECT_NE(log.find(std::string(role) + " module: the session with coordinator pid " + std::to_string(first)),
+              std::string::npos) << role << ": " << log;
+    EXPECT_NE(log.find("ended: no request for 3000 ms"), std::string::npos) << role << ": " << log;
+  }
+  for (pid_t pid : modules.pids) EXPECT_EQ(::kill(pid, 0), 0) << "a bound module exited";
+  fs::remove_all(dir);
+}
+
 TEST(BoundModules, GarbageFromAClientNeverBlocksTheNextOne) {
   const std::string dir = fresh_dir("garbage-first");
   std::mt19937 random(7);

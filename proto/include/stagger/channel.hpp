@@ -160,8 +160,11 @@ void handle_request_into(const InPlaceHandler& handler, const Request& request, 
 class SessionGate {
  public:
   explicit SessionGate(std::string role) : role_(std::move(role)) {}
-  /// Whether `request` may be handled; if not, `refusal` holds the ErrorReply.
-  bool admit(const Request& request, Reply& refusal) const;
+  /// Whether `request` may be handled; if not, `refusal` holds the ErrorReply. A session whose
+  /// Hello.session_timeout_ms passed without a request of it (its coordinator is gone: killed, its host
+  /// unreachable) has ended first: a new Hello opens the next one, a late request of the old one is
+  /// refused saying so (one line on stderr when it ends).
+  bool admit(const Request& request, Reply& refusal);
   /// After the handler answered `request` with `reply`: opens or closes the session.
   void answered(const Request& request, Reply& reply);
 
@@ -170,6 +173,10 @@ class SessionGate {
   std::uint64_t token_ = 0;
   std::string holder_;  // Hello.client of the session
   std::string since_;   // when it opened (UTC, hh:mm:ss)
+  std::chrono::milliseconds expiry_{0};  // Hello.session_timeout_ms (0: never)
+  std::chrono::steady_clock::time_point last_;  // the session's last request
+  std::uint64_t expired_ = 0;                   // the token of the session that ended so, for its late requests
+  std::string expired_holder_;
 };
 
 /// `handler` behind a SessionGate of its own (both sockets of a module share it).
