@@ -94,6 +94,8 @@ class ModuleLink {
   void open(zmq::context_t& ctx, const std::string& endpoint, bool bind, std::chrono::milliseconds timeout,
             const std::optional<wire::CurveClient>& curve = std::nullopt) {
     client_ = std::make_unique<wire::Client>(ctx, title(), endpoint, bind, timeout, curve);
+    // A module this coordinator connects to is named with where it is (another host, say).
+    if (!bind && endpoint.rfind("inproc://", 0) != 0) at_ = " at " + endpoint;
     client_->set_liveness_check([] { throw_if_interrupted(); });
     timeout_ = timeout;
   }
@@ -141,7 +143,7 @@ class ModuleLink {
   void receive_into(std::uint64_t seq, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
                     std::int64_t step, double t);
 
-  std::string describe() const { return child_ ? title() + " (pid " + std::to_string(child_->pid()) + ")" : title(); }
+  std::string describe() const { return child_ ? title() + " (pid " + std::to_string(child_->pid()) + ")" : title() + at_; }
   /// "dynamics module", "dynamics module of subsystem 'a'".
   std::string title() const { return role_ + " module" + (label_.empty() ? "" : " of " + label_); }
 
@@ -161,6 +163,7 @@ class ModuleLink {
  private:
   std::string role_;
   std::string label_;
+  std::string at_;  // " at ENDPOINT" for a module connected to
   std::unique_ptr<wire::Client> client_;
   std::unique_ptr<ChildProcess> child_;
   std::thread thread_;
