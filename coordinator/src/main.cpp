@@ -65,12 +65,15 @@ int main(int argc, char** argv) {
       ->check(wire::whole_number(1, wire::kMaxTimeoutMs, "milliseconds"));
   app.add_option("--dynamics-module", options.dynamics_exe, "dynamics module executable");
   app.add_option("--constraint-module", options.constraint_exe, "constraint module executable");
-  app.add_option("--dynamics-endpoint", options.dynamics_endpoint, "connect to a running dynamics module (bound there)");
+  app.add_option("--dynamics-endpoint", options.dynamics_endpoint,
+                 "connect to a running dynamics module (bound there); a scene split into subsystems: one endpoint per "
+                 "subsystem, in order, separated by commas");
   app.add_option("--constraint-endpoint", options.constraint_endpoint, "connect to a running constraint module");
   app.add_option("--curve-key", options.curve_key,
                  "CURVE with the modules connected to: this coordinator's key pair (stagger_keygen NAME -> NAME.key); "
                  "required for endpoints off loopback");
-  app.add_option("--dynamics-public-key", options.dynamics_public_key, "CURVE: the dynamics module's public key file");
+  app.add_option("--dynamics-public-key", options.dynamics_public_key,
+                 "CURVE: the dynamics module's public key file (subsystems: one for all, or one per endpoint, comma-separated)");
   app.add_option("--constraint-public-key", options.constraint_public_key, "CURVE: the constraint module's public key file");
   app.add_flag("--no-plot", no_plot, "do not draw constraint_violation.png");
   bool report = true;

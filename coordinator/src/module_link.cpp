@@ -26,6 +26,17 @@ std::string self_dir() {
   return ec ? std::string(".") : exe.parent_path().string();
 }
 
+std::vector<std::string> endpoint_list(const std::string& list) {
+  std::vector<std::string> out;
+  std::size_t from = 0;
+  for (;;) {
+    const std::size_t comma = list.find(',', from);
+    out.push_back(list.substr(from, comma == std::string::npos ? std::string::npos : comma - from));
+    if (comma == std::string::npos) return out;
+    from = comma + 1;
+  }
+}
+
 CurveSetup resolve_curve(const RunOptions& options) {
   const bool connect = !options.dynamics_endpoint.empty() || !options.constraint_endpoint.empty();
   const bool keys = !options.curve_key.empty() || !options.dynamics_public_key.empty() ||
@@ -35,23 +46,37 @@ CurveSetup resolve_curve(const RunOptions& options) {
                 "--curve-key, --dynamics-public-key and --constraint-public-key are for modules the coordinator "
                 "connects to (--dynamics-endpoint, --constraint-endpoint); the modules it starts use private endpoints");
   }
+  const std::vector<std::string> dynamics = endpoint_list(options.dynamics_endpoint);
   CurveSetup setup;
   if (keys) {
     if (options.curve_key.empty() || options.dynamics_public_key.empty() || options.constraint_public_key.empty()) {
       throw Error(ErrorCode::bad_scene, "CURVE needs all three of --curve-key, --dynamics-public-key and --constraint-public-key");
     }
+    const std::vector<std::string> public_keys = endpoint_list(options.dynamics_public_key);
+    if (public_keys.size() != 1 && public_keys.size() != dynamics.size()) {
+      throw Error(ErrorCode::bad_scene, "--dynamics-public-key: " + std::to_string(public_keys.size()) + " key files for " +
+                                            std::to_string(dynamics.size()) +
+                                            " --dynamics-endpoint endpoints (one for all, or one for each)");
+    }
     const wire::CurveKeyPair own = wire::read_key_pair(options.curve_key);
-    setup.dynamics = wire::CurveClient{own, wire::read_public_key(options.dynamics_public_key)};
+    setup.dynamics = wire::CurveClient{own, wire::read_public_key(public_keys[0])};
+    for (std::size_t i = 1; i < dynamics.size(); ++i) {
+      setup.more_dynamics.push_back(
+          wire::CurveClient{own, wire::read_public_key(public_keys[public_keys.size() == 1 ? 0 : i])});
+    }
     setup.constraint = wire::CurveClient{own, wire::read_public_key(options.constraint_public_key)};
     return setup;
   }
-  for (const std::string* endpoint : {&options.dynamics_endpoint, &options.constraint_endpoint}) {
-    if (!endpoint->empty() && !wire::is_private_endpoint(*endpoint)) {
-      throw Error(ErrorCode::handshake, "refusing to connect in the clear to " + *endpoint +
+  std::vector<std::string> endpoints = options.dynamics_endpoint.empty() ? std::vector<std::string>{} : dynamics;
+  endpoints.push_back(options.constraint_endpoint);
+  for (const std::string& endpoint : endpoints) {
+    if (!endpoint.empty() && !wire::is_private_endpoint(endpoint)) {
+      throw Error(ErrorCode::handshake, "refusing to connect in the clear to " + endpoint +
                                             ": off loopback the coordinator talks to modules only with CURVE "
                                             "(--curve-key, --dynamics-public-key, --constraint-public-key)");
     }
   }
+  setup.more_dynamics.assign(dynamics.size() - 1, std::nullopt);
   return setup;
 }
 

@@ -28,6 +28,9 @@ struct CurveSetup {
   std::vector<std::optional<wire::CurveClient>> more_dynamics;  // subsystems 2..K of a tcp launch
 };
 
+/// A comma-separated list of endpoints (or key files): --dynamics-endpoint of a scene split into subsystems.
+std::vector<std::string> endpoint_list(const std::string& list);
+
 /// The CURVE clients for the modules the coordinator connects to; refuses endpoints off loopback
 /// without keys, and keys without such endpoints (Error(bad_scene) / Error(handshake)).
 CurveSetup resolve_curve(const RunOptions& options);

@@ -91,17 +91,23 @@ void name_segments(SharedMemory& shm) {
 std::string part_suffix(std::size_t i) { return i == 0 ? "" : "-" + std::to_string(i + 1); }
 
 void launch(const RunOptions& options, CurveSetup& curve, const std::string& scene_path, ModuleSet& s) {
-  ModuleLink& dyn = s.dyn;
   ModuleLink& con = s.con;
   if (!options.dynamics_endpoint.empty() || !options.constraint_endpoint.empty()) {
-    if (s.split()) {
-      throw Error(ErrorCode::bad_scene, "a scene split into subsystems: the coordinator launches its dynamics modules "
-                                        "itself (--dynamics-endpoint connects to one; use --subsystems 1 for that)");
-    }
     if (options.dynamics_endpoint.empty() || options.constraint_endpoint.empty()) {
       throw Error(ErrorCode::bad_scene, "--dynamics-endpoint and --constraint-endpoint go together");
     }
-    dyn.open(s.ctx, options.dynamics_endpoint, false, options.timeout, curve.dynamics);
+    // A scene split into K subsystems: K endpoints, subsystem by subsystem (each module may be on a host of its own).
+    const std::vector<std::string> endpoints = endpoint_list(options.dynamics_endpoint);
+    const std::vector<ModuleLink*> dynamics = s.dynamics();
+    if (endpoints.size() != dynamics.size()) {
+      throw Error(ErrorCode::bad_scene, "--dynamics-endpoint: " + std::to_string(endpoints.size()) + " endpoint(s) for " +
+                                            std::to_string(dynamics.size()) + " dynamics module(s)" +
+                                            (s.split() ? " (the scene's subsystems, in order: one each)"
+                                                       : " (several endpoints are for a scene split into subsystems)"));
+    }
+    for (std::size_t i = 0; i < dynamics.size(); ++i) {
+      dynamics[i]->open(s.ctx, endpoints[i], false, options.timeout, i == 0 ? curve.dynamics : curve.more_dynamics[i - 1]);
+    }
     con.open(s.ctx, options.constraint_endpoint, false, options.timeout, curve.constraint);
     if (options.transport == "shm") name_segments(s.shm);  // modules of this host: shm_open fails elsewhere
   } else if (options.transport == "direct") {
