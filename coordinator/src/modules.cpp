@@ -173,11 +173,15 @@ void launch(const RunOptions& options, CurveSetup& curve, const std::string& sce
 
 }  // namespace
 
-std::vector<SubsystemPart> plan_subsystems(const scene_model::LoadedScene& loaded, const scene_model::Model& whole, int even) {
+std::vector<SubsystemPart> plan_subsystems(const scene_model::LoadedScene& loaded, const scene_model::Model& whole, int even,
+                                           std::shared_ptr<const scene_model::Model>& interface) {
   std::vector<SubsystemPart> parts;
+  interface.reset();
   try {
     const scene_model::Partition p = scene_model::partition(loaded.description(), even);
     if (!p.split()) return {SubsystemPart{}};
+    scene_model::SceneDescription between = scene_model::interface_scene(loaded.description(), p);
+    if (!between.forces.empty()) interface = std::make_shared<const scene_model::Model>(between);
     for (std::size_t i = 0; i < p.names.size(); ++i) {
       const scene_model::Model model(scene_model::subsystem_scene(loaded.description(), p, static_cast<int>(i)));
       parts.push_back(SubsystemPart{p.names[i], scene_model::subsystem_index(whole, model), model.n(), model.nq()});

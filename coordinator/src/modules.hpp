@@ -52,10 +52,11 @@ struct SubsystemPart {
 };
 
 /// The scene's subsystems with RunOptions::subsystems `even` (stagger_core/subsystems.hpp): one part
-/// named "" when the scene is not split. Builds each part's model, so that a force between
-/// subsystems or an event is refused (Error(bad_scene), naming the scene's file and line) before any
-/// module starts.
-std::vector<SubsystemPart> plan_subsystems(const scene_model::LoadedScene& loaded, const scene_model::Model& whole, int even);
+/// named "" when the scene is not split. Builds each part's model, so that an error (an event, say) is
+/// refused (Error(bad_scene), naming the scene's file and line) before any module starts; `interface`
+/// becomes the model of the forces between subsystems (null: none).
+std::vector<SubsystemPart> plan_subsystems(const scene_model::LoadedScene& loaded, const scene_model::Model& whole, int even,
+                                           std::shared_ptr<const scene_model::Model>& interface);
 
 struct ModuleSet {
   zmq::context_t ctx{1};
@@ -63,6 +64,7 @@ struct ModuleSet {
   // A scene split into K subsystems: the parts (one, named "", when not split), Hello.subsystems, and
   // the dynamics modules of parts 1..K-1 (dyn is part 0's).
   std::vector<SubsystemPart> parts;
+  std::shared_ptr<const scene_model::Model> interface;  // the forces between subsystems (null: none)
   std::uint32_t even = 0;
   std::vector<std::unique_ptr<ModuleLink>> more_dyn;
   bool split() const { return parts.size() > 1; }

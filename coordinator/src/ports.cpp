@@ -64,8 +64,9 @@ const core::PassPoint& WireDynamics::call_point(const char* what) {
   return point_;
 }
 
-SplitDynamics::SplitDynamics(const std::vector<ModuleLink*>& links, const std::vector<SubsystemPart>& parts, int nq, int n)
-    : slots_(parts.size()), nq_(nq), n_(n) {
+SplitDynamics::SplitDynamics(const std::vector<ModuleLink*>& links, const std::vector<SubsystemPart>& parts, int nq, int n,
+                             const scene_model::Model* interface)
+    : slots_(parts.size()), nq_(nq), n_(n), interface_(interface) {
   for (std::size_t i = 0; i < parts.size(); ++i) {
     slots_[i].link = links.at(i);
     slots_[i].part = &parts[i];
@@ -95,12 +96,32 @@ const core::PassPoint& SplitDynamics::exchange_point(const char* what, Fill fill
     scene_model::scatter(slot.point.w, at.v, point_.w);
     scene_model::scatter(slot.point.a_free, at.v, point_.a_free);
   }
+  if (interface_) add_interface();
   return point_;
+}
+
+void SplitDynamics::add_interface() {
+  q_if_ = interface_->Q(point_.q, point_.v, t_);
+  const Eigen::VectorXd a_if = interface_->inv_mass().cwiseProduct(q_if_);
+  point_.a_free += a_if;
+  point_.w += delta_ * a_if;
+}
+
+void SplitDynamics::prepare_commit(const core::Commit& commit, double t) {
+  if (commit.f.size() == 0 || !interface_) {
+    commit_f_ = commit.f;
+    return;
+  }
+  // The committed state: the last iterate (point_) with the commit's corrections.
+  if (commit.dq.size() != 0) interface_->integrate(point_.q, commit.dq, q_c_);
+  else q_c_ = point_.q;
+  const Eigen::VectorXd v_c = commit.dv.size() != 0 ? Eigen::VectorXd(point_.v + commit.dv) : point_.v;
+  commit_f_ = commit.f - interface_->Q(q_c_, v_c, t);
 }
 
 void SplitDynamics::put_part(const core::Commit& commit, Slot& slot, wire::Doubles* dq, wire::Doubles* dv, wire::Doubles* f) {
   const std::vector<int>& at = slot.part->index.v;
-  const std::pair<const Eigen::VectorXd*, wire::Doubles*> fields[] = {{&commit.dq, dq}, {&commit.dv, dv}, {&commit.f, f}};
+  const std::pair<const Eigen::VectorXd*, wire::Doubles*> fields[] = {{&commit.dq, dq}, {&commit.dv, dv}, {&commit_f_, f}};
   for (const auto& [whole, out] : fields) {
     if (whole->size() == 0) continue;
     scene_model::gather_into(*whole, at, slot.buffer);
@@ -109,8 +130,10 @@ void SplitDynamics::put_part(const core::Commit& commit, Slot& slot, wire::Doubl
 }
 
 const core::PassPoint& SplitDynamics::predict(std::int64_t k, double t, double h, int predictor, const core::Commit* previous) {
+  if (previous) prepare_commit(*previous, t_);  // at the previous step's t
   k_ = k;
   t_ = t;
+  delta_ = 0.5 * h;
   return exchange_point("Predict", [&](Slot& slot) {
     wire::Predict* p = wire::fresh(slot.request.mutable_predict());
     p->set_step(k);
@@ -135,13 +158,16 @@ const core::PassPoint& SplitDynamics::evaluate(const Eigen::VectorXd& q, const E
 }
 
 const core::PassPoint& SplitDynamics::apply(const Eigen::VectorXd& f) {
+  if (interface_) f_ = f - q_if_;  // the interface forces at the point this pass started from
+  const Eigen::VectorXd& sent = interface_ ? f_ : f;
   return exchange_point("Apply", [&](Slot& slot) {
-    scene_model::gather_into(f, slot.part->index.v, slot.buffer);
+    scene_model::gather_into(sent, slot.part->index.v, slot.buffer);
     wire::put(slot.buffer, slot.request.mutable_apply()->mutable_f());
   });
 }
 
 void SplitDynamics::commit(const core::Commit& commit) {
+  prepare_commit(commit, t_);
   exchange("Commit", wire::Reply::kAck, [&](Slot& slot) {
     wire::Commit* c = wire::fresh(slot.request.mutable_commit());
     put_part(commit, slot, c->mutable_dq(), c->mutable_dv(), c->mutable_f());

@@ -40,11 +40,15 @@ class WireDynamics final : public core::DynamicsPort {
 /// The dynamics modules of a scene split into subsystems as one dynamics port (docs/scaling.md
 /// "Subsystems"): each request goes to every module before any reply is read, so that the modules
 /// work at once; f and a commit's corrections are cut into each module's part (its velocities), the
-/// points they answer are put together into the whole scene's.
+/// points they answer are put together into the whole scene's. The forces between subsystems
+/// (`interface`, a model of the scene's bodies with those forces only; null: none) are evaluated here at
+/// each point: Q_if(q, v, t) joins the point's a_free and w (M^-1 Q_if, delta M^-1 Q_if) and is taken from
+/// the f each module gets (f - Q_if), so every module integrates M a = Q_own + Q_if - B^T lambda.
 class SplitDynamics final : public core::DynamicsPort {
  public:
-  /// links[i] is the module of parts[i] (both outlive this port).
-  SplitDynamics(const std::vector<ModuleLink*>& links, const std::vector<SubsystemPart>& parts, int nq, int n);
+  /// links[i] is the module of parts[i] (all three outlive this port).
+  SplitDynamics(const std::vector<ModuleLink*>& links, const std::vector<SubsystemPart>& parts, int nq, int n,
+                const scene_model::Model* interface);
   const core::PassPoint& predict(std::int64_t k, double t, double h, int predictor, const core::Commit* previous) override;
   const core::PassPoint& evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) override;
   const core::PassPoint& apply(const Eigen::VectorXd& f) override;
@@ -65,14 +69,20 @@ class SplitDynamics final : public core::DynamicsPort {
   // The exchange of a request answered by a point: the parts put together into point_.
   template <class Fill>
   const core::PassPoint& exchange_point(const char* what, Fill fill);
-  // A commit's corrections, each module's part (its velocities).
+  // A commit's corrections, each module's part (its velocities); prepare_commit first.
   void put_part(const core::Commit& commit, Slot& slot, wire::Doubles* dq, wire::Doubles* dv, wire::Doubles* f);
+  // The commit's f less the interface forces at the corrected state (q (+) dq, v + dv) at t, into commit_f_.
+  void prepare_commit(const core::Commit& commit, double t);
+  // The interface forces at point_ (t_): into q_if_, and into point_'s a_free and w.
+  void add_interface();
 
   std::vector<Slot> slots_;
   int nq_, n_;
+  const scene_model::Model* interface_;
   std::int64_t k_ = 0;
-  double t_ = 0.0;
+  double t_ = 0.0, delta_ = 0.0;
   core::PassPoint point_;
+  Eigen::VectorXd q_if_, f_, commit_f_, q_c_;  // their storage kept from call to call
 };
 
 class WireConstraint final : public core::ConstraintPort {

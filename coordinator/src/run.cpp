@@ -340,7 +340,7 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
 
 // Subsystems (docs/scaling.md): the parts, checked before any module starts, and what does not go with them yet.
 void Run::plan_split() {
-  modules_.parts = plan_subsystems(loaded_, model_, options_.subsystems);
+  modules_.parts = plan_subsystems(loaded_, model_, options_.subsystems, modules_.interface);
   modules_.even = static_cast<std::uint32_t>(std::max(options_.subsystems, 0));
   if (!modules_.split()) return;
   const auto refuse = [&](bool given, const std::string& what, const std::string& why) {
@@ -493,7 +493,8 @@ void Run::start() {
     constraint_port_ = std::make_unique<WireConstraint>(modules_.con, model_);
     core::DynamicsPort* dynamics = dynamics_port_.get();
     if (modules_.split()) {
-      split_port_ = std::make_unique<SplitDynamics>(modules_.dynamics(), modules_.parts, model_.nq(), model_.n());
+      split_port_ = std::make_unique<SplitDynamics>(modules_.dynamics(), modules_.parts, model_.nq(), model_.n(),
+                                                    modules_.interface.get());
       dynamics = split_port_.get();
     }
     runner_ = std::make_unique<core::Stepper>(model_, *dynamics, *constraint_port_, stepping);

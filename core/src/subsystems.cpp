@@ -30,6 +30,22 @@ std::vector<std::string> force_bodies(const desc::Force& f) {
   return bodies;
 }
 
+constexpr int kEverySubsystem = -1;     // gravity, and forces on the ground alone
+constexpr int kBetweenSubsystems = -2;  // bodies of two subsystems or more
+
+// The subsystem force i acts in (its bodies'), or one of the two above.
+int force_subsystem(const SceneDescription& scene, const Partition& p, const std::unordered_map<std::string, int>& subsystem_of,
+                    std::size_t i) {
+  int where = kEverySubsystem;
+  for (const std::string& body : force_bodies(scene.forces[i])) {
+    const auto it = subsystem_of.find(body);
+    if (it == subsystem_of.end()) continue;  // an unknown body: the model names it
+    if (where >= 0 && it->second != where) return p.split() ? kBetweenSubsystems : where;
+    where = it->second;
+  }
+  return where;
+}
+
 }  // namespace
 
 Partition partition(const SceneDescription& scene, int even) {
@@ -90,22 +106,21 @@ SceneDescription subsystem_scene(const SceneDescription& scene, const Partition&
                                           "dynamics module sees only its own bodies' q)");
   }
   for (std::size_t i = 0; i < scene.forces.size(); ++i) {
-    const desc::Force& f = scene.forces[i];
-    const std::vector<std::string> bodies = force_bodies(f);
-    int where = -1;  // the subsystem of the force's bodies (-1: no body named)
-    for (const std::string& body : bodies) {
-      const auto it = subsystem_of.find(body);
-      if (it == subsystem_of.end()) continue;  // an unknown body: the model names it
-      if (where >= 0 && it->second != where) {
-        throw SceneError(at("forces", i), "force '" + f.name + "' acts between subsystems '" +
-                                              p.names[static_cast<std::size_t>(where)] + "' and '" +
-                                              p.names[static_cast<std::size_t>(it->second)] +
-                                              "': subsystems meet through constraints only (put both bodies in one "
-                                              "subsystem, or join them with a joint)");
-      }
-      where = it->second;
-    }
-    if (where == index || (bodies.empty() && where < 0)) out.forces.push_back(f);
+    const int where = force_subsystem(scene, p, subsystem_of, i);
+    if (where == index || where == kEverySubsystem) out.forces.push_back(scene.forces[i]);
+  }
+  return out;
+}
+
+SceneDescription interface_scene(const SceneDescription& scene, const Partition& p) {
+  std::unordered_map<std::string, int> subsystem_of;
+  for (std::size_t i = 0; i < scene.bodies.size(); ++i) subsystem_of[scene.bodies[i].name] = p.of_body[i];
+  SceneDescription out;
+  out.name = scene.name + "/interface";
+  out.solver = scene.solver;
+  out.bodies = scene.bodies;
+  for (std::size_t i = 0; i < scene.forces.size(); ++i) {
+    if (force_subsystem(scene, p, subsystem_of, i) == kBetweenSubsystems) out.forces.push_back(scene.forces[i]);
   }
   return out;
 }

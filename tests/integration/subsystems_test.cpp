@@ -13,10 +13,12 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <fstream>
 #include <map>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -130,20 +132,6 @@ int line_of(const std::string& path, const std::string& needle) {
 }
 
 TEST(Subsystems, BadSubsystemsAreRefusedNamingFileAndLine) {
-  // A spring between the crank and the rod: subsystems meet through constraints only.
-  const std::string spring = crank_with("spring", "solver {", R"(forces {
-  name: "coupling"
-  spring { a { body: "crank" point: "pin" } b { body: "rod" point: "crank_end" } stiffness: 10 }
-}
-solver {)");
-  {
-    const std::string out = fresh_dir("sub-bad-spring-run");
-    const CommandResult r = run_coordinator("--scene " + spring + " --end-time 0.1", out);
-    EXPECT_EQ(r.exit_code, 2) << r.output;  // bad input
-    EXPECT_NE(r.output.find(spring + ":" + std::to_string(line_of(spring, "name: \"coupling\"") - 1)), std::string::npos)
-        << r.output;
-    EXPECT_NE(r.output.find("force 'coupling' acts between subsystems 'crank' and 'rod'"), std::string::npos) << r.output;
-  }
   // One body names a subsystem, the other none.
   const std::string partial = crank_with("partial", "  subsystem: \"rod\"\n", "");
   {
@@ -171,6 +159,43 @@ solver {)");
     EXPECT_EQ(r.exit_code, 2) << f.args << ": " << r.output;
     EXPECT_NE(r.output.find(f.message), std::string::npos) << f.args << ": " << r.output;
   }
+}
+
+// A spring between the crank and the rod (a force between subsystems): the coordinator evaluates it at every
+// pass point (M^-1 Q_if into the point's a_free and w, Q_if out of each module's f), so the split run is the
+// one-module run to rounding: measured 1.3e-11 rad and rad/s at most over the scene's 10 s; the bound here,
+// 1e-9. The spring matters: without it the trajectory differs by more than 1e-4.
+TEST(Subsystems, AForceBetweenSubsystemsIsTheOneModuleRunToRounding) {
+  std::string text = slurp(kCrankScene);
+  text.replace(text.find("solver {"), 8, R"(forces {
+  name: "coupling"
+  spring { a { body: "crank" point: "pin" } b { body: "rod" point: "slider_end" } stiffness: 50 damping: 0.5 rest_length: 0.3 }
+}
+solver {)");
+  const std::string dir = fresh_dir("sub-spring");
+  const std::string scene = dir + "/spring.pbtxt";
+  std::ofstream(scene) << text;
+  const std::string split = dir + "/split", whole = dir + "/whole", free = dir + "/free";
+  for (const auto& [out, args] : std::vector<std::pair<std::string, std::string>>{
+           {split, "--scene " + scene + " --transport ipc"},
+           {whole, "--scene " + scene + " --subsystems 1 --transport direct"},
+           {free, "--scene " + kCrankScene + " --transport direct"}}) {
+    const CommandResult r = run_coordinator(args, out);
+    ASSERT_EQ(r.exit_code, 0) << args << ": " << r.output;
+  }
+  EXPECT_EQ(Summary(split + "/summary.json").text("status"), "ok");
+  const Csv a(split + "/trajectory.csv"), b(whole + "/trajectory.csv"), c(free + "/trajectory.csv");
+  ASSERT_EQ(a.rows(), b.rows());
+  ASSERT_EQ(a.rows(), 1001u);
+  double differs = 0.0, spring = 0.0;
+  for (std::size_t i = 0; i < a.rows(); ++i) {
+    for (const char* column : {"theta", "phi", "x", "y", "dtheta", "dphi", "dx", "dy"}) {
+      differs = std::max(differs, std::abs(a.at(i, column) - b.at(i, column)));
+      spring = std::max(spring, std::abs(a.at(i, column) - c.at(i, column)));
+    }
+  }
+  EXPECT_LE(differs, 1e-9);
+  EXPECT_GT(spring, 1e-4);
 }
 
 // One subsystem's process killed mid-run: the run stops within a few seconds naming that module (its

@@ -29,10 +29,15 @@ Partition partition(const SceneDescription& scene, int even);
 
 /// The scene of subsystem `index` of `p`: its bodies in the scene's order, the forces on them alone
 /// (gravity in every subsystem), the solver block; no constraints (the constraint module's), no events,
-/// no assemble (the coordinator sends the consistent initial state). Throws SceneError naming a force
-/// whose bodies lie in two subsystems (the subsystems meet through constraints only) and an event
-/// (not with subsystems yet: it is decided on the whole q).
+/// no assemble (the coordinator sends the consistent initial state). A force whose bodies lie in two
+/// subsystems is in none of them (interface_scene). Throws SceneError naming an event (not with
+/// subsystems yet: it is decided on the whole q).
 SceneDescription subsystem_scene(const SceneDescription& scene, const Partition& p, int index);
+
+/// The forces between subsystems (a spring from one subsystem's body to another's) on the scene's bodies,
+/// nothing else: the coordinator evaluates them at each pass point (docs/scaling.md "Forces between
+/// subsystems"). No forces: a split without interface forces.
+SceneDescription interface_scene(const SceneDescription& scene, const Partition& p);
 
 /// Where a subsystem's coordinates and velocities sit in the whole scene's q and v (by their names,
 /// which are unique): part's q_i is whole's q[q[i]], its v_i is v[v[i]].

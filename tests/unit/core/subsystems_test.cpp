@@ -61,19 +61,23 @@ TEST(SubsystemPartition, ASubsystemHasItsBodiesAndTheForcesOnThemAlone) {
   driven.forces.push_back(torque);
   EXPECT_EQ(subsystem_scene(driven, p, 0).forces.size(), 2u);
   EXPECT_EQ(subsystem_scene(driven, p, 1).forces.size(), 1u);
-  // A spring between the two subsystems: refused, naming the force.
+  // A spring between the two subsystems: in neither subsystem's scene, in the interface scene (every body,
+  // that force alone).
   SceneDescription coupled = whole;
   desc::Force spring;
   spring.name = "coupling";
   spring.kind = desc::Spring{desc::PointRef{"crank", "pin", {}, {}}, desc::PointRef{"rod", "crank_end", {}, {}}, 10.0, 0.0, 0.0};
   coupled.forces.push_back(spring);
-  try {
-    (void)subsystem_scene(coupled, p, 0);
-    FAIL() << "a spring between subsystems";
-  } catch (const SceneError& e) {
-    EXPECT_EQ(e.path().str(), "forces[1]");
-    EXPECT_NE(std::string(e.what()).find("between subsystems 'crank' and 'rod'"), std::string::npos) << e.what();
-  }
+  EXPECT_EQ(subsystem_scene(coupled, p, 0).forces.size(), 1u);  // gravity
+  EXPECT_EQ(subsystem_scene(coupled, p, 1).forces.size(), 1u);
+  const SceneDescription between = interface_scene(coupled, p);
+  ASSERT_EQ(between.forces.size(), 1u);
+  EXPECT_EQ(between.forces[0].name, "coupling");
+  EXPECT_EQ(between.bodies.size(), 2u);
+  EXPECT_TRUE(between.constraints.empty());
+  EXPECT_TRUE(interface_scene(whole, p).forces.empty());
+  // Not split: nothing is between subsystems.
+  EXPECT_TRUE(interface_scene(coupled, partition(coupled, 1)).forces.empty());
   // Events: not with subsystems yet.
   const SceneDescription three = load_scene_file(test::source_path("scenes/three_link_deploy_a.pbtxt")).description();
   EXPECT_THROW((void)subsystem_scene(three, partition(three, 3), 0), SceneError);
