@@ -65,8 +65,9 @@ const core::PassPoint& WireDynamics::call_point(const char* what) {
 }
 
 SplitDynamics::SplitDynamics(const std::vector<ModuleLink*>& links, const std::vector<SubsystemPart>& parts, int nq, int n,
-                             const scene_model::Model* interface)
-    : slots_(parts.size()), nq_(nq), n_(n), interface_(interface) {
+                             const scene_model::Model* interface, std::vector<scene_model::desc::Event> events)
+    : slots_(parts.size()), nq_(nq), n_(n), events_(std::move(events)) {
+  if (interface) interface_.emplace(*interface);
   for (std::size_t i = 0; i < parts.size(); ++i) {
     slots_[i].link = links.at(i);
     slots_[i].part = &parts[i];
@@ -107,6 +108,20 @@ void SplitDynamics::add_interface() {
   point_.w += delta_ * a_if;
 }
 
+void SplitDynamics::switch_interface(const std::vector<std::string>& fired) {
+  if (!interface_) return;
+  for (const std::string& name : fired) {
+    for (std::size_t i = 0; i < events_.size(); ++i) {
+      const scene_model::desc::Event& e = events_[i];
+      if ((e.name.empty() ? "event" + std::to_string(i) : e.name) != name) continue;
+      std::vector<std::string> add, remove;
+      for (const std::string& force : e.add_forces) if (interface_->has_force(force)) add.push_back(force);
+      for (const std::string& force : e.remove_forces) if (interface_->has_force(force)) remove.push_back(force);
+      interface_->set_active(interface_->changed({}, {}, add, remove));
+    }
+  }
+}
+
 void SplitDynamics::prepare_commit(const core::Commit& commit, double t) {
   if (commit.f.size() == 0 || !interface_) {
     commit_f_ = commit.f;
@@ -130,7 +145,10 @@ void SplitDynamics::put_part(const core::Commit& commit, Slot& slot, wire::Doubl
 }
 
 const core::PassPoint& SplitDynamics::predict(std::int64_t k, double t, double h, int predictor, const core::Commit* previous) {
-  if (previous) prepare_commit(*previous, t_);  // at the previous step's t
+  if (previous) {
+    prepare_commit(*previous, t_);  // at the previous step's t, with the forces before its events
+    switch_interface(previous->events);
+  }
   k_ = k;
   t_ = t;
   delta_ = 0.5 * h;
@@ -143,6 +161,7 @@ const core::PassPoint& SplitDynamics::predict(std::int64_t k, double t, double h
     if (previous) {
       p->set_commit_previous(true);
       put_part(*previous, slot, p->mutable_dq(), p->mutable_dv(), p->mutable_f());
+      for (const std::string& name : previous->events) p->add_fired(name);
     }
   });
 }
@@ -168,9 +187,11 @@ const core::PassPoint& SplitDynamics::apply(const Eigen::VectorXd& f) {
 
 void SplitDynamics::commit(const core::Commit& commit) {
   prepare_commit(commit, t_);
+  switch_interface(commit.events);
   exchange("Commit", wire::Reply::kAck, [&](Slot& slot) {
     wire::Commit* c = wire::fresh(slot.request.mutable_commit());
     put_part(commit, slot, c->mutable_dq(), c->mutable_dv(), c->mutable_f());
+    for (const std::string& name : commit.events) c->add_fired(name);
   });
 }
 

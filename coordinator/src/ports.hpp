@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <vector>
 
 #include "module_link.hpp"
@@ -47,8 +48,9 @@ class WireDynamics final : public core::DynamicsPort {
 class SplitDynamics final : public core::DynamicsPort {
  public:
   /// links[i] is the module of parts[i] (all three outlive this port).
+  /// `events`: the scene's (each module is told which fired at a commit; the interface forces switch with them).
   SplitDynamics(const std::vector<ModuleLink*>& links, const std::vector<SubsystemPart>& parts, int nq, int n,
-                const scene_model::Model* interface);
+                const scene_model::Model* interface, std::vector<scene_model::desc::Event> events);
   const core::PassPoint& predict(std::int64_t k, double t, double h, int predictor, const core::Commit* previous) override;
   const core::PassPoint& evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) override;
   const core::PassPoint& apply(const Eigen::VectorXd& f) override;
@@ -75,10 +77,13 @@ class SplitDynamics final : public core::DynamicsPort {
   void prepare_commit(const core::Commit& commit, double t);
   // The interface forces at point_ (t_): into q_if_, and into point_'s a_free and w.
   void add_interface();
+  // After a commit whose events fired: the interface forces they add or remove.
+  void switch_interface(const std::vector<std::string>& fired);
 
   std::vector<Slot> slots_;
   int nq_, n_;
-  const scene_model::Model* interface_;
+  std::optional<scene_model::Model> interface_;
+  std::vector<scene_model::desc::Event> events_;
   std::int64_t k_ = 0;
   double t_ = 0.0, delta_ = 0.0;
   core::PassPoint point_;

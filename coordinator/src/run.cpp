@@ -494,7 +494,7 @@ void Run::start() {
     core::DynamicsPort* dynamics = dynamics_port_.get();
     if (modules_.split()) {
       split_port_ = std::make_unique<SplitDynamics>(modules_.dynamics(), modules_.parts, model_.nq(), model_.n(),
-                                                    modules_.interface.get());
+                                                    modules_.interface.get(), loaded_.description().events);
       dynamics = split_port_.get();
     }
     runner_ = std::make_unique<core::Stepper>(model_, *dynamics, *constraint_port_, stepping);

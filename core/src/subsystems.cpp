@@ -100,11 +100,6 @@ SceneDescription subsystem_scene(const SceneDescription& scene, const Partition&
   for (std::size_t i = 0; i < scene.bodies.size(); ++i) {
     if (p.of_body[i] == index) out.bodies.push_back(scene.bodies[i]);
   }
-  if (p.split() && !scene.events.empty()) {
-    throw SceneError(at("events", 0), "event '" + scene.events[0].name +
-                                          "': events are not supported in a scene split into subsystems yet (each "
-                                          "dynamics module sees only its own bodies' q)");
-  }
   for (std::size_t i = 0; i < scene.forces.size(); ++i) {
     const int where = force_subsystem(scene, p, subsystem_of, i);
     if (where == index || where == kEverySubsystem) out.forces.push_back(scene.forces[i]);

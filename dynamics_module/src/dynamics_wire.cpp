@@ -109,7 +109,7 @@ class Session {
         if (p.commit_previous()) {
           const Eigen::VectorXd dq = wire::get_or_zero(p.dq(), n, "Predict.dq");
           const Eigen::VectorXd dv = wire::get_or_zero(p.dv(), n, "Predict.dv");
-          commit(integrator, dq, dv, p.f().empty() ? Eigen::VectorXd() : wire::get(p.f(), n, "Predict.f"));
+          commit(integrator, dq, dv, p.f().empty() ? Eigen::VectorXd() : wire::get(p.f(), n, "Predict.f"), p.fired());
         }
         // Predict.h: this step's size (variable steps); 0: the Hello's h, with t = t0 + step h.
         wire::put(p.h() == 0.0 ? integrator.predict(p.step(), p.predictor())
@@ -132,7 +132,7 @@ class Session {
         const wire::Commit& c = request.commit();
         const Eigen::VectorXd dq = wire::get_or_zero(c.dq(), n, "Commit.dq");
         const Eigen::VectorXd dv = wire::get_or_zero(c.dv(), n, "Commit.dv");
-        commit(integrator, dq, dv, c.f().empty() ? Eigen::VectorXd() : wire::get(c.f(), n, "Commit.f"));
+        commit(integrator, dq, dv, c.f().empty() ? Eigen::VectorXd() : wire::get(c.f(), n, "Commit.f"), c.fired());
         reply.mutable_ack();
         return;
       }
@@ -203,8 +203,15 @@ class Session {
   }
 
   // Commits, then applies the scene's events at the committed q: the forces they add or remove
-  // are this module's part (the constraint rows are the constraint module's).
-  void commit(Integrator& integrator, const Eigen::VectorXd& dq, const Eigen::VectorXd& dv, const Eigen::VectorXd& f) {
+  // are this module's part (the constraint rows are the constraint module's). A subsystem's module
+  // applies the events the coordinator names (`fired`) instead: it sees its own bodies' q only.
+  void commit(Integrator& integrator, const Eigen::VectorXd& dq, const Eigen::VectorXd& dv, const Eigen::VectorXd& f,
+              const google::protobuf::RepeatedPtrField<std::string>& fired) {
+    if (!subsystem_.empty()) {
+      integrator.commit(dq, dv, f);
+      for (const std::string& name : fired) apply_event(name);
+      return;
+    }
     if (events_.empty()) {
       integrator.commit(dq, dv, f);
       return;
@@ -212,6 +219,21 @@ class Session {
     const Eigen::VectorXd q_prev = integrator.q();
     integrator.commit(dq, dv, f);
     (void)events_.update(q_prev, integrator.q(), model_);
+  }
+
+  // A subsystem's module: the force changes of the scene's event `name` (those of its own forces).
+  void apply_event(const std::string& name) {
+    for (std::size_t i = 0; i < description_.events.size(); ++i) {
+      const scene_model::desc::Event& e = description_.events[i];
+      if ((e.name.empty() ? "event" + std::to_string(i) : e.name) != name) continue;
+      std::vector<std::string> add, remove;
+      for (const std::string& force : e.add_forces) if (model_.has_force(force)) add.push_back(force);
+      for (const std::string& force : e.remove_forces) if (model_.has_force(force)) remove.push_back(force);
+      model_.set_active(model_.changed({}, {}, add, remove));
+      return;
+    }
+    throw Error(ErrorCode::bad_message, "dynamics module: Predict.fired or Commit.fired names '" + name +
+                                            "', not an event of the scene");
   }
 
   Integrator& require_integrator(const char* what) {

@@ -30,8 +30,8 @@ Partition partition(const SceneDescription& scene, int even);
 /// The scene of subsystem `index` of `p`: its bodies in the scene's order, the forces on them alone
 /// (gravity in every subsystem), the solver block; no constraints (the constraint module's), no events,
 /// no assemble (the coordinator sends the consistent initial state). A force whose bodies lie in two
-/// subsystems is in none of them (interface_scene). Throws SceneError naming an event (not with
-/// subsystems yet: it is decided on the whole q).
+/// subsystems is in none of them (interface_scene). Its events are decided by the coordinator, which names
+/// those fired to each module (Predict.fired): the module applies their changes of its own forces.
 SceneDescription subsystem_scene(const SceneDescription& scene, const Partition& p, int index);
 
 /// The forces between subsystems (a spring from one subsystem's body to another's) on the scene's bodies,

@@ -78,9 +78,19 @@ TEST(SubsystemPartition, ASubsystemHasItsBodiesAndTheForcesOnThemAlone) {
   EXPECT_TRUE(interface_scene(whole, p).forces.empty());
   // Not split: nothing is between subsystems.
   EXPECT_TRUE(interface_scene(coupled, partition(coupled, 1)).forces.empty());
-  // Events: not with subsystems yet.
+  // Three links in three subsystems: the wall's spring (ground to link 1) is the first subsystem's, the springs
+  // between the links are the interface's; the events are the coordinator's to decide (no subsystem has any).
   const SceneDescription three = load_scene_file(test::source_path("scenes/three_link_deploy_a.pbtxt")).description();
-  EXPECT_THROW((void)subsystem_scene(three, partition(three, 3), 0), SceneError);
+  const Partition links = partition(three, 3);
+  const auto names = [](const std::vector<desc::Force>& forces) {
+    std::vector<std::string> out;
+    for (const desc::Force& f : forces) out.push_back(f.name);
+    return out;
+  };
+  EXPECT_EQ(names(subsystem_scene(three, links, 0).forces), (std::vector<std::string>{"spring_wall"}));
+  EXPECT_EQ(names(subsystem_scene(three, links, 2).forces), (std::vector<std::string>{"deploy"}));
+  EXPECT_EQ(names(interface_scene(three, links).forces), (std::vector<std::string>{"spring_12", "spring_23"}));
+  EXPECT_TRUE(subsystem_scene(three, links, 1).events.empty());
 }
 
 // Each subsystem's model computes its bodies' M^-1 Q exactly as the whole scene's does (a planar chain and a
