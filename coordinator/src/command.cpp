@@ -3,7 +3,10 @@
 
 #include <signal.h>
 
+#include <fstream>
+
 #include "report.hpp"
+#include "stagger_proto/messages.pb.h"
 
 namespace stagger::coordinator {
 
@@ -30,6 +33,10 @@ CommandResult run_command(const RunOptions& options, bool report) {
 
 void prepare_resume(RunOptions& options, const std::string& resume_dir) {
   options.scene = scene_model::load_scene_file(resume_dir + "/scene.pbtxt");
+  // The run's split into subsystems (its --subsystems), from its checkpoint; read_checkpoint checks the rest.
+  std::ifstream in(resume_dir + "/checkpoint.pb", std::ios::binary);
+  wire::Checkpoint checkpoint;
+  if (in && checkpoint.ParseFromIstream(&in)) options.subsystems = checkpoint.subsystems();
   const std::optional<double> end_time = options.overrides.end_time;
   options.overrides = Overrides{};
   options.overrides.end_time = end_time;
@@ -40,7 +47,8 @@ void prepare_resume(RunOptions& options, const std::string& resume_dir) {
 const std::vector<std::string>& flags_refused_with_resume() {
   static const std::vector<std::string> flags{"--scene", "--out", "--constraint-solver", "--gamma", "--alpha",
                                               "--beta", "--eps", "--step", "--tol", "--max-passes", "--predictor",
-                                              "--iteration", "--output-interval", "--extrapolate", "--rtol", "--atol"};
+                                              "--iteration", "--output-interval", "--extrapolate", "--rtol", "--atol",
+                                              "--subsystems"};
   return flags;
 }
 

@@ -308,7 +308,13 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
     }
     if (d.checkpoint) {
       wire::Request restore;
-      *restore.mutable_restore()->mutable_state() = dynamics ? d.checkpoint->dynamics() : d.checkpoint->constraint();
+      if (part && i > 0 && static_cast<int>(i) - 1 >= d.checkpoint->more_dynamics_size()) {
+        throw Error(ErrorCode::bad_scene, "checkpoint.pb holds " + std::to_string(d.checkpoint->more_dynamics_size() + 1) +
+                                              " dynamics states, the run has " + std::to_string(s.parts.size()) + " subsystems");
+      }
+      *restore.mutable_restore()->mutable_state() = !dynamics ? d.checkpoint->constraint()
+                                                    : i == 0 ? d.checkpoint->dynamics()
+                                                             : d.checkpoint->more_dynamics(static_cast<int>(i) - 1);
       link->call(restore, wire::Reply::kAck, "Restore", d.checkpoint->step(), d.t0);
     }
   }

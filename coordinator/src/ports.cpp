@@ -122,6 +122,14 @@ void SplitDynamics::switch_interface(const std::vector<std::string>& fired) {
   }
 }
 
+void SplitDynamics::restore_events(const std::vector<bool>& fired) {
+  std::vector<std::string> names;
+  for (std::size_t i = 0; i < fired.size() && i < events_.size(); ++i) {
+    if (fired[i]) names.push_back(events_[i].name.empty() ? "event" + std::to_string(i) : events_[i].name);
+  }
+  switch_interface(names);
+}
+
 void SplitDynamics::prepare_commit(const core::Commit& commit, double t) {
   if (commit.f.size() == 0 || !interface_) {
     commit_f_ = commit.f;

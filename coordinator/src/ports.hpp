@@ -55,6 +55,8 @@ class SplitDynamics final : public core::DynamicsPort {
   const core::PassPoint& evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) override;
   const core::PassPoint& apply(const Eigen::VectorXd& f) override;
   void commit(const core::Commit& commit) override;
+  /// A resume: the interface forces as after the events that had fired (one flag per event of the scene).
+  void restore_events(const std::vector<bool>& fired);
 
  private:
   struct Slot {

@@ -352,8 +352,6 @@ void Run::plan_split() {
   };
   refuse(options_.transport == "shm", "--transport shm", "ipc, tcp, inproc and direct carry them");
   refuse(options_.record, "--record", "a recording replays one dynamics module");
-  refuse(options_.checkpoint_every > 0 || options_.resume, "checkpoints (--checkpoint-every, --resume)",
-         "a checkpoint holds one dynamics module's state");
   refuse(settings_.rtol > 0.0 && options_.extrapolate > 0, "local extrapolation (--rtol with --extrapolate 2)",
          "its restart sends one dynamics module the combined state");
   settings_.pass_link = false;  // the coordinator sends each pass to every dynamics module at once
@@ -495,6 +493,7 @@ void Run::start() {
     if (modules_.split()) {
       split_port_ = std::make_unique<SplitDynamics>(modules_.dynamics(), modules_.parts, model_.nq(), model_.n(),
                                                     modules_.interface.get(), loaded_.description().events);
+      if (checkpoint_) split_port_->restore_events(std::vector<bool>(checkpoint_->events_fired().begin(), checkpoint_->events_fired().end()));
       dynamics = split_port_.get();
     }
     runner_ = std::make_unique<core::Stepper>(model_, *dynamics, *constraint_port_, stepping);
@@ -1023,11 +1022,13 @@ void Run::checkpoint(std::int64_t k) {
   wire::put(lambda_, c.mutable_lambda());
   for (bool fired : events_.fired()) c.add_events_fired(fired);
   put_totals(summary_, totals_, c.mutable_totals());
-  for (ModuleLink* link : {&modules_.dyn, &modules_.con}) {
+  c.set_subsystems(options_.subsystems);
+  for (ModuleLink* link : modules_.all()) {
     wire::Request snapshot;
     snapshot.mutable_snapshot();
     const wire::Reply state = link->call(snapshot, wire::Reply::kState, "Snapshot", k, kT0 + static_cast<double>(k) * settings_.h);
-    *(link == &modules_.dyn ? c.mutable_dynamics() : c.mutable_constraint()) = state.state();
+    *(link == &modules_.dyn ? c.mutable_dynamics() : link == &modules_.con ? c.mutable_constraint() : c.add_more_dynamics()) =
+        state.state();
   }
   writer_->flush();
   stamp_checkpoint(settings_, c);

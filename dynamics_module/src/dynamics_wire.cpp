@@ -145,7 +145,8 @@ class Session {
         for (const Eigen::VectorXd* x : {&integrator.q(), &integrator.v(), &integrator.a()}) {
           for (double value : *x) state->add_values(value);
         }
-        for (bool fired : events_.fired()) state->add_events_fired(fired);
+        // A subsystem's module: the scene's events it was told of (it decides none itself).
+        for (bool fired : subsystem_.empty() ? events_.fired() : fired_) state->add_events_fired(fired);
         return;
       }
       case wire::Request::kRestore: {
@@ -158,7 +159,15 @@ class Session {
         const double* x = state.values().data();
         integrator.restore(state.step(), Eigen::Map<const Eigen::VectorXd>(x, nq), Eigen::Map<const Eigen::VectorXd>(x + nq, n),
                            Eigen::Map<const Eigen::VectorXd>(x + nq + n, n));
-        events_.restore(std::vector<bool>(state.events_fired().begin(), state.events_fired().end()), model_);
+        if (subsystem_.empty()) {
+          events_.restore(std::vector<bool>(state.events_fired().begin(), state.events_fired().end()), model_);
+        } else {
+          model_.set_active(model_.initial_active());
+          fired_.assign(description_.events.size(), false);
+          for (int i = 0; i < state.events_fired_size() && i < static_cast<int>(description_.events.size()); ++i) {
+            if (state.events_fired(i)) apply_event(event_name(static_cast<std::size_t>(i)));
+          }
+        }
         reply.mutable_ack();
         return;
       }
@@ -200,6 +209,7 @@ class Session {
     }
     subsystem_ = hello.subsystem();
     subsystems_ = hello.subsystems();
+    fired_.assign(description_.events.size(), false);
   }
 
   // Commits, then applies the scene's events at the committed q: the forces they add or remove
@@ -222,10 +232,16 @@ class Session {
   }
 
   // A subsystem's module: the force changes of the scene's event `name` (those of its own forces).
+  std::string event_name(std::size_t i) const {
+    const std::string& name = description_.events[i].name;
+    return name.empty() ? "event" + std::to_string(i) : name;
+  }
   void apply_event(const std::string& name) {
     for (std::size_t i = 0; i < description_.events.size(); ++i) {
       const scene_model::desc::Event& e = description_.events[i];
-      if ((e.name.empty() ? "event" + std::to_string(i) : e.name) != name) continue;
+      if (event_name(i) != name) continue;
+      fired_.resize(description_.events.size(), false);
+      fired_[i] = true;
       std::vector<std::string> add, remove;
       for (const std::string& force : e.add_forces) if (model_.has_force(force)) add.push_back(force);
       for (const std::string& force : e.remove_forces) if (model_.has_force(force)) remove.push_back(force);
@@ -251,6 +267,7 @@ class Session {
   scene_model::SceneDescription part_;         // the subsystem's (Hello.subsystem), or the whole
   std::string subsystem_;                      // Hello.subsystem ("": the whole scene)
   std::uint32_t subsystems_ = 0;               // Hello.subsystems
+  std::vector<bool> fired_;                    // a subsystem's module: the scene's events it was told of
   scene_model::Model model_;  // the integrator holds a reference: replaced in place on an event
   scene_model::EventMonitor events_;
   std::uint64_t digest_;

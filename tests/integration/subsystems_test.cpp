@@ -151,7 +151,6 @@ TEST(Subsystems, BadSubsystemsAreRefusedNamingFileAndLine) {
       {"--scene chain:5 --subsystems 6", "--subsystems 6: the scene has only 5 bodies"},
       {"--scene " + kCrankScene + " --transport shm", "a scene split into 2 subsystems: not with --transport shm yet"},
       {"--scene " + kCrankScene + " --record", "not with --record yet"},
-      {"--scene " + kCrankScene + " --checkpoint-every 10", "not with checkpoints (--checkpoint-every, --resume) yet"},
   };
   for (const auto& f : flags) {
     const std::string out = fresh_dir("sub-bad-flag");
@@ -228,6 +227,28 @@ TEST(Subsystems, ThreeLinkAInThreeSubsystemsLocksAsOneModuleDoes) {
     }
   }
   EXPECT_LE(worst, 1e-8);
+}
+
+// A split run's checkpoint holds every subsystem module's state (Checkpoint.more_dynamics) and the run's
+// --subsystems: killed after step 100 of three-link A in three subsystems (two locks fired by then, two interface
+// springs removed), resumed with --resume alone: the uninterrupted run's trajectory, bit for bit.
+TEST(Subsystems, AKilledSplitRunResumesFromItsCheckpointBitForBit) {
+  const std::string args = "--scene " + source_path("scenes/three_link_deploy_a.pbtxt") +
+                           " --subsystems 3 --checkpoint-every 50 --transport ipc";
+  const std::string full = fresh_dir("sub-ck-full"), cut = fresh_dir("sub-ck-cut");
+  ASSERT_EQ(run_coordinator(args, full).exit_code, 0);
+  const CommandResult killed = run_command("env STAGGER_FAULT_INJECT=coordinator:kill:101 " + bin_path("coordinator") +
+                                           " --no-plot --out " + cut + " " + args);
+  EXPECT_EQ(killed.exit_code, 128 + SIGKILL) << killed.output;
+  EXPECT_LT(Csv(cut + "/trajectory.csv").rows(), 150u);
+  const CommandResult resumed = run_command(bin_path("coordinator") + " --no-plot --resume " + cut);
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.output;
+  EXPECT_EQ(Summary(cut + "/summary.json").raw("subsystems"), "[\"1\", \"2\", \"3\"]");
+  EXPECT_EQ(slurp(cut + "/trajectory.csv"), slurp(full + "/trajectory.csv"));
+  // --subsystems cannot change on a resume.
+  const CommandResult changed = run_command(bin_path("coordinator") + " --no-plot --resume " + cut + " --subsystems 1");
+  EXPECT_NE(changed.exit_code, 0);
+  EXPECT_NE(changed.output.find("--subsystems cannot be given with --resume"), std::string::npos) << changed.output;
 }
 
 // One subsystem's process killed mid-run: the run stops within a few seconds naming that module (its
