@@ -86,6 +86,7 @@ coordinator::RunOptions run_options(const py::dict& o) {
   set(o, "on_nonconverged", r.on_nonconverged);
   set(o, "checkpoint_every", r.checkpoint_every);
   set(o, "extrapolate", r.extrapolate);
+  set(o, "subsystems", r.subsystems);
   if (auto ms = get<long long>(o, "timeout_ms")) r.timeout = std::chrono::milliseconds(*ms);
   if (auto link = get<bool>(o, "pass_link")) r.pass_link = *link;
   r.progress = false;  // a Python caller has its own ways to show progress

@@ -149,13 +149,17 @@ def _check_options(o):
     if timeout is not None and not (isinstance(timeout, int) and 1 <= timeout <= _MAX_TIMEOUT_MS):
         raise SceneError("timeout_ms: must be a whole number of milliseconds from 1 to %d, got %r"
                          % (_MAX_TIMEOUT_MS, timeout), "bad_scene")
+    subsystems = o.get("subsystems", 0)
+    if not (isinstance(subsystems, int) and 0 <= subsystems <= 1024):
+        raise SceneError("subsystems: must be a whole number from 0 to 1024, got %r" % (subsystems,), "bad_scene")
     if o.get("extrapolate") not in (None, 0, 2, 3, 4):
         raise SceneError("extrapolate: must be 2, 3 or 4 (0: off), got %r" % (o["extrapolate"],), "bad_scene")
     if o.get("resume") is not None:
         given = [k for k in ("solver", "h", "eps", "tol", "rtol", "atol", "gamma", "alpha", "beta", "max_passes",
                              "predictor", "iteration", "output_interval", "out") if o.get(k) is not None]
-        if o.get("extrapolate"):
-            given.append("extrapolate")
+        for key in ("extrapolate", "subsystems"):
+            if o.get(key):
+                given.append(key)
         if given:
             raise SceneError("%s cannot be given with resume: the run continues with the scene and settings it was "
                              "started with (%s/scene.pbtxt); start a new run instead (only end_time may change)"
@@ -167,12 +171,13 @@ def run(scene=None, *, solver=None, h=None, end_time=None, eps=None, tol=None, r
         transport="ipc", out=None, reference=None, trace=None, record=False, plot=True, report=True,
         timeout_ms=None, pass_link=True, on_nonconverged="warn", checkpoint_every=0, extrapolate=0, resume=None,
         dynamics_module=None, constraint_module=None, dynamics_endpoint=None, constraint_endpoint=None,
-        check=True):
+        subsystems=0, check=True):
     """Runs a scene as `coordinator` does and returns its Result.
 
     scene: a scene file (.pbtxt or .json; 'chain:N', 'loop:N', 'fourbar:N'), a dict in the same schema, or
     None (the slider-crank built in). The keywords are the coordinator's flags (README, "Command line");
-    None leaves the scene's value. Raises SceneError for bad input (the command line's exit status 2, its
+    None leaves the scene's value (subsystems: 0 the scene's own, 1 one dynamics module, K a chain in K; docs/scaling.md).
+    Raises SceneError for bad input (the command line's exit status 2, its
     message with file:line:col and the field), RunError (with .result) when the run failed and `check`,
     KeyboardInterrupt on Ctrl-C once the module processes are stopped; a run that finished with
     non-converged steps returns with a NonConvergedWarning. The GIL is released while it runs."""

@@ -232,6 +232,20 @@ def test_every_transport_gives_the_same_bits(stagger, tmp_path):
     assert runs["direct"].summary["dynamics_pid"] == runs["direct"].summary["constraint_pid"] == os.getpid()
 
 
+def test_subsystems_run_in_their_own_processes_and_give_the_same_bits(stagger, tmp_path):
+    # docs/scaling.md "Subsystems": chain:20 in 2 dynamics modules over ipc is the one-module run, bit for bit.
+    common = dict(end_time=0.2, plot=False, report=False)
+    split = stagger.run("chain:20", subsystems=2, transport="ipc", out=tmp_path / "split", **common)
+    whole = stagger.run("chain:20", subsystems=1, transport="direct", out=tmp_path / "whole", **common)
+    assert split.summary["subsystems"] == ["1", "2"] and whole.summary["subsystems"] == []
+    pids = split.summary["subsystem_pids"]
+    assert len(set(pids)) == 2 and split.summary["constraint_pid"] not in pids and os.getpid() not in pids
+    for name in ("q", "v", "lam"):
+        np.testing.assert_array_equal(getattr(split, name), getattr(whole, name), err_msg=name)
+    with pytest.raises(stagger.SceneError, match="the scene has only 20 bodies"):
+        stagger.run("chain:20", subsystems=21, out=tmp_path / "bad", **common)
+
+
 def test_resume_continues_bit_identical_to_an_uninterrupted_run(stagger, tmp_path):
     # The command line's --checkpoint-every and --resume (README): 1 s with checkpoints, then resumed to 2 s, is
     # the 2 s run to the bit.
