@@ -80,10 +80,14 @@ wire::Reply hello_call(ModuleLink& link, wire::Request& request, const Handshake
 
 // Transport shm: the names and token of the run's segments (created in the handshake, when their
 // size is known); the segments of coordinators that are gone are removed first.
-void name_segments(SharedMemory& shm) {
+void name_segments(SharedMemory& shm, std::size_t dynamics_modules) {
   wire::shm::Segment::remove_stale();
   shm.dyn_name = wire::shm::new_segment_name("dynamics");
   shm.con_name = wire::shm::new_segment_name("constraint");
+  shm.more_dyn_names.clear();
+  for (std::size_t i = 1; i < dynamics_modules; ++i) {
+    shm.more_dyn_names.push_back(wire::shm::new_segment_name("dynamics-" + std::to_string(i + 1)));
+  }
   shm.token = wire::shm::random_token();
 }
 
@@ -109,7 +113,7 @@ void launch(const RunOptions& options, CurveSetup& curve, const std::string& sce
       dynamics[i]->open(s.ctx, endpoints[i], false, options.timeout, i == 0 ? curve.dynamics : curve.more_dynamics[i - 1]);
     }
     con.open(s.ctx, options.constraint_endpoint, false, options.timeout, curve.constraint);
-    if (options.transport == "shm") name_segments(s.shm);  // modules of this host: shm_open fails elsewhere
+    if (options.transport == "shm") name_segments(s.shm, s.parts.size());  // modules of this host: shm_open fails elsewhere
   } else if (options.transport == "direct") {
     if (!options.direct_dynamics || !options.direct_constraint) {
       throw Error(ErrorCode::bad_scene, "transport direct is not available in this program");
@@ -131,7 +135,7 @@ void launch(const RunOptions& options, CurveSetup& curve, const std::string& sce
     con.launch_thread(options.inproc_constraint, s.ctx, con.endpoint(), scene_path);
   } else if (options.transport == "ipc" || options.transport == "shm" || options.transport == "tcp") {
     remove_stale_run_dirs();
-    if (options.transport == "shm") name_segments(s.shm);
+    if (options.transport == "shm") name_segments(s.shm, s.parts.size());
     char tmpl[] = "/tmp/stagger-XXXXXX";  // mkdtemp: mode 0700, private to this user
     if (!::mkdtemp(tmpl)) throw Error(ErrorCode::io, "cannot create a private run directory in /tmp");
     s.ipc_dir.path = tmpl;
@@ -224,6 +228,10 @@ void create_segments(SharedMemory& shm, const HandshakeData& d) {
   const std::size_t capacity = static_cast<std::size_t>(wire::max_message_bytes(d.nq, d.all_rows));
   shm.dyn = std::make_shared<wire::shm::Segment>(wire::shm::Segment::create(shm.dyn_name, 2, capacity, shm.token));
   shm.con = std::make_shared<wire::shm::Segment>(wire::shm::Segment::create(shm.con_name, 1, capacity, shm.token, kStepRing));
+  shm.more_dyn.clear();
+  for (const std::string& name : shm.more_dyn_names) {  // no pass link in a split run: one link each
+    shm.more_dyn.push_back(std::make_shared<wire::shm::Segment>(wire::shm::Segment::create(name, 1, capacity, shm.token)));
+  }
 }
 
 }  // namespace
@@ -268,7 +276,7 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
     hello->set_session_timeout_ms(static_cast<std::uint32_t>(std::max<std::int64_t>(3 * d.timeout.count(), 1000)));
     if (!dynamics) hello->set_peer_session(dynamics_session);
     if (shm) {
-      hello->set_shm_segment(dynamics ? s.shm.dyn_name : s.shm.con_name);
+      hello->set_shm_segment(!dynamics ? s.shm.con_name : i == 0 ? s.shm.dyn_name : s.shm.more_dyn_names[i - 1]);
       hello->set_shm_token(s.shm.token);
     }
     const wire::Reply reply = hello_call(*link, request, d);
@@ -277,7 +285,7 @@ bool handshake(ModuleSet& s, const HandshakeData& d, bool pass_link) {
       throw Error(ErrorCode::handshake, link->describe() + ": does not serve shared memory (HelloReply.shm is false): "
                                                             "use --transport ipc with a module of one's own");
     }
-    if (shm) link->attach_shm(dynamics ? s.shm.dyn : s.shm.con, 0);
+    if (shm) link->attach_shm(!dynamics ? s.shm.con : i == 0 ? s.shm.dyn : s.shm.more_dyn[i - 1], 0);
     link->set_session(r.session());  // every later request of this run carries it
     if (dynamics) dynamics_session = r.session();
     if (dynamics && !s.peer_endpoint.empty()) {

@@ -34,6 +34,9 @@ struct SharedMemory {
   std::string dyn_name, con_name;  // "stagger-<pid>-<random>-<role>"
   std::uint64_t token = 0;
   std::shared_ptr<wire::shm::Segment> dyn, con;
+  // A scene split into subsystems: the segments of the dynamics modules of subsystems 2..K.
+  std::vector<std::string> more_dyn_names;
+  std::vector<std::shared_ptr<wire::shm::Segment>> more_dyn;
   SharedMemory() = default;
   SharedMemory(const SharedMemory&) = delete;
   SharedMemory& operator=(const SharedMemory&) = delete;
@@ -41,6 +44,7 @@ struct SharedMemory {
   void unlink() {
     wire::shm::Segment::unlink(dyn_name);
     wire::shm::Segment::unlink(con_name);
+    for (const std::string& name : more_dyn_names) wire::shm::Segment::unlink(name);
   }
 };
 

@@ -350,7 +350,6 @@ void Run::plan_split() {
                                             "; docs/scaling.md \"Subsystems\")");
     }
   };
-  refuse(options_.transport == "shm", "--transport shm", "ipc, tcp, inproc and direct carry them");
   refuse(options_.record, "--record", "a recording replays one dynamics module");
   refuse(settings_.rtol > 0.0 && options_.extrapolate > 0, "local extrapolation (--rtol with --extrapolate 2)",
          "its restart sends one dynamics module the combined state");

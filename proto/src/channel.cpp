@@ -60,6 +60,11 @@ void Client::tick() {
 }
 
 bool Client::call_shm(Request& request, Reply& reply) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout_;
+  return send_shm(request, deadline) && receive_shm(request.seq(), reply, deadline);
+}
+
+bool Client::send_shm(Request& request, std::chrono::steady_clock::time_point deadline) {
   shm::SegmentHeader& header = segment_->header();
   shm::LinkHeader& link = header.link[link_];
   const std::size_t size = request.ByteSizeLong();
@@ -68,7 +73,6 @@ bool Client::call_shm(Request& request, Reply& reply) {
                                             std::to_string(segment_->capacity()) + "-byte frame of shared memory " +
                                             segment_->name());
   }
-  const auto deadline = std::chrono::steady_clock::now() + timeout_;
   const auto check = [this] {
     tick();
     return true;
@@ -81,7 +85,7 @@ bool Client::call_shm(Request& request, Reply& reply) {
   shm::ring(header);
   stats_.messages += 1;
   stats_.bytes += size;
-  return receive_shm(request.seq(), reply, deadline);
+  return true;
 }
 
 bool Client::receive_shm(std::uint64_t seq, Reply& reply, std::chrono::steady_clock::time_point deadline) {
@@ -142,9 +146,9 @@ bool Client::call_into(Request& request, Reply& reply) {
 }
 
 bool Client::send(Request& request, Reply& reply) {
-  if (segment_) throw Error(ErrorCode::bad_message, name_ + ": a request without its reply needs a socket transport, not shm");
   request.set_seq(++seq_);
   if (session_ != 0) request.set_session(session_);
+  if (segment_) return send_shm(request, std::chrono::steady_clock::now() + timeout_);
   if (direct_) {
     handle_request_into(direct_, request, reply);
     stats_.messages += 2;
@@ -163,6 +167,7 @@ bool Client::send(Request& request, Reply& reply) {
 
 bool Client::receive(const Request& request, Reply& reply) {
   if (direct_) return true;  // answered in send()
+  if (segment_) return receive_shm(request.seq(), reply, std::chrono::steady_clock::now() + timeout_);
   const auto deadline = std::chrono::steady_clock::now() + timeout_;
   zmq::message_t in;
   for (;;) {

@@ -13,6 +13,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <filesystem>
 #include <cmath>
 #include <fstream>
 #include <map>
@@ -41,7 +42,7 @@ TEST(Subsystems, CrankInTwoSubsystemsIsTheOneModuleRunBitForBit) {
   ASSERT_GT(expected.size(), 10000u);
   const Summary s1(whole + "/summary.json");
   EXPECT_EQ(s1.raw("subsystems"), "[]");
-  for (const char* transport : {"ipc", "tcp", "inproc", "direct"}) {
+  for (const char* transport : {"ipc", "shm", "tcp", "inproc", "direct"}) {
     const std::string out = fresh_dir(std::string("sub-crank-") + transport);
     const CommandResult r = run_coordinator(kCrank + " --transport " + transport, out);
     ASSERT_EQ(r.exit_code, 0) << transport << ": " << r.output;
@@ -149,7 +150,6 @@ TEST(Subsystems, BadSubsystemsAreRefusedNamingFileAndLine) {
   } flags[] = {
       {"--scene " + kCrankScene + " --subsystems 2", "splits a scene whose bodies name no subsystem; this one's do"},
       {"--scene chain:5 --subsystems 6", "--subsystems 6: the scene has only 5 bodies"},
-      {"--scene " + kCrankScene + " --transport shm", "a scene split into 2 subsystems: not with --transport shm yet"},
       {"--scene " + kCrankScene + " --record", "not with --record yet"},
   };
   for (const auto& f : flags) {
@@ -254,38 +254,47 @@ TEST(Subsystems, AKilledSplitRunResumesFromItsCheckpointBitForBit) {
 // One subsystem's process killed mid-run: the run stops within a few seconds naming that module (its
 // subsystem and pid), the rows committed so far stay readable, and no module process is left.
 TEST(Subsystems, AKilledSubsystemModuleIsNamedAndTheRowsKept) {
-  const std::string out = fresh_dir("sub-kill");
-  const pid_t coordinator = spawn({bin_path("coordinator"), "--no-plot", "--no-report", "--out", out, "--scene", "chain:40",
-                                   "--subsystems", "2", "--end-time", "1000", "--output-interval", "0.01"},
-                                  out + ".log");
-  std::vector<long> dynamics;
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
-  while (std::chrono::steady_clock::now() < deadline) {
-    std::ifstream pids(out + "/pids");
-    std::string role;
-    long pid = 0;
-    dynamics.clear();
-    while (pids >> role >> pid) {
-      if (role == "dynamics") dynamics.push_back(pid);
+  for (const char* transport : {"ipc", "shm"}) {
+    const std::string out = fresh_dir(std::string("sub-kill-") + transport);
+    const pid_t coordinator = spawn({bin_path("coordinator"), "--no-plot", "--no-report", "--out", out, "--scene", "chain:40",
+                                     "--subsystems", "2", "--end-time", "1000", "--output-interval", "0.01", "--transport",
+                                     transport},
+                                    out + ".log");
+    std::vector<long> dynamics;
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (std::chrono::steady_clock::now() < deadline) {
+      std::ifstream pids(out + "/pids");
+      std::string role;
+      long pid = 0;
+      dynamics.clear();
+      while (pids >> role >> pid) {
+        if (role == "dynamics") dynamics.push_back(pid);
+      }
+      const std::string rows = slurp(out + "/trajectory.csv");
+      if (dynamics.size() == 2 && std::count(rows.begin(), rows.end(), '\n') > 20) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
-    const std::string rows = slurp(out + "/trajectory.csv");
-    if (dynamics.size() == 2 && std::count(rows.begin(), rows.end(), '\n') > 20) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    ASSERT_EQ(dynamics.size(), 2u) << transport;
+    const auto killed_at = std::chrono::steady_clock::now();
+    ::kill(static_cast<pid_t>(dynamics[1]), SIGKILL);
+    int status = 0;
+    ASSERT_EQ(::waitpid(coordinator, &status, 0), coordinator);
+    const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - killed_at).count();
+    EXPECT_LE(took, 5.0) << transport;
+    EXPECT_EQ(WEXITSTATUS(status), 1) << transport;
+    const std::string log = slurp(out + ".log");
+    EXPECT_NE(log.find("dynamics module of subsystem '2' (pid " + std::to_string(dynamics[1]) + ")"), std::string::npos)
+        << transport << ": " << log;
+    const Csv rows(out + "/trajectory.csv");
+    EXPECT_GT(rows.rows(), 10u) << transport;
+    EXPECT_NE(Summary(out + "/summary.json").text("status").find("subsystem '2'"), std::string::npos) << transport;
+    for (long pid : dynamics) EXPECT_NE(::kill(static_cast<pid_t>(pid), 0), 0) << transport << ": pid " << pid << " lives";
+    // No segment of this run left in /dev/shm (each subsystem module had one).
+    const std::string prefix = "stagger-" + std::to_string(coordinator) + "-";
+    for (const auto& entry : std::filesystem::directory_iterator("/dev/shm")) {
+      EXPECT_NE(entry.path().filename().string().rfind(prefix, 0), 0u) << transport << ": left " << entry.path();
+    }
   }
-  ASSERT_EQ(dynamics.size(), 2u);
-  const auto killed_at = std::chrono::steady_clock::now();
-  ::kill(static_cast<pid_t>(dynamics[1]), SIGKILL);
-  int status = 0;
-  ASSERT_EQ(::waitpid(coordinator, &status, 0), coordinator);
-  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - killed_at).count();
-  EXPECT_LE(took, 5.0);
-  EXPECT_EQ(WEXITSTATUS(status), 1);
-  const std::string log = slurp(out + ".log");
-  EXPECT_NE(log.find("dynamics module of subsystem '2' (pid " + std::to_string(dynamics[1]) + ")"), std::string::npos) << log;
-  const Csv rows(out + "/trajectory.csv");
-  EXPECT_GT(rows.rows(), 10u);
-  EXPECT_NE(Summary(out + "/summary.json").text("status").find("subsystem '2'"), std::string::npos);
-  for (long pid : dynamics) EXPECT_NE(::kill(static_cast<pid_t>(pid), 0) == 0 && pid != dynamics[1], true) << pid;
 }
 
 }  // namespace

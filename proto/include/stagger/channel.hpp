@@ -94,7 +94,7 @@ class Client {
   /// call_into in two halves, so that requests to several modules are handled at once (the dynamics
   /// modules of a scene split into subsystems): send() sends `request` (transport direct: handles it
   /// into `reply` at once), receive() waits for its reply into `reply`. false: timed out (the send, or
-  /// the reply). Not over shared memory.
+  /// the reply).
   [[nodiscard]] bool send(Request& request, Reply& reply);
   [[nodiscard]] bool receive(const Request& request, Reply& reply);
 
@@ -111,6 +111,7 @@ class Client {
  private:
   bool wait_for(short events, std::chrono::steady_clock::time_point deadline);
   bool call_shm(Request& request, Reply& reply);
+  bool send_shm(Request& request, std::chrono::steady_clock::time_point deadline);
   bool receive_shm(std::uint64_t seq, Reply& reply, std::chrono::steady_clock::time_point deadline);
   void tick();  // the liveness check and the handshake monitor, between waits
 
