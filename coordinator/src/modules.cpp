@@ -103,11 +103,8 @@ void launch(const RunOptions& options, CurveSetup& curve, const std::string& sce
     // A scene split into K subsystems: K endpoints, subsystem by subsystem (each module may be on a host of its own).
     const std::vector<std::string> endpoints = endpoint_list(options.dynamics_endpoint);
     const std::vector<ModuleLink*> dynamics = s.dynamics();
-    if (endpoints.size() != dynamics.size()) {
-      throw Error(ErrorCode::bad_scene, "--dynamics-endpoint: " + std::to_string(endpoints.size()) + " endpoint(s) for " +
-                                            std::to_string(dynamics.size()) + " dynamics module(s)" +
-                                            (s.split() ? " (the scene's subsystems, in order: one each)"
-                                                       : " (several endpoints are for a scene split into subsystems)"));
+    if (endpoints.size() != dynamics.size()) {  // Run::plan_split names the mistake before this
+      throw Error(ErrorCode::bad_scene, "--dynamics-endpoint: not one endpoint per dynamics module");
     }
     for (std::size_t i = 0; i < dynamics.size(); ++i) {
       dynamics[i]->open(s.ctx, endpoints[i], false, options.timeout, i == 0 ? curve.dynamics : curve.more_dynamics[i - 1]);

@@ -342,6 +342,13 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
 void Run::plan_split() {
   modules_.parts = plan_subsystems(loaded_, model_, options_.subsystems, modules_.interface);
   modules_.even = static_cast<std::uint32_t>(std::max(options_.subsystems, 0));
+  if (const std::size_t given = endpoint_list(options_.dynamics_endpoint).size();
+      !options_.dynamics_endpoint.empty() && given != modules_.parts.size()) {
+    throw Error(ErrorCode::bad_scene, "--dynamics-endpoint: " + std::to_string(given) + " endpoint(s) for " +
+                                          std::to_string(modules_.parts.size()) + " dynamics module(s)" +
+                                          (modules_.split() ? " (the scene's subsystems, in order: one each)"
+                                                            : " (several endpoints are for a scene split into subsystems)"));
+  }
   if (!modules_.split()) return;
   const auto refuse = [&](bool given, const std::string& what, const std::string& why) {
     if (given) {
@@ -351,8 +358,6 @@ void Run::plan_split() {
     }
   };
   refuse(options_.record, "--record", "a recording replays one dynamics module");
-  refuse(settings_.rtol > 0.0 && options_.extrapolate > 0, "local extrapolation (--rtol with --extrapolate 2)",
-         "its restart sends one dynamics module the combined state");
   settings_.pass_link = false;  // the coordinator sends each pass to every dynamics module at once
   for (const SubsystemPart& part : modules_.parts) summary_.subsystems.push_back(part.name);
 }
@@ -828,7 +833,18 @@ void Run::settle(std::int64_t k) {
 // Init at step k (docs/protocol.md): the dynamics module takes (q, v, a), the constraint solver restarts from
 // lambda at (q, v, t) with lambda_d = 0 (Solver::restart).
 void Run::restart_modules(const RestartState& state, std::int64_t k, double t) {
-  for (ModuleLink* link : {&modules_.dyn, &modules_.con}) send_init(*link, state.q, state.v, state.a, state.lambda, k, t);
+  const std::vector<ModuleLink*> dynamics = modules_.dynamics();
+  for (std::size_t i = 0; i < dynamics.size(); ++i) {
+    if (!modules_.split()) {
+      send_init(*dynamics[i], state.q, state.v, state.a, state.lambda, k, t);
+      continue;
+    }
+    // A subsystem's module: its part of the state (the rows are the constraint module's).
+    const scene_model::SubsystemIndex& at = modules_.parts[i].index;
+    send_init(*dynamics[i], scene_model::gather(state.q, at.q), scene_model::gather(state.v, at.v),
+              scene_model::gather(state.a, at.v), Eigen::VectorXd(), k, t);
+  }
+  send_init(modules_.con, state.q, state.v, state.a, state.lambda, k, t);
 }
 
 // Local extrapolation (docs/method.md 5.10). From the state of step k (q, v, a, lambda: consistent), one step of

@@ -83,8 +83,9 @@ TEST(Subsystems, EachSubsystemIsAProcessAndTheMessagesAreTheProtocols) {
       << "passes " << passes << ", steps " << steps;
 }
 
-// A generated chain split evenly (--subsystems K), fixed point, Newton and error-controlled steps: the
-// one-module trajectory, bit for bit. A spatial chain too (quaternions: 7 coordinates, 6 velocities a body).
+// A generated chain split evenly (--subsystems K), fixed point, Newton, error-controlled steps and local
+// extrapolation (each module restarted from its part of the combined state): the one-module trajectory, bit
+// for bit. A spatial chain too (quaternions: 7 coordinates, 6 velocities a body).
 TEST(Subsystems, ChainsSplitEvenlyGiveTheOneModuleTrajectory) {
   struct Case {
     const char* label;
@@ -95,6 +96,7 @@ TEST(Subsystems, ChainsSplitEvenlyGiveTheOneModuleTrajectory) {
       {"chain", "--scene chain:30 --end-time 0.5", {2, 3, 7}},
       {"newton", "--scene chain:8 --end-time 0.05 --iteration newton", {2}},
       {"rtol", "--scene chain:10 --end-time 0.5 --rtol 1e-6", {3}},
+      {"local-extrapolation", "--scene chain:10 --end-time 0.3 --rtol 1e-6 --extrapolate 2", {2}},
       {"chain3d", "--scene chain3d:9 --end-time 0.1", {3}},
   };
   for (const Case& c : cases) {
@@ -151,6 +153,8 @@ TEST(Subsystems, BadSubsystemsAreRefusedNamingFileAndLine) {
       {"--scene " + kCrankScene + " --subsystems 2", "splits a scene whose bodies name no subsystem; this one's do"},
       {"--scene chain:5 --subsystems 6", "--subsystems 6: the scene has only 5 bodies"},
       {"--scene " + kCrankScene + " --record", "not with --record yet"},
+      {"--scene " + kCrankScene + " --dynamics-endpoint ipc:///tmp/x --constraint-endpoint ipc:///tmp/y",
+       "--dynamics-endpoint: 1 endpoint(s) for 2 dynamics module(s) (the scene's subsystems, in order: one each)"},
   };
   for (const auto& f : flags) {
     const std::string out = fresh_dir("sub-bad-flag");
