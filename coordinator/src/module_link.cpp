@@ -93,39 +93,37 @@ std::string pass_endpoint_beside(const std::string& endpoint) {
   return {};
 }
 
-void ModuleLink::call_into(wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
-               std::int64_t step, double t) {
-  bool answered = false;
+namespace {
+
+// Runs `io` (a call on the client); a failure (a dead process named by the liveness check, a reply that does
+// not parse) is rethrown saying during what, at which step and t.
+template <class Io>
+bool during(const char* what, std::int64_t step, double t, Io io) {
   try {
-    answered = client_->call_into(request, reply);
+    return io();
   } catch (const Error& e) {
-    // A dead process (the liveness check names it) or a reply that does not parse (the client,
-    // named as this module): say during what.
     throw Error(e.code(), std::string(e.what()) + " during " + what, step, t);
   }
+}
+
+}  // namespace
+
+void ModuleLink::call_into(wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
+               std::int64_t step, double t) {
+  const bool answered = during(what, step, t, [&] { return client_->call_into(request, reply); });
   if (answered) note(request, reply, step);
   check_reply(answered, reply, expected, what, step, t);
 }
 
 void ModuleLink::send(wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
                       std::int64_t step, double t) {
-  bool sent = false;
-  try {
-    sent = client_->send(request, reply);
-  } catch (const Error& e) {
-    throw Error(e.code(), std::string(e.what()) + " during " + what, step, t);
-  }
+  const bool sent = during(what, step, t, [&] { return client_->send(request, reply); });
   if (!sent) check_reply(false, reply, expected, what, step, t);  // the timeout, named
 }
 
 void ModuleLink::receive(const wire::Request& request, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
                          std::int64_t step, double t) {
-  bool answered = false;
-  try {
-    answered = client_->receive(request, reply);
-  } catch (const Error& e) {
-    throw Error(e.code(), std::string(e.what()) + " during " + what, step, t);
-  }
+  const bool answered = during(what, step, t, [&] { return client_->receive(request, reply); });
   if (answered) note(request, reply, step);
   check_reply(answered, reply, expected, what, step, t);
 }
@@ -147,12 +145,7 @@ void ModuleLink::note(const wire::Request& request, const wire::Reply& reply, st
 
 void ModuleLink::receive_into(std::uint64_t seq, wire::Reply& reply, wire::Reply::BodyCase expected, const char* what,
                               std::int64_t step, double t) {
-  bool answered = false;
-  try {
-    answered = client_->receive_into(seq, reply);
-  } catch (const Error& e) {
-    throw Error(e.code(), std::string(e.what()) + " during " + what, step, t);
-  }
+  const bool answered = during(what, step, t, [&] { return client_->receive_into(seq, reply); });
   check_reply(answered, reply, expected, what, step, t);
 }
 

@@ -14,6 +14,16 @@ namespace stagger::coordinator {
 
 namespace {
 
+// A Predict of step k to t, of size h, with predictor 0..3 (the previous commit's fields are the caller's).
+wire::Predict* fill_predict(wire::Request& request, std::int64_t k, double t, double h, int predictor) {
+  wire::Predict* p = wire::fresh(request.mutable_predict());
+  p->set_step(k);
+  p->set_t(t);
+  p->set_h(h);
+  p->set_predictor(predictor);
+  return p;
+}
+
 void get_optional(const wire::Doubles& in, int n, const char* field, Eigen::VectorXd& out) {
   if (in.empty()) out.resize(0);
   else wire::get_into(in, n, field, out);
@@ -25,11 +35,7 @@ const core::PassPoint& WireDynamics::predict(std::int64_t k, double t, double h,
                                              const core::Commit* previous) {
   k_ = k;
   t_ = t;
-  wire::Predict* p = wire::fresh(request_.mutable_predict());
-  p->set_step(k);
-  p->set_t(t);
-  p->set_h(h);
-  p->set_predictor(predictor);
+  wire::Predict* p = fill_predict(request_, k, t, h, predictor);
   if (previous) {
     p->set_commit_previous(true);
     wire::put_corrections(*previous, p->mutable_dq(), p->mutable_dv(), p->mutable_f());
@@ -161,11 +167,7 @@ const core::PassPoint& SplitDynamics::predict(std::int64_t k, double t, double h
   t_ = t;
   delta_ = 0.5 * h;
   return exchange_point("Predict", [&](Slot& slot) {
-    wire::Predict* p = wire::fresh(slot.request.mutable_predict());
-    p->set_step(k);
-    p->set_t(t);
-    p->set_h(h);
-    p->set_predictor(predictor);
+    wire::Predict* p = fill_predict(slot.request, k, t, h, predictor);
     if (previous) {
       p->set_commit_previous(true);
       put_part(*previous, slot, p->mutable_dq(), p->mutable_dv(), p->mutable_f());

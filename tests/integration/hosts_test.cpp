@@ -95,35 +95,15 @@ class Hosts {
   std::string x_, ip_, why_not_;
 };
 
-class Process {
- public:
-  Process(const std::vector<std::string>& args, std::string log) : log_(std::move(log)), pid_(spawn(args, log_)) {}
-  ~Process() {
-    if (pid_ > 0) {
-      ::kill(pid_, SIGKILL);
-      ::waitpid(pid_, nullptr, 0);
-    }
+// Waits (up to 30 s) until `csv` has a row starting with `row` ("\n1,": the row at t = 1 s).
+bool wait_for_row(const std::string& csv, const std::string& row) {
+  const auto deadline = Clock::now() + std::chrono::seconds(30);
+  while (Clock::now() < deadline) {
+    if (slurp(csv).find(row) != std::string::npos) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
-  // The exit status, or -1 if it still runs after `seconds`.
-  int wait_exit(double seconds) {
-    const auto deadline = Clock::now() + std::chrono::duration<double>(seconds);
-    while (Clock::now() < deadline) {
-      int status = 0;
-      if (::waitpid(pid_, &status, WNOHANG) == pid_) {
-        pid_ = -1;
-        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    return -1;
-  }
-  bool running() const { return pid_ > 0 && ::waitpid(pid_, nullptr, WNOHANG) == 0; }
-  std::string log() const { return slurp(log_); }
-
- private:
-  std::string log_;
-  pid_t pid_ = -1;
-};
+  return false;
+}
 
 // Modules bound with CURVE keys made for the test: the constraint module on host `con_host`, dynamics module i
 // on host dyn_hosts[i] (one of a scene split into that many subsystems, or the whole scene's).
@@ -145,7 +125,7 @@ struct RemoteModules {
     for (std::size_t i = 0; i < dyn_hosts.size(); ++i) {
       dyn.push_back("tcp://" + hosts.address(dyn_hosts[i]) + ":" + std::to_string(41001 + i));
       const std::string role = "dynamics" + std::to_string(i);
-      dynamics.push_back(std::make_unique<Process>(module(dyn_hosts[i], "dynamics_module", dyn.back(), role), dir + "/" + role + ".log"));
+      dynamics.push_back(std::make_unique<Background>(module(dyn_hosts[i], "dynamics_module", dyn.back(), role), dir + "/" + role + ".log"));
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(300));  // until they listen
   }
@@ -172,8 +152,8 @@ struct RemoteModules {
   }
   std::string dir_, scene_, con;
   std::vector<std::string> dyn;
-  std::optional<Process> constraint;
-  std::vector<std::unique_ptr<Process>> dynamics;
+  std::optional<Background> constraint;
+  std::vector<std::unique_ptr<Background>> dynamics;
 };
 
 TEST(Hosts, ModulesOnAnotherHostGiveTheLaunchedRunsTrajectory) {
@@ -198,12 +178,9 @@ TEST(Hosts, AHostThatDisappearsStopsTheRunNamingItAndTheNextRunGoesOn) {
   const RemoteModules modules(hosts, dir, kCrank, 1, {1});
   // --timeout-ms 1000: the coordinator waits 2 s for a Step on the pass link; the modules' session ends after 3 s.
   const std::string out = dir + "/run";
-  Process run(hosts.on(0, {"/bin/sh", "-c", modules.coordinator(out, "--end-time 600 --output-interval 0.1 --timeout-ms 1000")}),
+  Background run(hosts.on(0, {"/bin/sh", "-c", modules.coordinator(out, "--end-time 600 --output-interval 0.1 --timeout-ms 1000")}),
               dir + "/run.log");
-  const auto deadline = Clock::now() + std::chrono::seconds(30);
-  while (Clock::now() < deadline && slurp(out + "/trajectory.csv").find("\n1,") == std::string::npos) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
+  EXPECT_TRUE(wait_for_row(out + "/trajectory.csv", "\n1,"));
   ASSERT_TRUE(run.running()) << run.log();
   hosts.cut(1);
   const auto cut = Clock::now();
@@ -247,12 +224,9 @@ TEST(Hosts, SubsystemsOnTwoHostsGiveTheOneModuleTrajectoryAndALostHostIsNamed) {
   const std::string again_dir = fresh_dir("hosts-subsystems-2");
   const RemoteModules again(hosts, again_dir, scene, 1, {1, 2});
   const std::string out = again_dir + "/gone";
-  Process run(hosts.on(0, {"/bin/sh", "-c", again.coordinator(out, "--end-time 600 --output-interval 0.1 --timeout-ms 1000")}),
+  Background run(hosts.on(0, {"/bin/sh", "-c", again.coordinator(out, "--end-time 600 --output-interval 0.1 --timeout-ms 1000")}),
               again_dir + "/gone.log");
-  const auto deadline = Clock::now() + std::chrono::seconds(30);
-  while (Clock::now() < deadline && slurp(out + "/trajectory.csv").find("\n1,") == std::string::npos) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
+  EXPECT_TRUE(wait_for_row(out + "/trajectory.csv", "\n1,"));
   ASSERT_TRUE(run.running()) << run.log();
   hosts.cut(2);
   EXPECT_EQ(run.wait_exit(15.0), 1) << run.log();

@@ -25,36 +25,6 @@ namespace {
 const std::string kCrank = source_path("scenes/slider_crank.pbtxt");
 const std::string kCrankOneSecond = "--scene " + kCrank + " --end-time 1";
 
-// A module process started by the test, its stdout and stderr in a log file.
-class Background {
- public:
-  Background(const std::vector<std::string>& args, std::string log) : log_(std::move(log)), pid_(spawn(args, log_)) {}
-  ~Background() {
-    if (pid_ > 0) {
-      ::kill(pid_, SIGKILL);
-      ::waitpid(pid_, nullptr, 0);
-    }
-  }
-  // The exit status, or -1 if it is still running after `seconds`.
-  int wait_exit(double seconds) {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
-    while (std::chrono::steady_clock::now() < deadline) {
-      int status = 0;
-      if (::waitpid(pid_, &status, WNOHANG) == pid_) {
-        pid_ = -1;
-        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    return -1;
-  }
-  std::string log() const { return slurp(log_); }
-
- private:
-  std::string log_;  // before pid_: spawn writes to it
-  pid_t pid_ = -1;
-};
-
 // A TCP port free at this moment (the OS's choice, released again).
 int free_port() {
   const int fd = ::socket(AF_INET, SOCK_STREAM, 0);

@@ -1,9 +1,11 @@
 // Helpers shared by the tests: paths, running the real coordinator, reading its outputs.
 #pragma once
 
+#include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -14,6 +16,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 namespace stagger::test {
@@ -142,6 +145,39 @@ inline pid_t spawn(const std::vector<std::string>& args, const std::string& log)
   }
   return pid;
 }
+
+/// A process started by a test (spawn), its stdout and stderr in a log file; killed when this goes.
+class Background {
+ public:
+  Background(const std::vector<std::string>& args, std::string log) : log_(std::move(log)), pid_(spawn(args, log_)) {}
+  Background(const Background&) = delete;
+  Background& operator=(const Background&) = delete;
+  ~Background() {
+    if (pid_ > 0) {
+      ::kill(pid_, SIGKILL);
+      ::waitpid(pid_, nullptr, 0);
+    }
+  }
+  /// The exit status, or -1 if it is still running after `seconds`.
+  int wait_exit(double seconds) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+    while (std::chrono::steady_clock::now() < deadline) {
+      int status = 0;
+      if (::waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    return -1;
+  }
+  bool running() const { return pid_ > 0 && ::waitpid(pid_, nullptr, WNOHANG) == 0; }
+  std::string log() const { return slurp(log_); }
+
+ private:
+  std::string log_;  // before pid_: spawn writes to it
+  pid_t pid_ = -1;
+};
 
 /// Runs the real coordinator (which starts the two module processes) into `out` and returns
 /// its exit code and output.
