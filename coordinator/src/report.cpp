@@ -456,6 +456,15 @@ std::string summary_in_words(const scene_model::LoadedScene& scene, const Summar
   std::string text = "<p><b>" + html_escape(s.scene) + "</b>";
   if (!scene.scene.description().empty()) text += " (" + html_escape(scene.scene.description()) + ")";
   text += ": n = " + std::to_string(s.n) + " coordinates, m = " + std::to_string(s.m) + " constraint rows at the start.</p>";
+  if (!s.subsystems.empty()) {
+    std::string names;
+    for (std::size_t i = 0; i < s.subsystems.size(); ++i) {
+      names += (i ? ", " : "") + html_escape(s.subsystems[i]) +
+               (i < s.subsystem_pids.size() ? " (pid " + std::to_string(s.subsystem_pids[i]) + ")" : "");
+    }
+    text += "<p>In " + std::to_string(s.subsystems.size()) + " subsystems, each integrated by a dynamics module of its "
+            "own: " + names + "; the constraint module holds every row.</p>";
+  }
   text += "<p>Method <b>" + html_escape(s.method) + "</b>, " + html_escape(s.iteration) + " iteration, transport " +
           html_escape(s.transport) + (s.pass_link ? " (pass link)" : "") + "; ";
   if (s.rtol > 0) {

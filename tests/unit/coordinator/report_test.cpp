@@ -88,6 +88,18 @@ TEST(RunReportJson, ATrajectoryWithoutTheScenesColumnsIsNamed) {
   EXPECT_NE(missing.find("has no column 'lambda_"), std::string::npos) << missing;
 }
 
+// A split run's summary in words names its subsystems and their modules' pids (escaped: names come from the scene).
+TEST(ReportPage, TheSummaryNamesTheSubsystems) {
+  const scene_model::LoadedScene crank = scene_model::load_scene_file(test::source_path("scenes/slider_crank_subsystems.pbtxt"));
+  Summary s;
+  s.subsystems = {"crank", "<rod>"};
+  s.subsystem_pids = {101, 102};
+  const std::string words = summary_in_words(crank, s);
+  EXPECT_NE(words.find("In 2 subsystems, each integrated by a dynamics module of its own: crank (pid 101), &lt;rod&gt; (pid 102)"),
+            std::string::npos) << words;
+  EXPECT_EQ(summary_in_words(crank, Summary{}).find("each integrated by a dynamics module"), std::string::npos);
+}
+
 // Names come from scene files: none can end the data's <script> or inject markup.
 TEST(ReportPage, DataAndNamesCannotEndTheScript) {
   EXPECT_EQ(json_quote("a</script>b\"c\\"), "\"a\\u003c/script\\u003eb\\\"c\\\\\"");
