@@ -332,7 +332,13 @@ class Session {
     const auto stats0 = pass_link_->stats();
     if (!st.commit_previous()) stepper_->drop_pending();
     pass_link_->set_omit(wire::omit_mask(solver_->needs()));  // its rows are this step's now
-    stepper_->step(st.step(), st.t(), st.h() == 0.0 ? hello_h_ : st.h(), step_);
+    const double h = st.h() == 0.0 ? hello_h_ : st.h();
+    // On the fixed grid t = t0 + k h, the next step is most likely k + 1 at t0 + (k + 1) h: speculate on it
+    // (the dynamics module answers each Apply with that step's predicted point; docs/protocol.md). Not over
+    // shared memory, where the Predict it saves costs less than the speculation added to every Apply.
+    const bool grid = !peer_segment_ && st.t() == t0_ + static_cast<double>(st.step()) * h;
+    pass_link_->plan_next(grid ? st.step() + 1 : 0, t0_ + static_cast<double>(st.step() + 1) * h, h);
+    stepper_->step(st.step(), st.t(), h, step_);
     if (st.report_prediction()) wire::put(step_.q_predicted, done->mutable_q_predicted());
     wire::put(step_.q, done->mutable_q());
     wire::put(step_.v, done->mutable_v());

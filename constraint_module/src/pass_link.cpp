@@ -1,9 +1,19 @@
 #include "pass_link.hpp"
 
+#include <utility>
+
 #include "stagger_core/error.hpp"
 #include "stagger/points.hpp"
 
 namespace stagger::constraint {
+
+namespace {
+
+// Above this many velocities the speculation's copy of the next point (five vectors of n in every Apply's
+// answer) costs more than the round trip of the Predict it saves.
+constexpr int kSpeculateMaxN = 2048;
+
+}  // namespace
 
 PassLinkDynamics::PassLinkDynamics(zmq::context_t& ctx, int nq, int n, const std::string& endpoint, std::chrono::milliseconds timeout,
                                    const std::optional<wire::CurveClient>& curve, std::uint64_t session)
@@ -27,6 +37,21 @@ const core::PassPoint& PassLinkDynamics::predict(std::int64_t k, double t, doubl
                                                  const core::Commit* previous) {
   k_ = k;
   t_ = t;
+  predictor_ = predictor;
+  // The last Apply's speculation is this step's predictor when the step is the one it was computed for and the
+  // previous commit changed nothing: the next Apply tells the dynamics module to adopt it (no Predict).
+  const bool plain = previous && previous->dq.size() == 0 && previous->dv.size() == 0 && previous->f.size() == 0 &&
+                     previous->events.empty();
+  if (has_speculation_ && plain && speculated_step_ == k && speculated_t_ == t && speculated_h_ == h &&
+      speculated_predictor_ == predictor) {
+    has_speculation_ = false;
+    adopt_ = true;
+    ++speculated_steps_;
+    std::swap(adopted_, speculated_);
+    return adopted_;
+  }
+  has_speculation_ = false;
+  adopt_ = false;
   wire::Predict* p = request_.mutable_predict();
   p->Clear();
   p->set_step(k);
@@ -42,6 +67,7 @@ const core::PassPoint& PassLinkDynamics::predict(std::int64_t k, double t, doubl
 }
 
 const core::PassPoint& PassLinkDynamics::evaluate(const Eigen::VectorXd&, const Eigen::VectorXd&) {
+  has_speculation_ = adopt_ = false;
   throw Error(ErrorCode::bad_message, "the pass link runs fixed-point steps only (Newton goes through the coordinator)",
               k_, t_);
 }
@@ -50,7 +76,28 @@ const core::PassPoint& PassLinkDynamics::apply(const Eigen::VectorXd& f) {
   wire::Apply* apply = request_.mutable_apply();
   wire::put(f, apply->mutable_f());
   apply->set_omit(omit_);
-  return call_point("Apply");
+  apply->set_adopt(adopt_ ? k_ : 0);
+  adopt_ = false;
+  const bool speculate = next_step_ > 0 && n_ <= kSpeculateMaxN;
+  if (speculate) {
+    wire::Speculate* next = apply->mutable_speculate();
+    next->set_step(next_step_);
+    next->set_t(next_t_);
+    next->set_h(next_h_);
+    next->set_predictor(predictor_);
+  } else {
+    apply->clear_speculate();
+  }
+  const core::PassPoint& point = call_point("Apply");
+  has_speculation_ = speculate && reply_.point().has_speculated();
+  if (has_speculation_) {
+    wire::get_into(reply_.point().speculated(), nq_, n_, speculated_, omit_);
+    speculated_step_ = next_step_;
+    speculated_t_ = next_t_;
+    speculated_h_ = next_h_;
+    speculated_predictor_ = predictor_;
+  }
+  return point;
 }
 
 void PassLinkDynamics::commit(const core::Commit&) {

@@ -29,6 +29,17 @@ class PassLinkDynamics final : public core::DynamicsPort {
   const wire::ChannelStats& stats() const { return client_.stats(); }
   /// The DynPoint fields the replies may leave empty from now on (wire::Omit; the solver's needs).
   void set_omit(std::uint32_t omit) { omit_ = omit; }
+  /// The speculative predictor (docs/protocol.md): every Apply of the step in progress asks the dynamics module
+  /// for step `step`'s predicted point at (t, h), the step that follows if the plan holds; the next predict()
+  /// takes it without a round trip when it asks exactly that step after a commit without corrections or
+  /// events. step 0: no speculation.
+  void plan_next(std::int64_t step, double t, double h) {
+    next_step_ = step;
+    next_t_ = t;
+    next_h_ = h;
+  }
+  /// The steps whose predictor came from a speculation, without a Predict.
+  std::int64_t speculated_steps() const { return speculated_steps_; }
 
  private:
   // Sends `request_`, expects a DynPoint, unpacks it into point_. Failures name the pass link and
@@ -43,6 +54,17 @@ class PassLinkDynamics final : public core::DynamicsPort {
   wire::Reply reply_;
   core::PassPoint point_;
   std::uint32_t omit_ = 0;
+  // The speculation: the next step planned, the one the last Apply's answer carries (valid: it did), and the
+  // point a predict() took from it (kept apart from point_, which the next Apply overwrites).
+  std::int64_t next_step_ = 0;
+  double next_t_ = 0.0, next_h_ = 0.0;
+  int predictor_ = 0;
+  bool has_speculation_ = false, adopt_ = false;
+  std::int64_t speculated_step_ = 0;
+  double speculated_t_ = 0.0, speculated_h_ = 0.0;
+  int speculated_predictor_ = 0;
+  core::PassPoint speculated_, adopted_;
+  std::int64_t speculated_steps_ = 0;
 };
 
 }  // namespace stagger::constraint

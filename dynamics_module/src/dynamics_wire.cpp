@@ -50,6 +50,7 @@ class Session {
   /// is written (wire::fresh), so a reply of the same type keeps its storage (transport direct).
   void handle_into(const wire::Request& request, wire::Reply& reply) {
     const int n = model_.n();
+    if (request.body_case() != wire::Request::kApply) speculation_.reset();  // only the next Apply may adopt it
     switch (request.body_case()) {
       case wire::Request::kHello:
         select_subsystem(request.hello());  // n and m are then the subsystem's
@@ -256,10 +257,31 @@ class Session {
     if (!integrator_) throw Error(ErrorCode::bad_message, std::string(what) + " before Hello");
     return *integrator_;
   }
+  // Apply, with the pass link's speculative predictor (docs/protocol.md): `adopt` first takes the previous
+  // Apply's speculation as the state (the step committed without corrections, the next one begun); with
+  // `speculate`, the answer carries the next step's predicted point, computed on a copy (nothing changes
+  // here until an Apply adopts it). Not with events: a commit may switch forces.
   void answer_apply(const wire::Apply& apply, wire::DynPoint* point) {
-    auto& integrator = require_integrator("Apply");
+    require_integrator("Apply");
+    if (apply.adopt() > 0) {
+      if (!speculation_ || speculated_step_ != apply.adopt()) {
+        throw Error(ErrorCode::bad_message, "Apply.adopt " + std::to_string(apply.adopt()) +
+                                                ": the previous request was not an Apply speculating on that step");
+      }
+      integrator_ = std::make_unique<Integrator>(*speculation_);
+    }
+    speculation_.reset();
     wire::get_into(apply.f(), model_.n(), "Apply.f", f_);
-    wire::put(integrator.apply(f_), point, apply.omit());
+    wire::put(integrator_->apply(f_), point, apply.omit());
+    if (apply.has_speculate() && events_.empty()) {
+      const wire::Speculate& next = apply.speculate();
+      speculation_.emplace(*integrator_);
+      speculated_step_ = next.step();
+      speculation_->commit(Eigen::VectorXd(), Eigen::VectorXd(), Eigen::VectorXd());
+      wire::put(next.h() == 0.0 ? speculation_->predict(next.step(), next.predictor())
+                                : speculation_->predict(next.step(), next.t(), next.h(), next.predictor()),
+                point->mutable_speculated(), apply.omit());
+    }
   }
 
 
@@ -277,6 +299,8 @@ class Session {
   std::shared_ptr<wire::shm::Segment> segment_;
   Eigen::VectorXd f_;  // Apply.f, its storage reused
   std::unique_ptr<Integrator> integrator_;
+  std::optional<Integrator> speculation_;  // the last Apply's speculative next step (Apply.speculate)
+  std::int64_t speculated_step_ = 0;
 };
 
 }  // namespace

@@ -52,10 +52,12 @@ bool garbage_at(const std::string& role, std::int64_t step) {
 wire::Handler wrap(const std::string& role, wire::Handler handler) {
   if (!configured() || configured()->role != role) return handler;
   return [role, handler = std::move(handler)](const wire::Request& r) {
-    const std::int64_t step = r.has_predict() ? r.predict().step()
-                              : r.has_pass()  ? r.pass().step()
-                              : r.has_step()  ? r.step().step()
-                                              : -1;
+    // A step begins with its Predict, its Pass, its Step, or the Apply that adopts its speculated predictor.
+    const std::int64_t step = r.has_predict()                        ? r.predict().step()
+                              : r.has_pass()                         ? r.pass().step()
+                              : r.has_step()                         ? r.step().step()
+                              : r.has_apply() && r.apply().adopt() > 0 ? r.apply().adopt()
+                                                                     : -1;
     if (step >= 0) {
       at_step(role, step);
       if (garbage_at(role, step)) throw Error(ErrorCode::bad_message, "__garbage__");

@@ -87,7 +87,9 @@ TEST(Faults, ModuleFailuresStopTheRunCleanly) {
       {"dynamics:kill:50", "peer_failed", {"dynamics module (pid ", "killed by signal 9 (SIGKILL)", "step 50, t = 0.5 s"}, "", "", 50},
       {"constraint:kill:50", "peer_failed", {"constraint module (pid ", "killed by signal 9 (SIGKILL)", "step 50, t = 0.5 s"}, "", "", 50},
       {"constraint:exit:20", "peer_failed", {"constraint module (pid ", "exited with status 42", "step 20, t = 0.2 s"}, "", "", 20},
-      {"dynamics:stop:50", "timeout", {"dynamics module (pid ", "did not answer Predict within 1000 ms", "step 50, t = 0.5 s"}, "", "", 50},
+      // On the pass link step 50 begins with the Apply that adopts its speculated predictor (no Predict).
+      {"dynamics:stop:50", "timeout", {"dynamics module (pid ", "within 1000 ms", "step 50, t = 0.5 s"},
+       "did not answer Apply within 1000 ms on the pass link", "did not answer Predict within 1000 ms", 50},
       {"constraint:stop:70", "timeout", {"constraint module (pid ", "step 70, t = 0.7 s"},
        "did not answer Step within 2000 ms", "did not answer Pass within 1000 ms", 70},
       {"dynamics:garbage:30", "bad_message", {"dynamics module (pid ", "does not parse as stagger.wire.Reply", "step 30"}, "", "", 30},

@@ -33,8 +33,9 @@ TEST(Transport, DirectInprocIpcShmTcpBitIdentical) {
 
 // The protocol's message count (docs/protocol.md). Through the coordinator (--pass-link off): per
 // pass Pass + Apply (4 messages), per step Predict + ConCommit (4). On the pass link (the default):
-// per pass one Apply (2), per step Step and Predict (4). Both: Hello and Init to each module (8),
-// the last Commit (2) and Shutdown to each (4).
+// per pass one Apply (2), per step the Step (2): every step's predictor but the first's comes with the
+// previous step's last Apply (the speculative predictor), the first step's Predict (2). Both: Hello and
+// Init to each module (8), the last Commit (2) and Shutdown to each (4).
 TEST(Transport, MessagesPerPassMatchProtocol) {
   for (const char* link : {"off", "on"}) {
     const std::string out = fresh_dir(std::string("messages-") + link);
@@ -45,7 +46,8 @@ TEST(Transport, MessagesPerPassMatchProtocol) {
     const double passes = s.number("passes_mean") * steps;
     const double per_pass = std::string(link) == "on" ? 2 : 4;
     EXPECT_EQ(s.text("pass_link"), std::string(link) == "on" ? "true" : "false");
-    EXPECT_EQ(s.number("messages"), per_pass * passes + 4 * steps + 14) << link << ": passes " << passes << ", steps " << steps;
+    const double per_step = std::string(link) == "on" ? 2 * steps + 2 : 4 * steps;
+    EXPECT_EQ(s.number("messages"), per_pass * passes + per_step + 14) << link << ": passes " << passes << ", steps " << steps;
   }
 }
 
