@@ -199,9 +199,19 @@ TEST(Hosts, AHostThatDisappearsStopsTheRunNamingItAndTheNextRunGoesOn) {
   // The link back: the modules on B still run and, once the dead run's session has ended, serve the next one.
   hosts.mend(1);
   EXPECT_TRUE(modules.all_running());
+  // The session ends 3 s after its last request. That can be later than the cut: a Step the dead coordinator
+  // sent just before it reaches the modules when TCP retransmits it after the link is back (measured: about
+  // T + 3 s), and the constraint module runs it (its Applies keep the dynamics module's session alive). So
+  // the next coordinator tries again every 1.5 s, up to 12 s after the cut; it must get through.
   std::this_thread::sleep_until(cut + std::chrono::milliseconds(3500));
-  const CommandResult next = run_command(hosts.shell_on(0, modules.coordinator(dir + "/next", "--end-time 0.5 --timeout-ms 1000")));
+  CommandResult next;
+  for (int attempt = 0; attempt < 6; ++attempt) {
+    next = run_command(hosts.shell_on(0, modules.coordinator(dir + "/next", "--end-time 0.5 --timeout-ms 1000")));
+    if (next.exit_code == 0 || next.output.find("busy: in a session") == std::string::npos) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  }
   EXPECT_EQ(next.exit_code, 0) << next.output << modules.logs();
+  EXPECT_LE(std::chrono::duration<double>(Clock::now() - cut).count(), 15.0);
   EXPECT_NE(modules.constraint->log().find("ended: no request for 3000 ms"), std::string::npos) << modules.constraint->log();
 }
 
