@@ -6,6 +6,7 @@
 #include <utility>
 
 #include "stagger_core/error.hpp"
+#include "stagger_core/events.hpp"
 #include "stagger/fault.hpp"
 #include "stagger/points.hpp"
 #include "stagger/vectors.hpp"
@@ -71,8 +72,8 @@ const core::PassPoint& WireDynamics::call_point(const char* what) {
 }
 
 SplitDynamics::SplitDynamics(const std::vector<ModuleLink*>& links, const std::vector<SubsystemPart>& parts, int nq, int n,
-                             const scene_model::Model* interface, std::vector<scene_model::desc::Event> events)
-    : slots_(parts.size()), nq_(nq), n_(n), events_(std::move(events)) {
+                             const scene_model::Model* interface, scene_model::SceneDescription scene)
+    : slots_(parts.size()), nq_(nq), n_(n), scene_(std::move(scene)) {
   if (interface) interface_.emplace(*interface);
   for (std::size_t i = 0; i < parts.size(); ++i) {
     slots_[i].link = links.at(i);
@@ -109,31 +110,25 @@ const core::PassPoint& SplitDynamics::exchange_point(const char* what, Fill fill
 
 void SplitDynamics::add_interface() {
   q_if_ = interface_->Q(point_.q, point_.v, t_);
-  const Eigen::VectorXd a_if = interface_->inv_mass().cwiseProduct(q_if_);
-  point_.a_free += a_if;
-  point_.w += delta_ * a_if;
+  a_if_ = interface_->inv_mass().cwiseProduct(q_if_);
+  point_.a_free += a_if_;
+  point_.w += delta_ * a_if_;
 }
 
 void SplitDynamics::switch_interface(const std::vector<std::string>& fired) {
   if (!interface_) return;
   for (const std::string& name : fired) {
-    for (std::size_t i = 0; i < events_.size(); ++i) {
-      const scene_model::desc::Event& e = events_[i];
-      if ((e.name.empty() ? "event" + std::to_string(i) : e.name) != name) continue;
-      std::vector<std::string> add, remove;
-      for (const std::string& force : e.add_forces) if (interface_->has_force(force)) add.push_back(force);
-      for (const std::string& force : e.remove_forces) if (interface_->has_force(force)) remove.push_back(force);
-      interface_->set_active(interface_->changed({}, {}, add, remove));
+    if (const int i = scene_model::find_event(scene_, name); i >= 0) {
+      scene_model::apply_event_forces(scene_, static_cast<std::size_t>(i), *interface_);
     }
   }
 }
 
 void SplitDynamics::restore_events(const std::vector<bool>& fired) {
-  std::vector<std::string> names;
-  for (std::size_t i = 0; i < fired.size() && i < events_.size(); ++i) {
-    if (fired[i]) names.push_back(events_[i].name.empty() ? "event" + std::to_string(i) : events_[i].name);
+  if (!interface_) return;
+  for (std::size_t i = 0; i < fired.size() && i < scene_.events.size(); ++i) {
+    if (fired[i]) scene_model::apply_event_forces(scene_, i, *interface_);
   }
-  switch_interface(names);
 }
 
 void SplitDynamics::prepare_commit(const core::Commit& commit, double t) {

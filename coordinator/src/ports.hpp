@@ -48,9 +48,9 @@ class WireDynamics final : public core::DynamicsPort {
 class SplitDynamics final : public core::DynamicsPort {
  public:
   /// links[i] is the module of parts[i] (all three outlive this port).
-  /// `events`: the scene's (each module is told which fired at a commit; the interface forces switch with them).
+  /// `scene`: for its events (each module is told which fired at a commit; the interface forces switch with them).
   SplitDynamics(const std::vector<ModuleLink*>& links, const std::vector<SubsystemPart>& parts, int nq, int n,
-                const scene_model::Model* interface, std::vector<scene_model::desc::Event> events);
+                const scene_model::Model* interface, scene_model::SceneDescription scene);
   const core::PassPoint& predict(std::int64_t k, double t, double h, int predictor, const core::Commit* previous) override;
   const core::PassPoint& evaluate(const Eigen::VectorXd& q, const Eigen::VectorXd& v) override;
   const core::PassPoint& apply(const Eigen::VectorXd& f) override;
@@ -85,11 +85,11 @@ class SplitDynamics final : public core::DynamicsPort {
   std::vector<Slot> slots_;
   int nq_, n_;
   std::optional<scene_model::Model> interface_;
-  std::vector<scene_model::desc::Event> events_;
+  scene_model::SceneDescription scene_;
   std::int64_t k_ = 0;
   double t_ = 0.0, delta_ = 0.0;
   core::PassPoint point_;
-  Eigen::VectorXd q_if_, f_, commit_f_, q_c_;  // their storage kept from call to call
+  Eigen::VectorXd q_if_, a_if_, f_, commit_f_, q_c_;  // their storage kept from call to call
 };
 
 class WireConstraint final : public core::ConstraintPort {

@@ -496,7 +496,7 @@ void Run::start() {
     core::DynamicsPort* dynamics = dynamics_port_.get();
     if (modules_.split()) {
       split_port_ = std::make_unique<SplitDynamics>(modules_.dynamics(), modules_.parts, model_.nq(), model_.n(),
-                                                    modules_.interface.get(), loaded_.description().events);
+                                                    modules_.interface.get(), loaded_.description());
       if (checkpoint_) split_port_->restore_events(std::vector<bool>(checkpoint_->events_fired().begin(), checkpoint_->events_fired().end()));
       dynamics = split_port_.get();
     }

@@ -2,13 +2,33 @@
 
 namespace stagger::scene_model {
 
+std::string event_name(const SceneDescription& scene, std::size_t i) {
+  const std::string& name = scene.events.at(i).name;
+  return name.empty() ? "event" + std::to_string(i) : name;
+}
+
+int find_event(const SceneDescription& scene, const std::string& name) {
+  for (std::size_t i = 0; i < scene.events.size(); ++i) {
+    if (event_name(scene, i) == name) return static_cast<int>(i);
+  }
+  return -1;
+}
+
+void apply_event_forces(const SceneDescription& scene, std::size_t i, Model& model) {
+  const desc::Event& e = scene.events.at(i);
+  std::vector<std::string> add, remove;
+  for (const std::string& force : e.add_forces) if (model.has_force(force)) add.push_back(force);
+  for (const std::string& force : e.remove_forces) if (model.has_force(force)) remove.push_back(force);
+  model.set_active(model.changed({}, {}, add, remove));
+}
+
 EventMonitor::EventMonitor(const SceneDescription& scene, const Model& model) {
   for (int i = 0; i < static_cast<int>(scene.events.size()); ++i) {
     const desc::Event& e = scene.events[static_cast<std::size_t>(i)];
     const FieldPath path = FieldPath{}.child("events", i);
     if (!e.when_angle_crosses) throw SceneError(path, "event '" + e.name + "' has no trigger (when_angle_crosses)");
     Entry entry;
-    entry.name = e.name.empty() ? "event" + std::to_string(i) : e.name;
+    entry.name = event_name(scene, static_cast<std::size_t>(i));
     const FieldPath trig = path.child("when_angle_crosses");
     entry.ia = model.angle_coordinate(e.when_angle_crosses->body_a, trig.child("body_a"));
     entry.ib = model.angle_coordinate(e.when_angle_crosses->body_b, trig.child("body_b"));

@@ -166,7 +166,7 @@ class Session {
           model_.set_active(model_.initial_active());
           fired_.assign(description_.events.size(), false);
           for (int i = 0; i < state.events_fired_size() && i < static_cast<int>(description_.events.size()); ++i) {
-            if (state.events_fired(i)) apply_event(event_name(static_cast<std::size_t>(i)));
+            if (state.events_fired(i)) apply_event(scene_model::event_name(description_, static_cast<std::size_t>(i)));
           }
         }
         reply.mutable_ack();
@@ -194,7 +194,7 @@ class Session {
       } else {
         const scene_model::Partition p = scene_model::partition(description_, even);
         const auto it = std::find(p.names.begin(), p.names.end(), hello.subsystem());
-        if (it == p.names.end() || hello.subsystem().empty()) {
+        if (it == p.names.end()) {
           std::string names;
           for (const std::string& name : p.names) names += (names.empty() ? "'" : ", '") + name + "'";
           throw Error(ErrorCode::handshake, "dynamics module: Hello.subsystem '" + hello.subsystem() +
@@ -233,24 +233,16 @@ class Session {
   }
 
   // A subsystem's module: the force changes of the scene's event `name` (those of its own forces).
-  std::string event_name(std::size_t i) const {
-    const std::string& name = description_.events[i].name;
-    return name.empty() ? "event" + std::to_string(i) : name;
-  }
+  // A subsystem's module: the force changes of the scene's event `name` (those of its own forces).
   void apply_event(const std::string& name) {
-    for (std::size_t i = 0; i < description_.events.size(); ++i) {
-      const scene_model::desc::Event& e = description_.events[i];
-      if (event_name(i) != name) continue;
-      fired_.resize(description_.events.size(), false);
-      fired_[i] = true;
-      std::vector<std::string> add, remove;
-      for (const std::string& force : e.add_forces) if (model_.has_force(force)) add.push_back(force);
-      for (const std::string& force : e.remove_forces) if (model_.has_force(force)) remove.push_back(force);
-      model_.set_active(model_.changed({}, {}, add, remove));
-      return;
+    const int i = scene_model::find_event(description_, name);
+    if (i < 0) {
+      throw Error(ErrorCode::bad_message, "dynamics module: Predict.fired or Commit.fired names '" + name +
+                                              "', not an event of the scene");
     }
-    throw Error(ErrorCode::bad_message, "dynamics module: Predict.fired or Commit.fired names '" + name +
-                                            "', not an event of the scene");
+    fired_.resize(description_.events.size(), false);
+    fired_[static_cast<std::size_t>(i)] = true;
+    scene_model::apply_event_forces(description_, static_cast<std::size_t>(i), model_);
   }
 
   Integrator& require_integrator(const char* what) {

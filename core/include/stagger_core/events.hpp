@@ -63,4 +63,12 @@ std::vector<int> row_map(const Model& before, const Model& after);
 /// The same from the active rows' ids (Model::active_row_ids) before and after.
 std::vector<int> row_map(const std::vector<int>& before, const std::vector<int>& after);
 
+/// The name event i of `scene` goes by: its own, or "event<i>" when it has none.
+std::string event_name(const SceneDescription& scene, std::size_t i);
+/// The index of the event that goes by `name`, or -1.
+int find_event(const SceneDescription& scene, const std::string& name);
+/// Switches the forces of `model` that event i of `scene` adds or removes, of those `model` has (a subsystem's
+/// model, or the coordinator's model of the forces between subsystems, holds some of the scene's forces only).
+void apply_event_forces(const SceneDescription& scene, std::size_t i, Model& model);
+
 }  // namespace stagger::scene_model
