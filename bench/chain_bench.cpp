@@ -17,14 +17,14 @@
 
 namespace {
 
-void run_chain(benchmark::State& state, const char* transport, bool loop = false) {
+void run_chain(benchmark::State& state, const char* transport, bool loop = false, int steps = 20) {
   using namespace stagger;
   const int links = static_cast<int>(state.range(0));
   coordinator::RunOptions options =
       bench::options_for(loop ? scene_model::loop_scene(links) : scene_model::chain_scene(links), transport, "chain");
   if (!loop) {
-    options.overrides.end_time = 0.02;
-    options.overrides.output_interval = 0.02;
+    options.overrides.end_time = 1e-3 * steps;
+    options.overrides.output_interval = options.overrides.end_time;
   }
   bench::Totals totals;
   if (!bench::run_all(state, options, totals)) return;
@@ -61,6 +61,16 @@ BENCHMARK(BM_LoopDirect)->RangeMultiplier(10)->Range(10, 1000)->Unit(benchmark::
 BENCHMARK(BM_ChainIpc)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->Iterations(2);
 void BM_ChainShm(benchmark::State& state) { run_chain(state, "shm"); }
 BENCHMARK(BM_ChainShm)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->Iterations(2);
+
+// The transports' steady cost on the chain (scripts/transport-bench): 200 steps, not 20. The first
+// steps of a run over processes cost more than the rest (the modules' first touch of their memory and
+// of the segments' pages; measured on chain:1000 over shm, the first two steps take 2.5 ms more than
+// in-process), and in 20 steps that start-up is half the figure.
+constexpr const char* kSteadyTransports[] = {"direct", "shm", "ipc"};
+void BM_ChainSteady(benchmark::State& state) {
+  run_chain(state, kSteadyTransports[state.range(1)], false, 200);
+}
+BENCHMARK(BM_ChainSteady)->ArgsProduct({{1000, 10000}, {0, 1, 2}})->Unit(benchmark::kMillisecond)->Iterations(2);
 
 // The spatial chain (scene_model::chain3d_scene: N rigid rods on ball joints, at its h = min(1e-3, 0.1/N)),
 // in-process: us per body per step (issue 13's target: <= 2 us at N = 10,000, and the slope of the cost against

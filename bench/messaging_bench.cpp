@@ -3,8 +3,9 @@
 //    (a DynPoint of the crank is about 180 bytes) to an echo thread; tcp-curve is tcp with CURVE, as
 //    every launched tcp run has it since issue 12 (per-run keys);
 //  - BM_StaggerPass/<transport>: the coordinator with both modules (threads for inproc, child
-//    processes for ipc, shm and tcp) on the crank, 1 s at h = 0.01, reported per pass (counter
-//    us_per_pass) and per step.
+//    processes for ipc, shm and tcp) on the crank, 20 s at h = 0.01 (2000 steps: the steady cost;
+//    the first 100 steps cost more, the segments' pages and the caches are cold), reported per pass
+//    (counter us_per_pass) and per step.
 //  - BM_ShmRoundTrip/<spin|futex>/<bytes>, BM_PipeRoundTrip: the floor between two processes.
 // Run: build/bin/messaging_bench --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 #include <benchmark/benchmark.h>
@@ -169,8 +170,9 @@ void BM_StaggerPass(benchmark::State& state) {
   coordinator::RunOptions options = bench::options_for(
       scene_model::load_scene_file(std::string(STAGGER_SOURCE_DIR) + "/scenes/slider_crank.pbtxt"),
       kTransports[state.range(0)], "pass");
-  options.overrides.end_time = 1.0;
+  options.overrides.end_time = 20.0;
   options.overrides.h = 0.01;
+  options.overrides.output_interval = 0.1;
   options.overrides.tol = 1e-10;
   options.overrides.max_passes = 10;
   bench::Totals totals;

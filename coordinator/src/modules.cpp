@@ -217,14 +217,19 @@ void start_modules(const RunOptions& options, CurveSetup& curve, const std::stri
 namespace {
 
 // The ring of the constraint module's replies to the coordinator: how many StepDone of a batch may
-// wait for the coordinator (which may sleep) before the constraint module waits for it.
-constexpr int kStepRing = 16;
+// wait for the coordinator (which sleeps, and is woken once half of them are there) before the
+// constraint module waits for it. As many as fit in 8 MB, 16 to 256: each wake of the coordinator
+// takes a core from a module for a while (on two cores), so the fewer the better; docs/performance.md.
+int step_ring(std::size_t capacity) {
+  constexpr std::size_t kRingBytes = std::size_t{8} << 20;
+  return static_cast<int>(std::clamp<std::size_t>(kRingBytes / (capacity + 64), 16, 256));
+}
 
 // Transport shm: the two segments of the run, before the Hellos that name them.
 void create_segments(SharedMemory& shm, const HandshakeData& d) {
   const std::size_t capacity = static_cast<std::size_t>(wire::max_message_bytes(d.nq, d.all_rows));
   shm.dyn = std::make_shared<wire::shm::Segment>(wire::shm::Segment::create(shm.dyn_name, 2, capacity, shm.token));
-  shm.con = std::make_shared<wire::shm::Segment>(wire::shm::Segment::create(shm.con_name, 1, capacity, shm.token, kStepRing));
+  shm.con = std::make_shared<wire::shm::Segment>(wire::shm::Segment::create(shm.con_name, 1, capacity, shm.token, step_ring(capacity)));
   shm.more_dyn.clear();
   for (const std::string& name : shm.more_dyn_names) {  // no pass link in a split run: one link each
     shm.more_dyn.push_back(std::make_shared<wire::shm::Segment>(wire::shm::Segment::create(name, 1, capacity, shm.token)));

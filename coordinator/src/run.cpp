@@ -159,7 +159,7 @@ class Run {
   static constexpr int kMaxEventCuts = 20;
   static constexpr std::int64_t kMaxStepsPerOutput = 100000;  // accepted steps between two output times
   static constexpr std::int64_t kMaxMinHSteps = 100;  // accepted at the minimum h: then the run stops
-  static constexpr int kShmBatch = 64;  // fixed steps per Step request over shm (Step.count)
+  static constexpr int kShmBatch = 1024;  // fixed steps per Step request over shm (Step.count)
   static constexpr double kRingingFraction = 0.25;  // check_velocity: the alternating part of B v + dPhi/dt
   static constexpr int kVelocitySettleSteps = 10;  // after an event that added rows (check_velocity)
   static constexpr double kPhiWarnFactor = 100.0;     // with rtol: max |Phi| above this x (atol + rtol) warns
