@@ -249,16 +249,34 @@ bool wait_change(std::atomic<std::uint32_t>& word, std::atomic<std::uint32_t>& s
     }
     if (Clock::now() >= spin_end) break;
   }
-  policy.budget = std::min(policy.spin, std::max(budget / 2, nanoseconds(1000)));
+  // After the sleep: a wait that ended within the longest spin (its wake-up included) would have been
+  // caught by spinning, so the next one spins in full; only a longer one (the peer was not running)
+  // halves it. Halving on every sleep alone spiralled down: once the budget fell below one round trip
+  // (about 1.3 us), every wait slept and woke in 10-15 us, and nothing brought it back (the pendulum
+  // over 2000 s took twice the time per pass of its first 400 s).
+  const auto adapt = [&] {
+    policy.budget = (Clock::now() - spin_end) + budget <= policy.spin  // the whole wait
+                        ? policy.spin
+                        : std::min(policy.spin, std::max(budget / 2, nanoseconds(1000)));
+  };
   for (;;) {
     const auto now = Clock::now();
-    if (now >= deadline) return word.load(std::memory_order_acquire) != seen;
+    if (now >= deadline) {
+      adapt();
+      return word.load(std::memory_order_acquire) != seen;
+    }
     const auto slice = std::min<Clock::duration>(deadline - now, std::chrono::milliseconds(50));
     sleepers.fetch_add(1, std::memory_order_seq_cst);
     if (word.load(std::memory_order_seq_cst) == seen) futex_wait(word, seen, slice);
     sleepers.fetch_sub(1, std::memory_order_seq_cst);
-    if (word.load(std::memory_order_acquire) != seen) return true;
-    if (tick && !tick()) return false;
+    if (word.load(std::memory_order_acquire) != seen) {
+      adapt();
+      return true;
+    }
+    if (tick && !tick()) {
+      adapt();
+      return false;
+    }
   }
 }
 

@@ -29,9 +29,10 @@ inline constexpr std::uint64_t kMagic = 0x5354414747455253ull;  // "STAGGERS"
 inline constexpr int kMaxLinks = 2;
 
 /// How long a waiter spins before it sleeps on the futex (docs/performance.md measures the choice).
-/// Adaptive: a wait that outlasted its spin halves the next one's (to 1 us), a wait that ended while
-/// spinning doubles it (to `spin`), so a loaded machine, where the peer is often not running, sleeps at
-/// once and a quiet one spins through a pass.
+/// Adaptive: a wait that lasted longer than `spin` in all (the peer was not running) halves the next
+/// one's spin (to 1 us); a wait that ended while spinning doubles it, and one that slept but ended
+/// within `spin` (spinning would have caught it) restores it in full (to `spin`). So a loaded machine,
+/// where the peer is often not running, sleeps at once and a quiet one spins through a pass.
 struct SpinPolicy {
   std::chrono::nanoseconds spin{std::chrono::microseconds(50)};  // the most a wait spins (pause hint)
   mutable std::chrono::nanoseconds budget{-1};                     // this waiter's spin now (-1: spin)

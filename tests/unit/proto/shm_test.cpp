@@ -5,11 +5,14 @@
 #include "stagger/shm.hpp"
 
 #include <fcntl.h>
+#include <linux/futex.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
+#include <sys/syscall.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <filesystem>
 #include <string>
@@ -214,6 +217,45 @@ TEST(Shm, WaitIsBoundedAndWatchesThePeer) {
   const auto start2 = std::chrono::steady_clock::now();
   EXPECT_THROW((void)client.call_into(request, reply), Error);
   EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start2).count(), 0.2);
+}
+
+// The spin's adaptation (shm::SpinPolicy): a wait that slept but ended within the longest spin gets
+// the whole spin back (spinning would have caught it; halving it on every sleep once spiralled down to
+// 1 us, below one round trip, and stayed there); a wait longer than the spin halves it; one that ended
+// while spinning doubles it. The margins are tenfold, so a loaded machine does not change the outcome.
+TEST(Shm, SpinAdaptsToHowLongTheWaitWas) {
+  std::atomic<std::uint32_t> word{0}, sleepers{0};
+  const auto forever = std::chrono::steady_clock::now() + 10s;
+  const auto change_after = [&](std::chrono::milliseconds delay) {
+    return std::thread([&word, delay] {
+      std::this_thread::sleep_for(delay);
+      word.fetch_add(1);
+      ::syscall(SYS_futex, reinterpret_cast<std::uint32_t*>(&word), FUTEX_WAKE, 1, nullptr, nullptr, 0);
+    });
+  };
+  // Slept (the budget of 1 us ran out at once) and woke after ~20 ms, within the spin of 500 ms.
+  shm::SpinPolicy quick{500ms};
+  quick.budget = 1us;
+  std::thread a = change_after(20ms);
+  EXPECT_TRUE(shm::wait_change(word, sleepers, 0, forever, quick, {}));
+  a.join();
+  EXPECT_EQ(quick.budget, std::chrono::nanoseconds(500ms));
+  // Slept and woke after ~200 ms, ten times the spin of 20 ms: halved.
+  shm::SpinPolicy slow{20ms};
+  slow.budget = 4ms;
+  std::thread b = change_after(200ms);
+  EXPECT_TRUE(shm::wait_change(word, sleepers, 1, forever, slow, {}));
+  b.join();
+  EXPECT_EQ(slow.budget, std::chrono::nanoseconds(2ms));
+  // Ended while spinning (the word had changed already): doubled, at most the spin.
+  EXPECT_TRUE(shm::wait_change(word, sleepers, 0, forever, slow, {}));
+  EXPECT_EQ(slow.budget, std::chrono::nanoseconds(2ms));  // returned before spinning: unchanged
+  shm::SpinPolicy spinning{10s};
+  spinning.budget = 4s;
+  std::thread c = change_after(20ms);
+  EXPECT_TRUE(shm::wait_change(word, sleepers, 2, forever, spinning, {}));
+  c.join();
+  EXPECT_EQ(spinning.budget, std::chrono::nanoseconds(8s));
 }
 
 // A request larger than the frame is refused before anything is written, naming both sizes.
