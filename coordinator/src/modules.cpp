@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <unistd.h>
 
+#include <cctype>
 #include <cerrno>
 #include <cstdio>
 
@@ -30,13 +31,22 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// The private ipc folders of runs whose coordinator is gone (SIGKILL leaves them): /tmp/stagger-*
-// of this user with an `owner` file naming a pid that no longer exists.
+// Whether `name` is one mkdtemp("/tmp/stagger-XXXXXX") makes: "stagger-" and six letters or digits.
+bool run_dir_name(const std::string& name) {
+  constexpr std::size_t kPrefix = 8;  // "stagger-"
+  if (name.size() != kPrefix + 6 || name.rfind("stagger-", 0) != 0) return false;
+  return std::all_of(name.begin() + kPrefix, name.end(), [](char c) { return std::isalnum(static_cast<unsigned char>(c)); });
+}
+
+// The private ipc folders of runs whose coordinator is gone (SIGKILL leaves them): /tmp/stagger-XXXXXX
+// of this user with an `owner` file naming a pid that no longer exists. Only mkdtemp's names are
+// opened: other /tmp/stagger-* folders (a test suite's outputs, thousands of them after some runs)
+// made every start read each one (19,000 here: 0.1 s per run).
 void remove_stale_run_dirs() {
   std::error_code ec;
   for (const auto& entry : fs::directory_iterator("/tmp", ec)) {
     const std::string name = entry.path().filename().string();
-    if (name.rfind("stagger-", 0) != 0 || !entry.is_directory(ec)) continue;
+    if (!run_dir_name(name) || !entry.is_directory(ec)) continue;
     std::ifstream owner(entry.path() / "owner");
     long long pid = 0;
     if (!(owner >> pid) || pid <= 0) continue;  // not a run folder of this kind: leave it

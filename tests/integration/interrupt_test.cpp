@@ -125,10 +125,15 @@ TEST(Interrupt, NextRunRemovesFoldersOfKilledRuns) {
   const std::string stale = tmpl;
   std::ofstream(stale + "/owner") << dead << "\n";
   std::ofstream(stale + "/dynamics") << "";
+  // Not a name mkdtemp makes: not a run folder, left alone (and not read: a test suite's thousands of
+  // /tmp/stagger-test-* folders once cost every start 0.1 s).
+  const std::string other = fresh_dir("owner-of-a-dead-pid");
+  std::ofstream(other + "/owner") << dead << "\n";
   const std::string out = fresh_dir("interrupt-stale");
   const CommandResult r = run_coordinator("--end-time 0.1 --no-plot", out);
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_FALSE(fs::exists(stale)) << stale << " stayed";
+  EXPECT_TRUE(fs::exists(other + "/owner")) << other << " was removed";
 }
 
 // The default output folder is results/<scene>-<method> with the name reduced to letters, digits,

@@ -19,16 +19,43 @@
 #include <thread>
 #include <vector>
 
+#include <gtest/gtest.h>
+
 namespace stagger::test {
 
 inline std::string source_path(const std::string& relative) { return std::string(STAGGER_SOURCE_DIR) + "/" + relative; }
 inline std::string bin_path(const std::string& program) { return std::string(STAGGER_BIN_DIR) + "/" + program; }
+
+/// The directories fresh_dir made in this test process: removed after the last test if every test
+/// passed (a failed test's files stay for a look; its messages name them). Left behind, a suite's
+/// folders filled /tmp run after run (19,000 of them, 10 GB here).
+class FreshDirs : public ::testing::Environment {
+ public:
+  static FreshDirs& instance() {
+    static FreshDirs* const dirs = [] {
+      auto* made = new FreshDirs;
+      ::testing::AddGlobalTestEnvironment(made);  // gtest owns it and calls TearDown after the last test
+      return made;
+    }();
+    return *dirs;
+  }
+  void add(const std::filesystem::path& dir) { dirs_.push_back(dir); }
+  void TearDown() override {
+    if (!::testing::UnitTest::GetInstance()->Passed()) return;
+    std::error_code ec;
+    for (const auto& dir : dirs_) std::filesystem::remove_all(dir, ec);
+  }
+
+ private:
+  std::vector<std::filesystem::path> dirs_;
+};
 
 /// A fresh, empty directory under the system temp dir, unique to this test.
 inline std::string fresh_dir(const std::string& name) {
   const auto dir = std::filesystem::temp_directory_path() / ("stagger-test-" + std::to_string(::getpid()) + "-" + name);
   std::filesystem::remove_all(dir);
   std::filesystem::create_directories(dir);
+  FreshDirs::instance().add(dir);
   return dir.string();
 }
 
