@@ -50,6 +50,7 @@ class Session {
   void handle_into(const wire::Request& request, wire::Reply& reply) {
     const int n = model_.n();
     const int m = model_.m();
+    if (ahead_.step >= 0 && answer_ahead(request, reply)) return;
     switch (request.body_case()) {
       case wire::Request::kHello: {
         const wire::Hello& hello = request.hello();
@@ -118,8 +119,9 @@ class Session {
         return;
       }
       case wire::Request::kStep:
-        if (request.step().count() > 1) run_batch(request.step(), reply);
+        if (request.step().count() > 1 && wire::current_emitter()) run_batch(request.step(), reply);
         else run_step(request.step(), wire::fresh(reply.mutable_step_done()));
+        if (request.step().count() > 1 && !wire::current_emitter()) go_ahead(request.step(), request.step().step() + 1);
         return;
       case wire::Request::kRollback:
         rollback(request.rollback().step());
@@ -376,11 +378,66 @@ class Session {
     }
   }
 
+  // Step.count > 1 over sockets (docs/protocol.md "Steps in batches"): once the reply to step k is sent,
+  // step k + 1 of the batch is computed (wire::after_reply) while the coordinator reads that reply; the
+  // coordinator's Step for k + 1 is then answered with it. Where no socket serves the request (direct),
+  // the batch is that one step.
+  void go_ahead(const wire::Step& st, std::int64_t k) {
+    if (k >= st.step() + st.count()) return;
+    wire::Step next = st;
+    next.set_step(k);
+    next.set_t(t0_ + static_cast<double>(k) * (st.h() == 0.0 ? hello_h_ : st.h()));  // as the coordinator's t0 + k h
+    next.set_commit_previous(true);
+    next.set_count(static_cast<int>(st.step() + st.count() - k));  // the batch's rest, this step included
+    (void)wire::after_reply([this, next] {
+      ahead_.step = next.step();
+      ahead_.request = next;
+      const wire::Request inner = [&] {
+        wire::Request r;
+        *r.mutable_step() = next;
+        return r;
+      }();
+      // As a request would be answered: an error is this step's ErrorReply. (Fault injection acts when the
+      // coordinator's Step for it comes, as before: a module killed the moment it has sent step k's reply
+      // could lose that reply in ZeroMQ's queue, with or without computing ahead.)
+      wire::handle_request_into([this](const wire::Request& r, wire::Reply& out) { run_step(r.step(), wire::fresh(out.mutable_step_done())); },
+                                inner, ahead_.reply);
+    });
+  }
+
+  // The request while a step was computed ahead: the coordinator's Step for it (same step, t and h) is
+  // answered with it, and the next of the batch goes ahead; a Shutdown or a Hello (the next session, its
+  // coordinator gone) drops it; anything else is refused (the modules are a step further than it assumes).
+  // False: not answered here.
+  bool answer_ahead(const wire::Request& request, wire::Reply& reply) {
+    const wire::Step& want = ahead_.request;
+    const std::int64_t k = ahead_.step;
+    ahead_.step = -1;
+    if (request.has_shutdown() || request.has_hello()) return false;
+    const bool same = request.has_step() && request.step().step() == k && request.step().t() == want.t() &&
+                      request.step().h() == want.h() && request.step().count() <= 1;
+    if (!same) {
+      throw Error(ErrorCode::bad_message, "constraint module: step " + std::to_string(k) +
+                                              " of the Step batch was computed ahead; a " +
+                                              (request.has_step() ? "Step of step " + std::to_string(request.step().step())
+                                                                  : std::string("request of another kind")) +
+                                              " cannot follow it (docs/protocol.md \"Steps in batches\")");
+    }
+    reply = ahead_.reply;
+    if (!reply.has_error()) go_ahead(want, k + 1);
+    return true;
+  }
+
   Solver& require_solver(const char* what) {
     if (!solver_) throw Error(ErrorCode::bad_message, std::string(what) + " before Hello");
     return *solver_;
   }
 
+  struct Ahead {              // a step of a batch computed ahead, over sockets (go_ahead)
+    std::int64_t step = -1;   // -1: none
+    wire::Step request;       // the Step it answers
+    wire::Reply reply;        // its StepDone or ErrorReply
+  } ahead_;
   scene_model::Model model_;  // the solver holds a reference: replaced in place on an event
   scene_model::EventMonitor events_;
   std::uint64_t digest_;

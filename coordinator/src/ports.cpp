@@ -237,10 +237,14 @@ void WireConstraint::commit(std::int64_t k, double t, double h, const Eigen::Vec
 void PassLinkRunner::step(std::int64_t k, double t, double h, core::StepResult& out) {
   // A failure of the dynamics module on the pass link comes back with ErrorReply.origin "dynamics":
   // the link names that module (con_.watch_also(dyn_)).
-  if (batch_seq_ != 0 && k == batch_next_ && k <= batch_last_) {
+  const bool in_batch = batch_seq_ != 0 && k == batch_next_ && k <= batch_last_;
+  if (in_batch && shared_batches_) {
     con_.receive_into(batch_seq_, reply_, wire::Reply::kStepDone, "Step", k, t);
   } else {
-    const std::int64_t count = max_batch_ > 1 && planned_last_ > k ? std::min<std::int64_t>(max_batch_, planned_last_ - k + 1) : 1;
+    // Over sockets a step of the batch in progress is asked with a Step of its own (no count): the
+    // constraint module began it when it sent the previous step's reply, and answers once it is done.
+    const std::int64_t count =
+        !in_batch && max_batch_ > 1 && planned_last_ > k ? std::min<std::int64_t>(max_batch_, planned_last_ - k + 1) : 1;
     wire::Step* st = wire::fresh(request_.mutable_step());
     st->set_step(k);
     st->set_t(t);
@@ -249,8 +253,10 @@ void PassLinkRunner::step(std::int64_t k, double t, double h, core::StepResult& 
     st->set_report_prediction(report_prediction_);
     if (count > 1) st->set_count(static_cast<int>(count));
     con_.call_into(request_, reply_, wire::Reply::kStepDone, "Step", k, t);
-    batch_seq_ = count > 1 ? request_.seq() : 0;
-    batch_last_ = k + count - 1;
+    if (!in_batch) {
+      batch_seq_ = count > 1 ? request_.seq() : 0;
+      batch_last_ = k + count - 1;
+    }
   }
   batch_next_ = k + 1;
   const wire::StepDone& done = reply_.step_done();
@@ -292,8 +298,11 @@ void PassLinkRunner::rollback(std::int64_t k) {
 
 void PassLinkRunner::flush() {
   if (!has_pending_) return;
-  dynamics_port_.commit_at(k_, t_, pending_);
   has_pending_ = false;
+  // The run ended inside a batch (a warning that stops it): the constraint module has begun step k + 1,
+  // ahead, and its first message on the pass link committed step k in the dynamics module already.
+  if (batch_seq_ != 0 && batch_next_ <= batch_last_) return;
+  dynamics_port_.commit_at(k_, t_, pending_);
 }
 
 void FaultyRunner::step(std::int64_t k, double t, double h, core::StepResult& out) {

@@ -126,8 +126,13 @@ class PassLinkRunner final : public core::StepRunner {
   void rollback(std::int64_t k) override;
   /// Ask for the predictor's q with every step (the error estimate of --rtol).
   void report_prediction(bool on) { report_prediction_ = on; }
-  /// Transport shm: up to `count` steps per Step request (Step.count), each StepDone read as it comes.
-  void allow_batches(int count) { max_batch_ = count; }
+  /// Up to `count` steps per Step request (Step.count). `shared`: transport shm, each StepDone read from
+  /// the ring as it comes; else (sockets) each following step asked with its own Step, which the
+  /// constraint module has begun computing when it sent the previous reply (docs/protocol.md).
+  void allow_batches(int count, bool shared) {
+    max_batch_ = count;
+    shared_batches_ = shared;
+  }
   /// The steps from the next one to `last` will be asked in order, at the fixed h, at t = t0 + k h and
   /// without a rollback: they may go to the constraint module in batches. 0: no such promise.
   void plan(std::int64_t last) { planned_last_ = last; }
@@ -145,6 +150,7 @@ class PassLinkRunner final : public core::StepRunner {
   bool report_prediction_ = false;
   wire::ChannelStats stats_;
   int max_batch_ = 1;
+  bool shared_batches_ = false;
   std::int64_t planned_last_ = 0;
   std::uint64_t batch_seq_ = 0;  // the Step request of the batch in progress (0: none)
   std::int64_t batch_next_ = 0, batch_last_ = 0;

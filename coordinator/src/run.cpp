@@ -159,7 +159,7 @@ class Run {
   static constexpr int kMaxEventCuts = 20;
   static constexpr std::int64_t kMaxStepsPerOutput = 100000;  // accepted steps between two output times
   static constexpr std::int64_t kMaxMinHSteps = 100;  // accepted at the minimum h: then the run stops
-  static constexpr int kShmBatch = 1024;  // fixed steps per Step request over shm (Step.count)
+  static constexpr int kBatch = 1024;  // fixed steps per Step request on the pass link (Step.count)
   static constexpr double kRingingFraction = 0.25;  // check_velocity: the alternating part of B v + dPhi/dt
   static constexpr int kVelocitySettleSteps = 10;  // after an event that added rows (check_velocity)
   static constexpr double kPhiWarnFactor = 100.0;     // with rtol: max |Phi| above this x (atol + rtol) warns
@@ -488,7 +488,7 @@ void Run::start() {
     modules_.con.set_timeout(2 * options_.timeout);
     auto runner = std::make_unique<PassLinkRunner>(modules_.con, *dynamics_port_, model_);
     runner->report_prediction(controlled_);
-    if (options_.transport == "shm") runner->allow_batches(kShmBatch);
+    if (options_.transport != "direct") runner->allow_batches(kBatch, options_.transport == "shm");
     pass_link_runner_ = runner.get();
     runner_ = std::move(runner);
   } else {

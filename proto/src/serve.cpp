@@ -169,13 +169,20 @@ std::string handle_bytes(const Handler& handler, const void* data, std::size_t s
 
 namespace {
 
-// One request from a socket that polled readable: handled, answered. False when it was a Shutdown.
+thread_local std::function<void()>* pending_work = nullptr;  // after_reply's slot, while a socket's request is handled
+
+// One request from a socket that polled readable: handled, answered, then the work the handler left for
+// after the reply (after_reply). False when it was a Shutdown.
 bool serve_one(zmq::socket_t& s, const Handler& handler, bool& failed) {
   zmq::message_t in;
   if (!s.recv(in, zmq::recv_flags::dontwait)) return true;
   bool stop = false;
+  std::function<void()> work;
+  pending_work = &work;
   const std::string out = handle_bytes(handler, in.data(), in.size(), &stop);
+  pending_work = nullptr;
   if (!s.send(zmq::buffer(out), zmq::send_flags::none)) failed = true;
+  if (work && !stop && !failed) work();
   return !stop;
 }
 
@@ -279,6 +286,12 @@ bool serve_frame(shm::Segment& segment, shm::LinkHeader& link, const Handler& ha
 }  // namespace
 
 Emitter* current_emitter() { return current; }
+
+bool after_reply(std::function<void()> work) {
+  if (!pending_work) return false;
+  *pending_work = std::move(work);
+  return true;
+}
 
 namespace {
 

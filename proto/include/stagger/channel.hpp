@@ -145,6 +145,12 @@ class Emitter {
 /// The emitter of the request being handled in this thread, or null (not over shared memory).
 Emitter* current_emitter();
 
+/// Over sockets: `work` runs once the reply to the request being handled in this thread has been sent,
+/// before the next request is read (a Step batch computes its next step while the coordinator reads
+/// this one's reply). False, and nothing kept, where no socket serves this request (transport direct,
+/// shared memory, a replay).
+bool after_reply(std::function<void()> work);
+
 /// Handles one serialized request: parses it, calls the handler (an exception becomes an
 /// ErrorReply), returns the serialized reply. `shutdown` is set for a Shutdown request.
 std::string handle_bytes(const Handler& handler, const void* data, std::size_t size, bool* shutdown);
