@@ -251,9 +251,9 @@ bool wait_change(std::atomic<std::uint32_t>& word, std::atomic<std::uint32_t>& s
   }
   // After the sleep: a wait that ended within the longest spin (its wake-up included) would have been
   // caught by spinning, so the next one spins in full; only a longer one (the peer was not running)
-  // halves it. Halving on every sleep alone spiralled down: once the budget fell below one round trip
-  // (about 1.3 us), every wait slept and woke in 10-15 us, and nothing brought it back (the pendulum
-  // over 2000 s took twice the time per pass of its first 400 s).
+  // halves it. Halving after every sleep could spiral down: once the budget is below one round trip
+  // (about 1.3 us here), every wait sleeps and wakes in 10-15 us, none ends while spinning, and nothing
+  // brings the spin back.
   const auto adapt = [&] {
     policy.budget = (Clock::now() - spin_end) + budget <= policy.spin  // the whole wait
                         ? policy.spin

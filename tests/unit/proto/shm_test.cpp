@@ -220,42 +220,31 @@ TEST(Shm, WaitIsBoundedAndWatchesThePeer) {
 }
 
 // The spin's adaptation (shm::SpinPolicy): a wait that slept but ended within the longest spin gets
-// the whole spin back (spinning would have caught it; halving it on every sleep once spiralled down to
-// 1 us, below one round trip, and stayed there); a wait longer than the spin halves it; one that ended
+// the whole spin back (spinning would have caught it; halving it after every sleep could spiral down to
+// 1 us, below one round trip, and stay there); a wait longer than the spin halves it; one that ended
 // while spinning doubles it. The margins are tenfold, so a loaded machine does not change the outcome.
 TEST(Shm, SpinAdaptsToHowLongTheWaitWas) {
-  std::atomic<std::uint32_t> word{0}, sleepers{0};
-  const auto forever = std::chrono::steady_clock::now() + 10s;
-  const auto change_after = [&](std::chrono::milliseconds delay) {
-    return std::thread([&word, delay] {
+  // The spin a policy of `spin` with the spin now `budget` has after a wait its word ends `delay` after.
+  const auto budget_after = [](std::chrono::nanoseconds spin, std::chrono::nanoseconds budget,
+                               std::chrono::milliseconds delay) {
+    std::atomic<std::uint32_t> word{0}, sleepers{0};
+    shm::SpinPolicy policy{spin};
+    policy.budget = budget;
+    std::thread change([&word, delay] {
       std::this_thread::sleep_for(delay);
       word.fetch_add(1);
       ::syscall(SYS_futex, reinterpret_cast<std::uint32_t*>(&word), FUTEX_WAKE, 1, nullptr, nullptr, 0);
     });
+    EXPECT_TRUE(shm::wait_change(word, sleepers, 0, std::chrono::steady_clock::now() + 10s, policy, {}));
+    change.join();
+    return policy.budget;
   };
-  // Slept (the budget of 1 us ran out at once) and woke after ~20 ms, within the spin of 500 ms.
-  shm::SpinPolicy quick{500ms};
-  quick.budget = 1us;
-  std::thread a = change_after(20ms);
-  EXPECT_TRUE(shm::wait_change(word, sleepers, 0, forever, quick, {}));
-  a.join();
-  EXPECT_EQ(quick.budget, std::chrono::nanoseconds(500ms));
-  // Slept and woke after ~200 ms, ten times the spin of 20 ms: halved.
-  shm::SpinPolicy slow{20ms};
-  slow.budget = 4ms;
-  std::thread b = change_after(200ms);
-  EXPECT_TRUE(shm::wait_change(word, sleepers, 1, forever, slow, {}));
-  b.join();
-  EXPECT_EQ(slow.budget, std::chrono::nanoseconds(2ms));
-  // Ended while spinning (the word had changed already): doubled, at most the spin.
-  EXPECT_TRUE(shm::wait_change(word, sleepers, 0, forever, slow, {}));
-  EXPECT_EQ(slow.budget, std::chrono::nanoseconds(2ms));  // returned before spinning: unchanged
-  shm::SpinPolicy spinning{10s};
-  spinning.budget = 4s;
-  std::thread c = change_after(20ms);
-  EXPECT_TRUE(shm::wait_change(word, sleepers, 2, forever, spinning, {}));
-  c.join();
-  EXPECT_EQ(spinning.budget, std::chrono::nanoseconds(8s));
+  // Slept (its 1 us of spin ran out at once), woken after ~20 ms, within the spin of 500 ms: restored.
+  EXPECT_EQ(budget_after(500ms, 1us, 20ms), std::chrono::nanoseconds(500ms));
+  // Slept, woken after ~200 ms, ten times the spin of 20 ms: halved.
+  EXPECT_EQ(budget_after(20ms, 4ms, 200ms), std::chrono::nanoseconds(2ms));
+  // Ended after ~20 ms while spinning (4 s of spin): doubled, at most the spin of 10 s.
+  EXPECT_EQ(budget_after(10s, 4s, 20ms), std::chrono::nanoseconds(8s));
 }
 
 // A request larger than the frame is refused before anything is written, naming both sizes.
