@@ -118,11 +118,16 @@ class Session {
         put_commit(commit_, wire::fresh(reply.mutable_committed()));
         return;
       }
-      case wire::Request::kStep:
-        if (request.step().count() > 1 && wire::current_emitter()) run_batch(request.step(), reply);
-        else run_step(request.step(), wire::fresh(reply.mutable_step_done()));
-        if (request.step().count() > 1 && !wire::current_emitter()) go_ahead(request.step(), request.step().step() + 1);
+      case wire::Request::kStep: {
+        const wire::Step& st = request.step();
+        if (st.count() > 1 && wire::current_emitter()) {  // shm: the whole batch, a reply per step
+          run_batch(st, reply);
+          return;
+        }
+        run_step(st, wire::fresh(reply.mutable_step_done()));
+        if (st.count() > 1) go_ahead(batch_step(st, st.step() + 1));  // sockets: the next, once this is sent
         return;
+      }
       case wire::Request::kRollback:
         rollback(request.rollback().step());
         if (stepper_) stepper_->drop_pending();  // the pass link: that commit never reaches the dynamics module
@@ -358,18 +363,13 @@ class Session {
   void run_batch(const wire::Step& st, wire::Reply& reply) {
     wire::Emitter* emitter = wire::current_emitter();
     if (!emitter) throw Error(ErrorCode::bad_message, "Step.count > 1 needs transport shm (a reply per step)");
-    const double h = st.h() == 0.0 ? hello_h_ : st.h();
-    wire::Step one = st;
     for (int j = 0; j < st.count(); ++j) {
+      const std::int64_t k = st.step() + j;
       if (j > 0) {
-        const std::int64_t k = st.step() + j;
         if (emitter->cancelled()) break;
         fault::at_step("constraint", k);
-        one.set_step(k);
-        one.set_t(t0_ + static_cast<double>(k) * h);  // as the coordinator's fixed steps: t0 + k h
-        one.set_commit_previous(true);
       }
-      run_step(one, wire::fresh(reply.mutable_step_done()));
+      run_step(j == 0 ? st : batch_step(st, k), wire::fresh(reply.mutable_step_done()));
       if (j + 1 < st.count() && !emitter->emit(reply)) break;
     }
     if (emitter->cancelled()) {  // nobody waits for these any more
@@ -378,30 +378,32 @@ class Session {
     }
   }
 
-  // Step.count > 1 over sockets (docs/protocol.md "Steps in batches"): once the reply to step k is sent,
-  // step k + 1 of the batch is computed (wire::after_reply) while the coordinator reads that reply; the
-  // coordinator's Step for k + 1 is then answered with it. Where no socket serves the request (direct),
-  // the batch is that one step.
-  void go_ahead(const wire::Step& st, std::int64_t k) {
-    if (k >= st.step() + st.count()) return;
-    wire::Step next = st;
-    next.set_step(k);
-    next.set_t(t0_ + static_cast<double>(k) * (st.h() == 0.0 ? hello_h_ : st.h()));  // as the coordinator's t0 + k h
-    next.set_commit_previous(true);
-    next.set_count(static_cast<int>(st.step() + st.count() - k));  // the batch's rest, this step included
+  // Step k of the batch that `st` begins: at the coordinator's fixed t0 + k h, committing the step
+  // before it, with the batch's rest (this step included) as its count.
+  wire::Step batch_step(const wire::Step& st, std::int64_t k) const {
+    wire::Step one = st;
+    one.set_step(k);
+    one.set_t(t0_ + static_cast<double>(k) * (st.h() == 0.0 ? hello_h_ : st.h()));
+    one.set_commit_previous(true);
+    one.set_count(static_cast<int>(st.step() + st.count() - k));
+    return one;
+  }
+
+  // Step.count > 1 over sockets (docs/protocol.md "Steps in batches"): once the reply to the step before
+  // `next` is sent, `next` is computed (wire::after_reply) while the coordinator reads that reply; the
+  // coordinator's Step for it is then answered with it (answer_ahead). Where no socket serves the request
+  // (transport direct) nothing goes ahead. Fault injection acts when the coordinator's Step comes, as
+  // before: a module killed the instant it has sent a reply could lose it in ZeroMQ's queue either way.
+  void go_ahead(const wire::Step& next) {
+    if (next.count() < 1) return;  // the batch's last step was answered
     (void)wire::after_reply([this, next] {
       ahead_.step = next.step();
-      ahead_.request = next;
-      const wire::Request inner = [&] {
-        wire::Request r;
-        *r.mutable_step() = next;
-        return r;
-      }();
-      // As a request would be answered: an error is this step's ErrorReply. (Fault injection acts when the
-      // coordinator's Step for it comes, as before: a module killed the moment it has sent step k's reply
-      // could lose that reply in ZeroMQ's queue, with or without computing ahead.)
+      wire::Request request;
+      *request.mutable_step() = next;
+      // As a request would be answered: an error is this step's ErrorReply.
       wire::handle_request_into([this](const wire::Request& r, wire::Reply& out) { run_step(r.step(), wire::fresh(out.mutable_step_done())); },
-                                inner, ahead_.reply);
+                                request, ahead_.reply);
+      ahead_.request = std::move(*request.mutable_step());
     });
   }
 
@@ -423,8 +425,8 @@ class Session {
                                                                   : std::string("request of another kind")) +
                                               " cannot follow it (docs/protocol.md \"Steps in batches\")");
     }
-    reply = ahead_.reply;
-    if (!reply.has_error()) go_ahead(want, k + 1);
+    reply.Swap(&ahead_.reply);  // no copy of its vectors
+    if (!reply.has_error() && want.count() > 1) go_ahead(batch_step(want, k + 1));
     return true;
   }
 
