@@ -81,8 +81,8 @@ int main(int argc, char** argv) {
                "write OUT/report.html (default): the mechanism animated with its plots, one file that opens offline");
   app.add_option("--extrapolate", options.extrapolate,
                  "Richardson extrapolation over L = 2..4 runs at h, h/2, ... (Romberg; order 2L for smooth solutions; "
-                 "2: (4 y_{h/2} - y_h)/3); the runs in OUT/h, OUT/h2, ... With --rtol: 2 only, local extrapolation (each "
-                 "step at h and twice at h/2, combined, order 4; docs/method.md 5.10)")
+                 "2: (4 y_{h/2} - y_h)/3); the runs in OUT/h, OUT/h2, ... With --rtol: local extrapolation (each step taken "
+                 "in 1, 2, ..., L substeps, combined: order 2L; docs/method.md 5.10)")
       ->check(CLI::Range(2, 4));
   app.add_option("--subsystems", options.subsystems,
                  "one dynamics module per subsystem (docs/scaling.md): 0 the scene's bodies' `subsystem` fields (default), "

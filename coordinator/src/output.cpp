@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <charconv>
 #include <cmath>
 #include <cstring>
 #include <cstdlib>
@@ -136,10 +137,14 @@ TrajectoryWriter::~TrajectoryWriter() {
   ::close(fd_);
 }
 
-void TrajectoryWriter::append(const char* format, double x) {
+// std::to_chars with a precision writes what printf's %.{precision}g writes in the C locale (C++ [charconv.to.chars]),
+// the same bytes, several times faster than snprintf (no format parsing, no multiple-precision digits).
+void TrajectoryWriter::append(bool comma, double x, int precision) {
   char buf[40];
-  const int len = std::snprintf(buf, sizeof buf, format, x);
-  pending_.append(buf, static_cast<std::size_t>(len));
+  char* first = buf;
+  if (comma) *first++ = ',';
+  const std::to_chars_result r = std::to_chars(first, buf + sizeof buf, x, std::chars_format::general, precision);
+  pending_.append(buf, static_cast<std::size_t>(r.ptr - buf));
 }
 
 void TrajectoryWriter::row(double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
@@ -150,16 +155,16 @@ void TrajectoryWriter::row(double t, const Eigen::VectorXd& q, const Eigen::Vect
     all_lambda[static_cast<std::size_t>(row_ids[i])] = lambda[static_cast<Eigen::Index>(i)];
     all_phi[static_cast<std::size_t>(row_ids[i])] = phi[static_cast<Eigen::Index>(i)];
   }
-  append("%.17g", t);
-  for (double x : q) append(",%.17g", x);
-  for (double x : v) append(",%.17g", x);
-  for (double x : all_lambda) append(",%.17g", x);
-  for (double x : all_phi) append(",%.17g", x);
-  append(",%.17g", phi.size() ? phi.cwiseAbs().maxCoeff() : 0.0);
+  append(false, t);
+  for (double x : q) append(true, x);
+  for (double x : v) append(true, x);
+  for (double x : all_lambda) append(true, x);
+  for (double x : all_phi) append(true, x);
+  append(true, phi.size() ? phi.cwiseAbs().maxCoeff() : 0.0);
   pending_ += "," + std::to_string(passes) + "," + std::to_string(row_ids.size());
-  append(",%.6g", cond_s);
+  append(true, cond_s, 6);
   pending_ += "," + events;
-  if (energy_) append(",%.17g", energy);
+  if (energy_) append(true, energy);
   pending_ += '\n';
   // Whole rows only, at most 0.1 s or 1 MB behind: a reader (or a crash) never sees half a row.
   if (pending_.size() > (1u << 20) || std::chrono::steady_clock::now() - last_flush_ > std::chrono::milliseconds(100)) {

@@ -55,7 +55,7 @@ class TrajectoryWriter {
   int max_abs_phi_column() const { return max_abs_phi_column_; }
 
  private:
-  void append(const char* format, double x);
+  void append(bool comma, double x, int precision = 17);  // as printf(",%.17g") (without the comma if not)
 
   int fd_ = -1;               // each flush writes whole rows with write(2)
   std::string pending_;       // complete rows not yet written

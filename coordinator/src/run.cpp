@@ -19,6 +19,7 @@
 #include "output.hpp"
 #include "ports.hpp"
 #include "stagger_core/error.hpp"
+#include "stagger_core/hermite.hpp"
 #include "stagger_core/events.hpp"
 #include "stagger_core/model.hpp"
 #include "stagger/fault.hpp"
@@ -176,14 +177,18 @@ class Run {
   double error_scale(const Eigen::VectorXd& q_next, int i) const {
     return settings_.atol + settings_.rtol * std::max(coordinate_size(q_, i), coordinate_size(q_next, i));
   }
-  // Local extrapolation (--rtol with --extrapolate 2, docs/method.md 5.10): each step taken once at h and twice
-  // at h/2 from the same state, combined, put back on the rows, and both modules restarted from it.
+  // Local extrapolation (--rtol with --extrapolate L, docs/method.md 5.10): each step taken L times from the same
+  // state, in 1, 2, ..., L substeps, combined by the Aitken-Neville tableau, put back on the rows, and both
+  // modules restarted from it.
   struct RestartState {
     Eigen::VectorXd q, v, a, lambda;
   };
   void restart_modules(const RestartState& state, std::int64_t k, double t);
   double attempt(std::int64_t k, double t_next, double h, core::StepResult& step);
   double extrapolated_attempt(std::int64_t k, double t_next, double h, core::StepResult& step);
+  /// Local extrapolation: the substeps of the j-th sequence (1 <= j <= L), 2j: an even number, so that the
+  /// trapezoid's undamped alternating error (R(inf) = -1) enters every sequence with the same sign.
+  static int substeps(int j) { return 2 * j; }
   void retract(std::int64_t k);
   void settle(std::int64_t k);
   void write_dense(double t, const core::StepResult& step, const std::vector<int>& row_ids, const std::string& fired);
@@ -225,9 +230,11 @@ class Run {
   // Error-controlled steps (settings_.rtol > 0): the state at the start of the step being accepted,
   // for the rows between its ends, and the next output time's index.
   bool controlled_ = false;
-  bool local_extrapolation_ = false;  // --rtol with --extrapolate 2
+  bool local_extrapolation_ = false;  // --rtol with --extrapolate L
+  int levels_ = 0;                    // local extrapolation: L, the sequences of 1, ..., L substeps
   RestartState start_, combined_;     // local extrapolation: the committed step's state, and the candidate's
-  double extrapolation_order_ = 2.0;  // the controller's: 2 (error per unit step), 3 with local extrapolation
+  Eigen::VectorXd a_before_;          // local extrapolation: a at the start of the step just accepted (dense output)
+  double extrapolation_order_ = 2.0;  // the controller's: 2 (error per unit step), 2L - 1 with local extrapolation
   double t_committed_ = 0.0;
   double t_step_ = 0.0;  // the end of the step being judged
   Eigen::VectorXd q_before_, v_before_, lambda_before_;
@@ -284,17 +291,18 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   summary_.m = model_.m();
   controlled_ = settings_.rtol > 0.0;
   local_extrapolation_ = controlled_ && options.extrapolate > 0;
-  if (local_extrapolation_ && options.extrapolate != 2) {
+  if (local_extrapolation_ && (options.extrapolate < 2 || options.extrapolate > 4)) {
     throw Error(ErrorCode::bad_scene, "--extrapolate " + std::to_string(options.extrapolate) +
-                                          " with rtol: local extrapolation has one level (--extrapolate 2)");
+                                          " with rtol: local extrapolation has 2, 3 or 4 levels");
   }
   if (local_extrapolation_ && loaded_.scene.events_size() > 0) {
     throw Error(ErrorCode::bad_scene, "--extrapolate with rtol: not with events yet (the h and h/2 steps would switch rows "
                                       "at different times)");
   }
   if (local_extrapolation_) {
-    extrapolation_order_ = 3.0;
-    summary_.extrapolation = "local";
+    levels_ = options.extrapolate;
+    extrapolation_order_ = 2.0 * levels_ - 1.0;
+    summary_.extrapolation = "local-" + std::to_string(levels_);
   }
   settings_.restart_at_events = controlled_;
   summary_.rtol = settings_.rtol;
@@ -728,7 +736,7 @@ void Run::controlled_loop() {
   const double T = settings_.end_time;
   const double h_min = 1e-12 * std::max(1.0, std::abs(T));
   const double safety = 0.9, shrink_min = 0.2, grow_max = 5.0;
-  const double order = extrapolation_order_;  // the error per unit step is O(h^2); with local extrapolation per step O(h^3)
+  const double order = extrapolation_order_;  // the error per unit step is O(h^2); with L levels per step O(h^(2L-1))
   double t = t_committed_ = kT0 + 0.0;
   double h = std::min(settings_.h, T - t);
   double err_prev = 1.0;
@@ -818,15 +826,16 @@ void Run::retract(std::int64_t k) {
     runner_->rollback(k + 1);
     return;
   }
-  runner_->rollback(k + 2);  // the second half step's commit is dropped; the modules then start over at step k
+  runner_->rollback(k + substeps(levels_));  // the last substep's commit is dropped; the modules then start over at step k
   restart_modules(start_, k, t_committed_);
 }
 
 // An accepted attempt: with local extrapolation both modules restart from the combined state as step k + 1.
 void Run::settle(std::int64_t k) {
   if (!local_extrapolation_) return;
-  runner_->rollback(k + 2);
+  runner_->rollback(k + substeps(levels_));
   restart_modules(combined_, k + 1, t_step_);
+  a_before_ = start_.a;
   start_ = combined_;
 }
 
@@ -847,44 +856,70 @@ void Run::restart_modules(const RestartState& state, std::int64_t k, double t) {
   send_init(modules_.con, state.q, state.v, state.a, state.lambda, k, t);
 }
 
-// Local extrapolation (docs/method.md 5.10). From the state of step k (q, v, a, lambda: consistent), one step of
-// h (y_1) and two of h/2 (y_2). The trapezoid is symmetric, so y_2 - y_1 = 3 c h^3 + O(h^5) and
-// y = y_2 (+) (y_2 (-) y_1)/3 is of fourth order in q and v. Only q and v are combined: the trapezoid carries an
-// error of alternating sign in a and lambda (R(inf) = -1), which the combination would amplify by 5/3 per step;
-// instead y is projected onto the rows (positions, then velocities) and a and lambda are its consistent ones
-// (the index-1 system), from which both modules restart. The estimate is that of y_2, |y_2 (-) y_1| / 3 in q per
-// step, of order 3 in h.
+// Local extrapolation (docs/method.md 5.10). From the state of step k (q, v, a, lambda: consistent), the step
+// taken L times, in j = 1, ..., L substeps of h/j (the harmonic sequence), each with the scheme's passes and
+// commits; between two sequences both modules go back to step k (a rollback after one substep, a restart
+// after more). The trapezoid is symmetric, so y_j = y + c_1 (h/j)^2 + c_2 (h/j)^4 + ... and the Aitken-Neville
+// tableau T_{j,i+1} = T_{j,i} + (T_{j,i} - T_{j-1,i}) / ((j/(j-i))^2 - 1) eliminates one power per column:
+// T_{L,L} is of order 2L in q and v (L = 2: y_2 (+) (y_2 (-) y_1)/3). Only q and v are combined: the
+// trapezoid carries an error of alternating sign in a and lambda (R(inf) = -1), which the combination would
+// amplify at every step; instead y is projected onto the rows (positions, then velocities) and a and lambda
+// are its consistent ones (the index-1 system), from which both modules restart. The estimate is
+// T_{L,L} (-) T_{L,L-1} in q per step, the error of the order 2L - 2 value, O(h^(2L-1)).
 double Run::extrapolated_attempt(std::int64_t k, double t_next, double h, core::StepResult& step) {
   const double t0 = t_committed_;
   if (start_.q.size() == 0) start_ = RestartState{q_, v_, init_.a, lambda_};
-  core::StepResult whole;
-  runner_->step(k + 1, t_next, h, whole);
-  runner_->rollback(k + 1);
-  runner_->step(k + 1, t0 + 0.5 * h, 0.5 * h, step);
-  const int passes = step.passes + whole.passes;
-  const bool converged = step.converged && whole.converged;
-  runner_->step(k + 2, t_next, 0.5 * h, step);
-  step.passes += passes;
-  step.converged = step.converged && converged;
-  // Each result with its commit's corrections (staggered-projected's projections).
-  const int n = model_.n();
-  auto corrected = [&](const core::StepResult& r, Eigen::VectorXd& q, Eigen::VectorXd& v) {
+  const int n = model_.n(), levels = levels_;
+  // Each sequence's end with its commit's corrections (staggered-projected's projections).
+  std::vector<Eigen::VectorXd> qs(static_cast<std::size_t>(levels)), vs(static_cast<std::size_t>(levels));
+  auto corrected = [&](const core::StepResult& r, int j) {
+    Eigen::VectorXd& q = qs[static_cast<std::size_t>(j)];
     if (r.commit.dq.size() != 0) model_.integrate(r.q, r.commit.dq, q);
     else q = r.q;
-    v = r.commit.dv.size() != 0 ? Eigen::VectorXd(r.v + r.commit.dv) : r.v;
+    vs[static_cast<std::size_t>(j)] = r.commit.dv.size() != 0 ? Eigen::VectorXd(r.v + r.commit.dv) : r.v;
   };
-  Eigen::VectorXd q1, v1, q2, v2;
-  corrected(whole, q1, v1);
-  corrected(step, q2, v2);
-  const Eigen::VectorXd d = model_.difference(q2, q1);
+  int passes = 0;
+  bool converged = true;
+  for (int j = 1; j <= levels; ++j) {
+    if (j > 1) {  // back to step k: the last substep's commit dropped, both modules restarted
+      runner_->rollback(k + substeps(j - 1));
+      restart_modules(start_, k, t0);
+    }
+    const int nj = substeps(j);
+    for (int i = 1; i <= nj; ++i) {
+      const double t_i = i == nj ? t_next : t0 + h * static_cast<double>(i) / static_cast<double>(nj);
+      runner_->step(k + i, t_i, h / static_cast<double>(nj), step);
+      passes += step.passes;
+      converged = converged && step.converged;
+    }
+    corrected(step, j - 1);
+  }
+  step.passes = passes;
+  step.converged = converged;
+  // The tableau on the tangent space at the finest value (Model::difference: q (-) q_L; v as it is).
+  const Eigen::VectorXd& base = qs.back();
+  std::vector<Eigen::VectorXd> dq(static_cast<std::size_t>(levels)), tv = vs;
+  for (int j = 0; j < levels; ++j) dq[static_cast<std::size_t>(j)] = model_.difference(qs[static_cast<std::size_t>(j)], base);
+  Eigen::VectorXd below;  // T_{L,L-1} in q
+  for (int i = 1; i < levels; ++i) {
+    if (i == levels - 1) below = dq.back();
+    for (int j = levels - 1; j >= i; --j) {
+      const double ratio = static_cast<double>(j + 1) / static_cast<double>(j + 1 - i);
+      const double factor = ratio * ratio - 1.0;
+      const auto u = static_cast<std::size_t>(j), l = static_cast<std::size_t>(j - 1);
+      dq[u] += (dq[u] - dq[l]) / factor;
+      tv[u] += (tv[u] - tv[l]) / factor;
+    }
+  }
+  const Eigen::VectorXd& top = dq.back();
   double sum = 0.0;
   for (int i = 0; i < n; ++i) {
-    const double e = d[i] / 3.0 / error_scale(q2, i);
+    const double e = (top[i] - below[i]) / error_scale(base, i);
     sum += e * e;
   }
   RestartState& y = combined_;
-  model_.integrate(q2, d / 3.0, y.q);
-  y.v = v2 + (v2 - v1) / 3.0;
+  model_.integrate(base, top, y.q);
+  y.v = tv.back();
   scene_model::project_position(model_, y.q, t_next, kProjectionTolerance, kProjectionIterations);
   y.v += scene_model::impact_velocity_change(model_, y.q, y.v, t_next);
   const scene_model::InitialState consistent = scene_model::consistent_initial_state(model_, y.q, y.v, t_next);
@@ -955,6 +990,10 @@ void Run::write_dense(double t, const core::StepResult& step, const std::vector<
   const double t0 = t_committed_, h = t - t0;
   const double interval = settings_.output_interval;
   const bool same_rows = lambda_before_.size() == lambda_.size();
+  // With local extrapolation q, v and a are of order 2L at both ends: the quintic Hermite (q, v, a at both ends,
+  // O(h^6)) instead of the cubic (O(h^4)); a spatial scene's q is on the unit sphere, and keeps the cubic.
+  const bool quintic = local_extrapolation_ && !model_.spatial() && fired.empty() && a_before_.size() == v_.size() &&
+                       start_.a.size() == v_.size();
   // Inside a step that ends at an event, the velocity before the event's impact (section 5.12).
   const Eigen::VectorXd& v_end = fired.empty() ? v_ : step.v;
   for (;; ++next_output_) {
@@ -964,7 +1003,13 @@ void Run::write_dense(double t, const core::StepResult& step, const std::vector<
     const double h00 = (2 * s - 3) * s * s + 1, h10 = ((s - 2) * s + 1) * s, h01 = (3 - 2 * s) * s * s, h11 = (s - 1) * s * s;
     const double d00 = 6 * s * (s - 1), d10 = (3 * s - 4) * s + 1, d01 = 6 * s * (1 - s), d11 = (3 * s - 2) * s;
     Eigen::VectorXd q, v;
-    if (!model_.spatial()) {
+    if (quintic) {  // local extrapolation: a at both ends is the consistent one of an accurate state
+      const core::QuinticHermite w(s);
+      const Eigen::VectorXd& a0 = a_before_;
+      const Eigen::VectorXd& a1 = start_.a;
+      q = w.p0 * q_before_ + w.p1 * q_ + h * (w.m0 * v_before_ + w.m1 * v_) + (h * h) * (w.c0 * a0 + w.c1 * a1);
+      v = (w.dp / h) * (q_ - q_before_) + w.dm0 * v_before_ + w.dm1 * v_ + h * (w.dc0 * a0 + w.dc1 * a1);
+    } else if (!model_.spatial()) {
       q = h00 * q_before_ + (h10 * h) * v_before_ + h01 * q_ + (h11 * h) * v_end;
       v = (d00 / h) * q_before_ + d10 * v_before_ + (d01 / h) * q_ + d11 * v_end;
     } else {  // the Hermite of q with dq/dt at both ends, back on the unit sphere; v linear (docs/method.md 2.3)

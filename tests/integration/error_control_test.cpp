@@ -80,7 +80,6 @@ TEST(ErrorControl, WhatDoesNotGoWithRtolIsRefused) {
       {"--rtol 1e-6 --checkpoint-every 10", "--checkpoint-every: not with rtol yet"},
       {"--atol 1e-6", "atol: goes with rtol"},
       {"--rtol 2", "rtol: must be >= 0 and < 1"},
-      {"--rtol 1e-6 --extrapolate 3", "local extrapolation has one level (--extrapolate 2)"},
       {"--rtol 1e-6 --extrapolate 2 --scene " + source_path("scenes/three_link_deploy_a.pbtxt"), "--extrapolate with rtol: not with events"},
   };
   for (const Refusal& r : refusals) {
@@ -250,48 +249,73 @@ TEST(ErrorControl, DenseOutputBetweenLongStepsIsExactOnAParabola) {
   std::filesystem::remove_all(dir);
 }
 
-// Local extrapolation (--rtol with --extrapolate 2, docs/method.md 5.10): every step once at h and twice at h/2,
-// y = y_2 (+) (y_2 (-) y_1)/3, projected onto the rows, both modules restarted from it. Reference:
-// tests/reference/ref_pendulum.csv (DOP853 at 1e-13), the scene's other settings, eps and tol chosen from rtol.
-// Measured: rtol 1e-4, 1e-6, 1e-8: 257, 1196, 5565 steps; error 3.8e-3, 3.0e-5, 2.95e-7 (about 30 rtol);
-// max |Phi| below 1e-12. The plain controlled trapezoid at 1e-8: 227446 steps for 1.5e-7.
+// Local extrapolation (--rtol with --extrapolate L, docs/method.md 5.10): every step taken in 2, 4, ..., 2L
+// substeps from the same state, combined by the Aitken-Neville tableau, projected onto the rows, both modules
+// restarted from it. Reference: tests/reference/ref_pendulum.csv (DOP853 at 1e-13), the scene's other settings,
+// eps and tol chosen from rtol. Measured at rtol 1e-4, 1e-6, 1e-8: L = 2 164, 750, 3502 steps, error 6.0e-6,
+// 7.6e-8, 4.5e-10; L = 3 44, 98, 234 steps, error 1.1e-3, 3.3e-6, 8.9e-8; max |Phi| below 1e-12. The plain
+// controlled trapezoid at 1e-8: 227446 steps for 1.5e-7.
 TEST(ErrorControl, LocalExtrapolationIsOfHigherOrderAndFollowsTheTolerance) {
   const std::string dir = fresh_dir("rtol-local-extrapolation");
   const std::string scene = "--scene " + source_path("scenes/pendulum.pbtxt") + " --reference " +
                             source_path("tests/reference/ref_pendulum.csv") + " --transport direct";
-  double previous_err = 1.0, previous_steps = 0.0;
-  for (const char* rtol : {"1e-4", "1e-6", "1e-8"}) {
-    const std::string out = dir + "/" + rtol;
-    const CommandResult r = run_coordinator(scene + " --rtol " + rtol + " --extrapolate 2", out);
-    ASSERT_EQ(r.exit_code, 0) << rtol << ": " << r.output;
-    const Summary s(out + "/summary.json");
-    EXPECT_EQ(s.text("status"), "ok") << rtol;
-    EXPECT_EQ(s.text("extrapolation"), "local") << rtol;
-    const double err = s.number("trajectory_error_max"), steps = s.number("steps");
-    EXPECT_LT(err, 100.0 * std::atof(rtol)) << rtol;
-    // Each step ends on the rows (the projection): max |Phi| at rounding level, 1e4 ulps of the 1 m rod.
-    EXPECT_LE(s.number("max_constraint_violation"), 1e-11) << rtol;
-    EXPECT_EQ(Csv(out + "/trajectory.csv").rows(), 1001u) << rtol;
-    if (previous_steps > 0.0) {
-      // Two decades of rtol: the error falls by 50x or more (measured 127x, 103x), and the steps grow as for an
-      // estimate of order 3, 100^(1/3) = 4.6 (measured 4.65x, 4.65x); the second-order trapezoid needs 10x.
-      EXPECT_LT(err, previous_err / 50.0) << rtol;
-      EXPECT_LT(steps, 6.0 * previous_steps) << rtol;
-      EXPECT_GT(steps, 3.0 * previous_steps) << rtol;
+  double steps_at_1e8[5] = {};
+  for (int levels : {2, 3}) {
+    double previous_err = 1.0, previous_steps = 0.0;
+    // Two decades of rtol multiply the steps by 100^(1/(2L - 1)), the estimate being of order 2L - 1: 4.6 for
+    // L = 2 (measured 4.57x, 4.67x), 2.5 for L = 3 (2.23x, 2.39x); the second-order trapezoid needs 10x.
+    const double growth = std::pow(100.0, 1.0 / (2.0 * levels - 1.0));
+    for (const char* rtol : {"1e-4", "1e-6", "1e-8"}) {
+      const std::string out = dir + "/" + std::to_string(levels) + "-" + rtol;
+      const CommandResult r = run_coordinator(scene + " --rtol " + rtol + " --extrapolate " + std::to_string(levels), out);
+      ASSERT_EQ(r.exit_code, 0) << levels << " " << rtol << ": " << r.output;
+      const Summary s(out + "/summary.json");
+      EXPECT_EQ(s.text("status"), "ok") << levels << " " << rtol;
+      EXPECT_EQ(s.text("extrapolation"), "local-" + std::to_string(levels)) << rtol;
+      const double err = s.number("trajectory_error_max"), steps = s.number("steps");
+      EXPECT_LT(err, 100.0 * std::atof(rtol)) << levels << " " << rtol;
+      // Each step ends on the rows (the projection): max |Phi| at rounding level, 1e4 ulps of the 1 m rod.
+      EXPECT_LE(s.number("max_constraint_violation"), 1e-11) << levels << " " << rtol;
+      EXPECT_EQ(Csv(out + "/trajectory.csv").rows(), 1001u) << levels << " " << rtol;
+      if (previous_steps > 0.0) {
+        // The error falls by 25x or more per two decades (measured 79x, 170x; 333x, 37x).
+        EXPECT_LT(err, previous_err / 25.0) << levels << " " << rtol;
+        EXPECT_LT(steps, 1.4 * growth * previous_steps) << levels << " " << rtol;
+        EXPECT_GT(steps, 0.7 * growth * previous_steps) << levels << " " << rtol;
+      }
+      previous_err = err;
+      previous_steps = steps;
     }
-    previous_err = err;
-    previous_steps = steps;
+    steps_at_1e8[levels] = previous_steps;
   }
-  // The plain controlled trapezoid at the same tolerance needs about 40x the steps of the last run.
+  // Order 6 against order 4 at 1e-8: 234 steps against 3502 (each of 12 substeps against 6).
+  EXPECT_LT(steps_at_1e8[3], steps_at_1e8[2] / 5.0);
+  // The plain controlled trapezoid at the same tolerance needs about 65x the steps of L = 2.
   const CommandResult plain = run_coordinator(scene + " --rtol 1e-8", dir + "/plain");
   ASSERT_EQ(plain.exit_code, 0) << plain.output;
-  EXPECT_GT(Summary(dir + "/plain/summary.json").number("steps"), 20.0 * previous_steps);
+  EXPECT_GT(Summary(dir + "/plain/summary.json").number("steps"), 20.0 * steps_at_1e8[2]);
+  std::filesystem::remove_all(dir);
+}
+
+// The rows between the steps of local extrapolation come from the quintic Hermite (q, v and a at both ends):
+// the pendulum at L = 3, rtol 1e-10 takes steps of up to 0.04 s for rows every 0.01 s; its error at the rows
+// is 1.4e-9, where the cubic Hermite of q and v (tried) gives 1.8e-6.
+TEST(ErrorControl, LocalExtrapolationRowsBetweenTheStepsAreOfTheStepsOrder) {
+  const std::string dir = fresh_dir("rtol-local-dense");
+  const CommandResult r = run_coordinator("--scene " + source_path("scenes/pendulum.pbtxt") + " --reference " +
+                                              source_path("tests/reference/ref_pendulum.csv") +
+                                              " --transport direct --rtol 1e-10 --extrapolate 3",
+                                          dir + "/out");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const Summary s(dir + "/out/summary.json");
+  EXPECT_GT(s.number("h_max_used"), 0.03);  // three rows or more inside a step
+  EXPECT_LT(s.number("trajectory_error_max"), 1e-8);
   std::filesystem::remove_all(dir);
 }
 
 TEST(ErrorControl, LocalExtrapolationHoldsANonholonomicRowAndIsTheSameOverEveryTransport) {
-  // The knife edge (METHOD.md 3b, tests/reference/ref_knife_edge.csv) at rtol 1e-6: measured error 5.0e-8 with
-  // local extrapolation (624 steps) against 3.6e-5 plain (8213 steps); bound 1e-6 = rtol.
+  // The knife edge (METHOD.md 3b, tests/reference/ref_knife_edge.csv) at rtol 1e-6: measured error 1.5e-8 with
+  // local extrapolation (396 steps) against 3.6e-5 plain (8213 steps); bound 1e-6 = rtol.
   const std::string dir = fresh_dir("rtol-local-transports");
   const std::string knife = "--scene " + source_path("scenes/knife_edge.pbtxt") + " --reference " +
                             source_path("tests/reference/ref_knife_edge.csv") + " --transport direct --rtol 1e-6";
@@ -301,17 +325,23 @@ TEST(ErrorControl, LocalExtrapolationHoldsANonholonomicRowAndIsTheSameOverEveryT
   EXPECT_LT(k.number("trajectory_error_max"), 1e-6);
   // The crank over 2 s at rtol 1e-4 (68 steps, 2 rejected: the restart after a rejection is exercised) gives the
   // same bits in-process, over ipc with and without the pass link, and over tcp.
-  const std::string crank = "--scene " + source_path("scenes/slider_crank.pbtxt") + " --end-time 2 --rtol 1e-4 --extrapolate 2";
-  ASSERT_EQ(run_coordinator(crank + " --transport direct", dir + "/direct").exit_code, 0);
-  const Summary d(dir + "/direct/summary.json");
-  EXPECT_GT(d.number("rejected_steps"), 0) << "no step was rejected: the restart after a rejection was not exercised";
-  const std::string direct = slurp(dir + "/direct/trajectory.csv");
-  for (const std::string transport : {"ipc", "ipc --pass-link off", "tcp"}) {
-    const std::string out = dir + "/t" + std::to_string(transport.size());
-    const CommandResult r = run_coordinator(crank + " --transport " + transport, out);
-    ASSERT_EQ(r.exit_code, 0) << transport << ": " << r.output;
-    EXPECT_EQ(Summary(out + "/summary.json").number("steps"), d.number("steps")) << transport;
-    EXPECT_TRUE(slurp(out + "/trajectory.csv") == direct) << transport << ": not the in-process run's bits";
+  // Three levels (rtol 1e-6: 32 steps, 2 rejected; between its sequences both modules restart) the same.
+  for (const std::string levels : {"2 --rtol 1e-4", "3 --rtol 1e-6"}) {
+    const std::string crank = "--scene " + source_path("scenes/slider_crank.pbtxt") + " --end-time 2 --extrapolate " + levels;
+    const std::string base = dir + "/" + levels.substr(0, 1);
+    ASSERT_EQ(run_coordinator(crank + " --transport direct", base + "direct").exit_code, 0) << levels;
+    const Summary d(base + "direct/summary.json");
+    EXPECT_GT(d.number("rejected_steps"), 0) << levels << ": no step was rejected: the restart after a rejection was not exercised";
+    const std::string direct = slurp(base + "direct/trajectory.csv");
+    const std::vector<std::string> transports = levels[0] == '2' ? std::vector<std::string>{"ipc", "ipc --pass-link off", "tcp"}
+                                                                 : std::vector<std::string>{"ipc", "shm"};
+    for (const std::string& transport : transports) {
+      const std::string out = base + "t" + std::to_string(transport.size());
+      const CommandResult r = run_coordinator(crank + " --transport " + transport, out);
+      ASSERT_EQ(r.exit_code, 0) << levels << " " << transport << ": " << r.output;
+      EXPECT_EQ(Summary(out + "/summary.json").number("steps"), d.number("steps")) << levels << " " << transport;
+      EXPECT_TRUE(slurp(out + "/trajectory.csv") == direct) << levels << " " << transport << ": not the in-process run's bits";
+    }
   }
   std::filesystem::remove_all(dir);
 }

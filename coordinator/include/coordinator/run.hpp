@@ -104,7 +104,7 @@ void check_trace(const RunOptions& options);
 struct Summary {
   std::string scene, method, transport, status = "ok", out_dir;
   std::string extrapolation;  // "", "richardson-L" (L runs, h to h/2^(L-1); steps, messages, times summed), or
-                              // "local" (--rtol with --extrapolate 2: each step at h and twice at h/2, combined)
+                              // "local-L" (--rtol with --extrapolate L: each step in 1, ..., L substeps, combined)
   double h = 0, end_time = 0, eps = 0, tol = 0;
   int max_passes = 0, predictor = 1;
   std::string iteration = "fixed-point";
