@@ -116,7 +116,9 @@ TrajectoryWriter::TrajectoryWriter(const std::string& path, const scene_model::M
   }
   fd_ = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd_ < 0) throw Error(ErrorCode::io, path + ": cannot open for writing: " + std::strerror(errno));
+  pending_.reserve(kFlushBytes + 4096);
   pending_ = header;
+  pending_lines_ = 1;
   try {
     flush();
   } catch (const Error&) {
@@ -137,37 +139,56 @@ TrajectoryWriter::~TrajectoryWriter() {
   ::close(fd_);
 }
 
-// std::to_chars with a precision writes what printf's %.{precision}g writes in the C locale (C++ [charconv.to.chars]),
-// the same bytes, several times faster than snprintf (no format parsing, no multiple-precision digits).
-void TrajectoryWriter::append(bool comma, double x, int precision) {
-  char buf[40];
-  char* first = buf;
-  if (comma) *first++ = ',';
-  const std::to_chars_result r = std::to_chars(first, buf + sizeof buf, x, std::chars_format::general, precision);
-  pending_.append(buf, static_cast<std::size_t>(r.ptr - buf));
+// The row is formatted in place at the end of pending_, which is first grown by a bound on its length (at most
+// 25 characters a double, 21 an integer, a comma each). std::to_chars with a precision writes what printf's
+// %.{precision}g writes in the C locale (C++ [charconv.to.chars]): the same bytes as the %.17g of before, several
+// times faster than snprintf (no format parsing, no multiple-precision digits).
+namespace {
+char* put(char* p, char* end, double x, int precision = 17) {
+  *p++ = ',';
+  return std::to_chars(p, end, x, std::chars_format::general, precision).ptr;
 }
+char* put(char* p, char* end, long long x) {
+  *p++ = ',';
+  return std::to_chars(p, end, x).ptr;
+}
+}  // namespace
 
 void TrajectoryWriter::row(double t, const Eigen::VectorXd& q, const Eigen::VectorXd& v,
                            const Eigen::VectorXd& lambda, const Eigen::VectorXd& phi, const std::vector<int>& row_ids,
                            int passes, double cond_s, const std::string& events, double energy) {
-  std::vector<double> all_lambda(all_rows_, 0.0), all_phi(all_rows_, 0.0);
+  std::vector<double>& all_lambda = all_lambda_;
+  std::vector<double>& all_phi = all_phi_;
+  all_lambda.assign(all_rows_, 0.0);
+  all_phi.assign(all_rows_, 0.0);
   for (std::size_t i = 0; i < row_ids.size(); ++i) {
     all_lambda[static_cast<std::size_t>(row_ids[i])] = lambda[static_cast<Eigen::Index>(i)];
     all_phi[static_cast<std::size_t>(row_ids[i])] = phi[static_cast<Eigen::Index>(i)];
   }
-  append(false, t);
-  for (double x : q) append(true, x);
-  for (double x : v) append(true, x);
-  for (double x : all_lambda) append(true, x);
-  for (double x : all_phi) append(true, x);
-  append(true, phi.size() ? phi.cwiseAbs().maxCoeff() : 0.0);
-  pending_ += "," + std::to_string(passes) + "," + std::to_string(row_ids.size());
-  append(true, cond_s, 6);
-  pending_ += "," + events;
-  if (energy_) append(true, energy);
-  pending_ += '\n';
-  // Whole rows only, at most 0.1 s or 1 MB behind: a reader (or a crash) never sees half a row.
-  if (pending_.size() > (1u << 20) || std::chrono::steady_clock::now() - last_flush_ > std::chrono::milliseconds(100)) {
+  const std::size_t doubles = static_cast<std::size_t>(q.size() + v.size()) + 2 * all_rows_ + 4;
+  const std::size_t start = pending_.size();
+  pending_.resize(start + 26 * doubles + 2 * 22 + events.size() + 2);
+  char* const first = pending_.data() + start;
+  char* const end = pending_.data() + pending_.size();
+  char* p = std::to_chars(first, end, t, std::chars_format::general, 17).ptr;  // the first cell, without a comma
+  for (double x : q) p = put(p, end, x);
+  for (double x : v) p = put(p, end, x);
+  for (double x : all_lambda) p = put(p, end, x);
+  for (double x : all_phi) p = put(p, end, x);
+  p = put(p, end, phi.size() ? phi.cwiseAbs().maxCoeff() : 0.0);
+  p = put(p, end, static_cast<long long>(passes));
+  p = put(p, end, static_cast<long long>(row_ids.size()));
+  p = put(p, end, cond_s, 6);
+  *p++ = ',';
+  p = std::copy(events.begin(), events.end(), p);
+  if (energy_) p = put(p, end, energy);
+  *p++ = '\n';
+  pending_.resize(static_cast<std::size_t>(p - pending_.data()));
+  ++pending_lines_;
+  // Whole rows only, at most 0.1 s or 64 KB behind: a reader (or a crash) never sees half a row. (1 MB made the
+  // buffer grow past malloc's mmap threshold, each growth a fresh mapping: a page fault per 4 KB, 10 us each on
+  // this VM, half the cost of a row of the pendulum.)
+  if (pending_.size() > kFlushBytes || std::chrono::steady_clock::now() - last_flush_ > std::chrono::milliseconds(100)) {
     flush();
   }
 }
@@ -191,6 +212,7 @@ void TrajectoryWriter::flush() {
       }
       const bool undone = ::ftruncate(fd_, static_cast<off_t>(written_)) == 0;
       pending_.clear();
+      pending_lines_ = 0;
       throw Error(ErrorCode::io, path_ + ": cannot write: " + std::strerror(err) + " (errno " + std::to_string(err) +
                                      "); the file " + (undone ? "ends on a whole row" : "may end mid-row") + " (" +
                                      std::to_string(lines_ == 0 ? 0 : lines_ - 1) + " rows after the header)");
@@ -198,7 +220,8 @@ void TrajectoryWriter::flush() {
     done += static_cast<std::size_t>(wrote);
   }
   written_ += pending_.size();
-  lines_ += static_cast<std::size_t>(std::count(pending_.begin(), pending_.end(), '\n'));
+  lines_ += pending_lines_;
+  pending_lines_ = 0;
   pending_.clear();
   last_flush_ = std::chrono::steady_clock::now();
 }

@@ -55,17 +55,19 @@ class TrajectoryWriter {
   int max_abs_phi_column() const { return max_abs_phi_column_; }
 
  private:
-  void append(bool comma, double x, int precision = 17);  // as printf(",%.17g") (without the comma if not)
 
+  static constexpr std::size_t kFlushBytes = 64 * 1024;  // pending rows written when they pass this
   int fd_ = -1;               // each flush writes whole rows with write(2)
   std::string pending_;       // complete rows not yet written
   std::size_t written_ = 0;   // bytes of whole rows in the file
   std::size_t lines_ = 0;     // lines in the file (the header and the rows)
+  std::size_t pending_lines_ = 0;  // lines in pending_
   bool failed_ = false;       // a write failed: the file was cut back to written_, nothing more is written
   std::chrono::steady_clock::time_point last_flush_;
   std::string path_;
   bool energy_;
   std::size_t all_rows_ = 0;
+  std::vector<double> all_lambda_, all_phi_;  // row's, sized once
   int max_abs_phi_column_ = 0;
 };
 

@@ -238,6 +238,7 @@ class Run {
   double t_committed_ = 0.0;
   double t_step_ = 0.0;  // the end of the step being judged
   Eigen::VectorXd q_before_, v_before_, lambda_before_;
+  Eigen::VectorXd dense_q_, dense_v_, dense_lambda_, dense_phi_;  // write_dense's row
   Eigen::VectorXd v_prev_;  // v^{n-1} for the error estimate, with h_prev_ = t_n - t_{n-1} (0: none)
   double h_prev_ = 0.0;
   double first_nonconverged_t_ = -1.0;  // its t in this process (-1: before a resume, from the step count)
@@ -984,8 +985,9 @@ double Run::local_error(const core::StepResult& step) const {
 }
 
 // The rows of an error-controlled run: at the output times inside the step just accepted, by cubic
-// Hermite interpolation of q with v at both ends (v from its derivative; lambda linear), and at the
-// step's end when an event fired there or it is the last.
+// Hermite interpolation of q with v at both ends (v from its derivative; lambda linear; with local
+// extrapolation the quintic, with a too), and at the step's end when an event fired there or it is the last.
+// The row's vectors are members, sized once: a row costs no allocation.
 void Run::write_dense(double t, const core::StepResult& step, const std::vector<int>& row_ids, const std::string& fired) {
   const double t0 = t_committed_, h = t - t0;
   const double interval = settings_.output_interval;
@@ -1002,24 +1004,27 @@ void Run::write_dense(double t, const core::StepResult& step, const std::vector<
     const double s = (tau - t0) / h;
     const double h00 = (2 * s - 3) * s * s + 1, h10 = ((s - 2) * s + 1) * s, h01 = (3 - 2 * s) * s * s, h11 = (s - 1) * s * s;
     const double d00 = 6 * s * (s - 1), d10 = (3 * s - 4) * s + 1, d01 = 6 * s * (1 - s), d11 = (3 * s - 2) * s;
-    Eigen::VectorXd q, v;
+    Eigen::VectorXd& q = dense_q_;
+    Eigen::VectorXd& v = dense_v_;
     if (quintic) {  // local extrapolation: a at both ends is the consistent one of an accurate state
       const core::QuinticHermite w(s);
       const Eigen::VectorXd& a0 = a_before_;
       const Eigen::VectorXd& a1 = start_.a;
-      q = w.p0 * q_before_ + w.p1 * q_ + h * (w.m0 * v_before_ + w.m1 * v_) + (h * h) * (w.c0 * a0 + w.c1 * a1);
-      v = (w.dp / h) * (q_ - q_before_) + w.dm0 * v_before_ + w.dm1 * v_ + h * (w.dc0 * a0 + w.dc1 * a1);
+      q.noalias() = w.p0 * q_before_ + w.p1 * q_ + h * (w.m0 * v_before_ + w.m1 * v_) + (h * h) * (w.c0 * a0 + w.c1 * a1);
+      v.noalias() = (w.dp / h) * (q_ - q_before_) + w.dm0 * v_before_ + w.dm1 * v_ + h * (w.dc0 * a0 + w.dc1 * a1);
     } else if (!model_.spatial()) {
-      q = h00 * q_before_ + (h10 * h) * v_before_ + h01 * q_ + (h11 * h) * v_end;
-      v = (d00 / h) * q_before_ + d10 * v_before_ + (d01 / h) * q_ + d11 * v_end;
+      q.noalias() = h00 * q_before_ + (h10 * h) * v_before_ + h01 * q_ + (h11 * h) * v_end;
+      v.noalias() = (d00 / h) * q_before_ + d10 * v_before_ + (d01 / h) * q_ + d11 * v_end;
     } else {  // the Hermite of q with dq/dt at both ends, back on the unit sphere; v linear (docs/method.md 2.3)
       q = h00 * q_before_ + (h10 * h) * model_.coordinate_rate(q_before_, v_before_) + h01 * q_ +
           (h11 * h) * model_.coordinate_rate(q_, v_end);
       model_.normalize(q);
-      v = (1 - s) * v_before_ + s * v_end;
+      v.noalias() = (1 - s) * v_before_ + s * v_end;
     }
-    const Eigen::VectorXd lambda = same_rows ? Eigen::VectorXd((1 - s) * lambda_before_ + s * lambda_) : lambda_;
-    const Eigen::VectorXd phi = model_.phi(q, v, tau);
+    if (same_rows) dense_lambda_.noalias() = (1 - s) * lambda_before_ + s * lambda_;
+    const Eigen::VectorXd& lambda = same_rows ? dense_lambda_ : lambda_;
+    Eigen::VectorXd& phi = dense_phi_;
+    model_.phi_into(q, v, tau, phi);
     const double e = energy_ ? model_.kinetic_energy(v) + model_.potential_energy(q, tau) : 0.0;
     if (reference_) {
       const double err = reference_->error(tau, q);
