@@ -96,12 +96,23 @@ class Session {
         auto& solver = require_solver("Init");
         q_prev_ = wire::get(request.init().q(), model_.nq(), "Init.q");
         const Eigen::VectorXd v0 = wire::get(request.init().v(), n, "Init.v");
-        const Eigen::VectorXd lambda0 = wire::get(request.init().lambda(), m, "Init.lambda");
-        if (request.init().step() > 0) {  // a restart as step k (local extrapolation)
+        if (request.init().step() > 0) {  // a restart as step k (local extrapolation), with the events fired by then
+          const auto& fired = request.init().events_fired();
+          if (fired.size() > 0) {
+            if (fired.size() != static_cast<int>(events_.fired().size())) {
+              throw Error(ErrorCode::bad_message, "Init.events_fired has " + std::to_string(fired.size()) +
+                                                      " flags, the scene " + std::to_string(events_.fired().size()) + " events");
+            }
+            const std::vector<int> before = model_.active_row_ids();
+            model_.set_active(model_.initial_active());
+            events_.restore(std::vector<bool>(fired.begin(), fired.end()), model_);
+            if (model_.active_row_ids() != before) solver.remap(scene_model::row_map(before, model_.active_row_ids()), q_prev_, v0, request.init().t());
+          }
+          const Eigen::VectorXd lambda0 = wire::get(request.init().lambda(), model_.m(), "Init.lambda");
           solver.restart(lambda0, q_prev_, v0, request.init().t());
           committed_step_ = request.init().step();
         } else {
-          solver.init(q_prev_, v0, lambda0);
+          solver.init(q_prev_, v0, wire::get(request.init().lambda(), m, "Init.lambda"));
         }
         reply.mutable_ack();
         return;

@@ -184,8 +184,10 @@ class ModuleLink {
 };
 
 /// Init (docs/protocol.md): the module's state at step `step` (0: the initial state at t0) and time t.
+/// events_fired (a restart): the scene's events fired by then; empty: the module keeps its own.
 inline void send_init(ModuleLink& link, const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eigen::VectorXd& a,
-                      const Eigen::VectorXd& lambda, std::int64_t step, double t) {
+                      const Eigen::VectorXd& lambda, std::int64_t step, double t,
+                      const std::vector<bool>& events_fired = {}) {
   wire::Request request;
   wire::Init* init = request.mutable_init();
   wire::put(q, init->mutable_q());
@@ -194,6 +196,7 @@ inline void send_init(ModuleLink& link, const Eigen::VectorXd& q, const Eigen::V
   wire::put(lambda, init->mutable_lambda());
   init->set_step(step);
   init->set_t(t);
+  for (bool fired : events_fired) init->add_events_fired(fired);
   link.call(request, wire::Reply::kAck, "Init", step, t);
 }
 

@@ -184,6 +184,7 @@ class Run {
     Eigen::VectorXd q, v, a, lambda;
   };
   void restart_modules(const RestartState& state, std::int64_t k, double t);
+  void restart_after_event(std::int64_t k, double t);
   double attempt(std::int64_t k, double t_next, double h, core::StepResult& step);
   double extrapolated_attempt(std::int64_t k, double t_next, double h, core::StepResult& step);
   /// Local extrapolation: the substeps of the j-th sequence (1 <= j <= L), 2j: an even number, so that the
@@ -234,6 +235,9 @@ class Run {
   int levels_ = 0;                    // local extrapolation: L, the sequences of 1, ..., L substeps
   RestartState start_, combined_;     // local extrapolation: the committed step's state, and the candidate's
   Eigen::VectorXd a_before_;          // local extrapolation: a at the start of the step just accepted (dense output)
+  int last_substep_ = 0;              // local extrapolation: the last substep committed (step k + it)
+  double event_inside_h_ = 0.0;       // local extrapolation: > 0, an event fired inside; retake with this h
+  Eigen::VectorXd event_q_, event_v_;  // local extrapolation with events: the start of the substep
   double extrapolation_order_ = 2.0;  // the controller's: 2 (error per unit step), 2L - 1 with local extrapolation
   double t_committed_ = 0.0;
   double t_step_ = 0.0;  // the end of the step being judged
@@ -295,10 +299,6 @@ Run::Run(const RunOptions& options, Clock::time_point setup_start)
   if (local_extrapolation_ && (options.extrapolate < 2 || options.extrapolate > 4)) {
     throw Error(ErrorCode::bad_scene, "--extrapolate " + std::to_string(options.extrapolate) +
                                           " with rtol: local extrapolation has 2, 3 or 4 levels");
-  }
-  if (local_extrapolation_ && loaded_.scene.events_size() > 0) {
-    throw Error(ErrorCode::bad_scene, "--extrapolate with rtol: not with events yet (the h and h/2 steps would switch rows "
-                                      "at different times)");
   }
   if (local_extrapolation_) {
     levels_ = options.extrapolate;
@@ -623,6 +623,7 @@ void Run::accept(std::int64_t k, double t, const core::StepResult& step) {
   if (!events_.empty()) rows_before = model_.active_row_ids();
   const std::vector<int>& row_ids = events_.empty() ? model_.active_row_ids() : rows_before;
   const std::string fired = fire_events(k, t, commit);
+  if (local_extrapolation_ && !fired.empty()) restart_after_event(k, t);
   // Rows an event adds start with the velocity they find (a lock's impact is taken up over the next
   // steps): the velocity check waits until they have settled (kVelocitySettleSteps steps in a row
   // within its bound).
@@ -753,6 +754,17 @@ void Run::controlled_loop() {
       h = T - t;
     }
     const double err = attempt(k, t_next, h, step);
+    if (event_inside_h_ > 0.0) {  // local extrapolation: an event fired inside a substep sequence
+      retract(k);
+      ++summary_.event_retakes;
+      if (++event_cuts > 2 * kMaxEventCuts) {
+        throw Error(ErrorCode::solver_failed, "local extrapolation: an event keeps firing inside the step after " +
+                                                  std::to_string(event_cuts) + " retakes", k + 1, t_next);
+      }
+      h = event_inside_h_;
+      event_inside_h_ = 0.0;
+      continue;
+    }
     if (!step.converged && h > h_min) {
       // Passes that did not converge are no solution of the step: a smaller step converges faster.
       retract(k);
@@ -772,7 +784,7 @@ void Run::controlled_loop() {
     }
     double h_cut = 0.0;
     if (event_cuts < kMaxEventCuts && locate_event(step, h, &h_cut)) {
-      runner_->rollback(k + 1);
+      retract(k);
       ++summary_.event_retakes;
       ++event_cuts;
       h = h_cut;
@@ -827,14 +839,14 @@ void Run::retract(std::int64_t k) {
     runner_->rollback(k + 1);
     return;
   }
-  runner_->rollback(k + substeps(levels_));  // the last substep's commit is dropped; the modules then start over at step k
+  runner_->rollback(k + last_substep_);  // the last substep's commit is dropped; the modules then start over at step k
   restart_modules(start_, k, t_committed_);
 }
 
 // An accepted attempt: with local extrapolation both modules restart from the combined state as step k + 1.
 void Run::settle(std::int64_t k) {
   if (!local_extrapolation_) return;
-  runner_->rollback(k + substeps(levels_));
+  runner_->rollback(k + last_substep_);
   restart_modules(combined_, k + 1, t_step_);
   a_before_ = start_.a;
   start_ = combined_;
@@ -842,19 +854,35 @@ void Run::settle(std::int64_t k) {
 
 // Init at step k (docs/protocol.md): the dynamics module takes (q, v, a), the constraint solver restarts from
 // lambda at (q, v, t) with lambda_d = 0 (Solver::restart).
+// With events, the coordinator's fired flags go along (Init.events_fired): the modules set their rows and forces as
+// after them, whatever a substep of the step in progress fired.
 void Run::restart_modules(const RestartState& state, std::int64_t k, double t) {
   const std::vector<ModuleLink*> dynamics = modules_.dynamics();
+  const std::vector<bool> fired = events_.empty() ? std::vector<bool>() : events_.fired();
   for (std::size_t i = 0; i < dynamics.size(); ++i) {
     if (!modules_.split()) {
-      send_init(*dynamics[i], state.q, state.v, state.a, state.lambda, k, t);
+      send_init(*dynamics[i], state.q, state.v, state.a, state.lambda, k, t, fired);
       continue;
     }
     // A subsystem's module: its part of the state (the rows are the constraint module's).
     const scene_model::SubsystemIndex& at = modules_.parts[i].index;
     send_init(*dynamics[i], scene_model::gather(state.q, at.q), scene_model::gather(state.v, at.v),
-              scene_model::gather(state.a, at.v), Eigen::VectorXd(), k, t);
+              scene_model::gather(state.a, at.v), Eigen::VectorXd(), k, t, fired);
   }
-  send_init(modules_.con, state.q, state.v, state.a, state.lambda, k, t);
+  send_init(modules_.con, state.q, state.v, state.a, state.lambda, k, t, fired);
+}
+
+// Local extrapolation, an event fired at the end of step k (its rows and forces switched in the coordinator's model):
+// what the constraint module does after an event in a plain run (restart_at_events, section 5.12), here in the
+// coordinator, on the combined state: the plastic impact on the new rows, the consistent a and lambda, and both
+// modules restarted from that with the new rows and forces.
+void Run::restart_after_event(std::int64_t k, double t) {
+  v_ += scene_model::impact_velocity_change(model_, q_, v_, t);
+  const scene_model::InitialState consistent = scene_model::consistent_initial_state(model_, q_, v_, t);
+  lambda_ = consistent.lambda;
+  phi_ = model_.phi(q_, v_, t);
+  start_ = RestartState{q_, v_, consistent.a, lambda_};
+  restart_modules(start_, k, t);
 }
 
 // Local extrapolation (docs/method.md 5.10). From the state of step k (q, v, a, lambda: consistent), the step
@@ -883,15 +911,29 @@ double Run::extrapolated_attempt(std::int64_t k, double t_next, double h, core::
   bool converged = true;
   for (int j = 1; j <= levels; ++j) {
     if (j > 1) {  // back to step k: the last substep's commit dropped, both modules restarted
-      runner_->rollback(k + substeps(j - 1));
+      runner_->rollback(k + last_substep_);
       restart_modules(start_, k, t0);
     }
     const int nj = substeps(j);
     for (int i = 1; i <= nj; ++i) {
       const double t_i = i == nj ? t_next : t0 + h * static_cast<double>(i) / static_cast<double>(nj);
+      if (!events_.empty()) {  // the substep's start, for an event inside it
+        event_q_ = i == 1 ? start_.q : step.q;
+        event_v_ = i == 1 ? start_.v : step.v;
+      }
       runner_->step(k + i, t_i, h / static_cast<double>(nj), step);
+      last_substep_ = i;
       passes += step.passes;
       converged = converged && step.converged;
+      if (i < nj && !step.commit.events.empty()) {
+        // An event fired inside the step: the modules' rows changed under the sequence, which cannot go on. The
+        // step is retaken to end just past the crossing, located on this substep's Hermite.
+        const double hs = h / static_cast<double>(nj), t_start = t_i - hs;
+        const double at = events_.first_crossing(event_q_, event_v_, step.q, step.v, hs);
+        event_inside_h_ = std::min(t_i - t0, (at > 0.0 ? t_start + at * hs : t_i - 0.5 * hs) - t0 + 0.5 * event_time_tolerance());
+        step.passes = passes;
+        return std::numeric_limits<double>::infinity();
+      }
     }
     corrected(step, j - 1);
   }
@@ -1068,7 +1110,9 @@ void Run::check_finite(std::int64_t k, double t) const {
 std::string Run::fire_events(std::int64_t k, double t, const core::Commit& commit) {
   if (events_.empty()) return {};
   const std::vector<std::string> fired = events_.update(q_committed_, q_, model_);
-  if (fired != commit.events) {
+  // Local extrapolation's step is the coordinator's combination: the modules were restarted from it (and are again,
+  // with these events, restart_after_event); its commit names no events.
+  if (!local_extrapolation_ && fired != commit.events) {
     throw Error(ErrorCode::bad_message, modules_.con.describe() + " fired events [" + join_names(commit.events, "none") +
                                             "], the coordinator [" + join_names(fired, "none") + "]", k, t);
   }

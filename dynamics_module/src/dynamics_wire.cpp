@@ -99,8 +99,12 @@ class Session {
         const Eigen::VectorXd q = wire::get(request.init().q(), model_.nq(), "Init.q");
         const Eigen::VectorXd v = wire::get(request.init().v(), n, "Init.v");
         const Eigen::VectorXd a = wire::get(request.init().a(), n, "Init.a");
-        if (request.init().step() > 0) integrator.restore(request.init().step(), q, v, a);  // a restart as step k
-        else integrator.init(q, v, a);
+        if (request.init().step() > 0) {  // a restart as step k, with the events fired by then if given
+          integrator.restore(request.init().step(), q, v, a);
+          if (request.init().events_fired_size() > 0) restore_events(request.init().events_fired());
+        } else {
+          integrator.init(q, v, a);
+        }
         reply.mutable_ack();
         return;
       }
@@ -160,15 +164,7 @@ class Session {
         const double* x = state.values().data();
         integrator.restore(state.step(), Eigen::Map<const Eigen::VectorXd>(x, nq), Eigen::Map<const Eigen::VectorXd>(x + nq, n),
                            Eigen::Map<const Eigen::VectorXd>(x + nq + n, n));
-        if (subsystem_.empty()) {
-          events_.restore(std::vector<bool>(state.events_fired().begin(), state.events_fired().end()), model_);
-        } else {
-          model_.set_active(model_.initial_active());
-          fired_.assign(description_.events.size(), false);
-          for (int i = 0; i < state.events_fired_size() && i < static_cast<int>(description_.events.size()); ++i) {
-            if (state.events_fired(i)) apply_event(scene_model::event_name(description_, static_cast<std::size_t>(i)));
-          }
-        }
+        restore_events(state.events_fired());
         reply.mutable_ack();
         return;
       }
@@ -232,7 +228,19 @@ class Session {
     (void)events_.update(q_prev, integrator.q(), model_);
   }
 
-  // A subsystem's module: the force changes of the scene's event `name` (those of its own forces).
+  // The forces as after the scene's events `fired` (Restore, and Init's restart), from the initial ones.
+  void restore_events(const google::protobuf::RepeatedField<bool>& fired) {
+    model_.set_active(model_.initial_active());
+    if (subsystem_.empty()) {
+      events_.restore(std::vector<bool>(fired.begin(), fired.end()), model_);
+      return;
+    }
+    fired_.assign(description_.events.size(), false);
+    for (int i = 0; i < fired.size() && i < static_cast<int>(description_.events.size()); ++i) {
+      if (fired.Get(i)) apply_event(scene_model::event_name(description_, static_cast<std::size_t>(i)));
+    }
+  }
+
   // A subsystem's module: the force changes of the scene's event `name` (those of its own forces).
   void apply_event(const std::string& name) {
     const int i = scene_model::find_event(description_, name);

@@ -80,7 +80,6 @@ TEST(ErrorControl, WhatDoesNotGoWithRtolIsRefused) {
       {"--rtol 1e-6 --checkpoint-every 10", "--checkpoint-every: not with rtol yet"},
       {"--atol 1e-6", "atol: goes with rtol"},
       {"--rtol 2", "rtol: must be >= 0 and < 1"},
-      {"--rtol 1e-6 --extrapolate 2 --scene " + source_path("scenes/three_link_deploy_a.pbtxt"), "--extrapolate with rtol: not with events"},
   };
   for (const Refusal& r : refusals) {
     const CommandResult got = run_coordinator(r.args, dir + "/x");
@@ -343,6 +342,31 @@ TEST(ErrorControl, LocalExtrapolationHoldsANonholonomicRowAndIsTheSameOverEveryT
       EXPECT_TRUE(slurp(out + "/trajectory.csv") == direct) << levels << " " << transport << ": not the in-process run's bits";
     }
   }
+  std::filesystem::remove_all(dir);
+}
+
+// Local extrapolation with events (docs/method.md 5.10): three-link A's three locks located on the combined step's
+// Hermite and the step cut there, as in a plain run; at each, the coordinator applies the plastic impact to the
+// combined state and restarts both modules with the lock's rows (Init.events_fired). Measured at rtol 1e-6, L = 3:
+// 49 steps (23 event retakes), the locks at the times below to 2.1e-7 s, error 8.0e-6 against
+// tests/reference/ref_three_link_deploy_a.csv (IDA-GGL at 1e-12; plain --rtol 1e-6: 3.5e-6); over ipc the same bits.
+TEST(ErrorControl, LocalExtrapolationLocatesTheEventsAndRestartsAtThem) {
+  const std::string dir = fresh_dir("rtol-local-events");
+  const std::string scene = "--scene " + source_path("scenes/three_link_deploy_a.pbtxt") + " --reference " +
+                            source_path("tests/reference/ref_three_link_deploy_a.csv") + " --rtol 1e-6 --extrapolate 3";
+  const CommandResult r = run_coordinator(scene + " --transport direct", dir + "/direct");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const Summary s(dir + "/direct/summary.json");
+  EXPECT_EQ(s.text("status"), "ok");
+  EXPECT_EQ(s.text("extrapolation"), "local-3");
+  EXPECT_GE(s.number("event_retakes"), 3);
+  EXPECT_LT(s.number("trajectory_error_max"), 3e-5);
+  const std::vector<double> times = event_times(dir + "/direct/trajectory.csv");
+  ASSERT_EQ(times.size(), 3u);
+  const double expected[] = {0.3672560, 0.7338475, 1.2088235};  // as in EventsAreLocatedInsideTheStep
+  for (int i = 0; i < 3; ++i) EXPECT_NEAR(times[static_cast<std::size_t>(i)], expected[i], 2e-5) << i;
+  ASSERT_EQ(run_coordinator(scene + " --transport ipc", dir + "/ipc").exit_code, 0);
+  EXPECT_TRUE(slurp(dir + "/ipc/trajectory.csv") == slurp(dir + "/direct/trajectory.csv")) << "ipc: not the in-process run's bits";
   std::filesystem::remove_all(dir);
 }
 
