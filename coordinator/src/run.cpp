@@ -187,6 +187,7 @@ class Run {
   void restart_after_event(std::int64_t k, double t);
   double attempt(std::int64_t k, double t_next, double h, core::StepResult& step);
   double extrapolated_attempt(std::int64_t k, double t_next, double h, core::StepResult& step);
+  double dense_error(double h, const RestartState& y) const;
   /// Local extrapolation: the substeps of the j-th sequence (1 <= j <= L), 2j: an even number, so that the
   /// trapezoid's undamped alternating error (R(inf) = -1) enters every sequence with the same sign.
   static int substeps(int j) { return 2 * j; }
@@ -899,13 +900,15 @@ double Run::extrapolated_attempt(std::int64_t k, double t_next, double h, core::
   const double t0 = t_committed_;
   if (start_.q.size() == 0) start_ = RestartState{q_, v_, init_.a, lambda_};
   const int n = model_.n(), levels = levels_;
-  // Each sequence's end with its commit's corrections (staggered-projected's projections).
+  // Each sequence's end with its commit's corrections (staggered-projected's projections); a commit that fired an
+  // event at the end adds the plastic impact to dv too: v is taken before it (the coordinator applies the impact
+  // to the combined state, restart_after_event), as the Hermite of the event location needs.
   std::vector<Eigen::VectorXd> qs(static_cast<std::size_t>(levels)), vs(static_cast<std::size_t>(levels));
   auto corrected = [&](const core::StepResult& r, int j) {
     Eigen::VectorXd& q = qs[static_cast<std::size_t>(j)];
     if (r.commit.dq.size() != 0) model_.integrate(r.q, r.commit.dq, q);
     else q = r.q;
-    vs[static_cast<std::size_t>(j)] = r.commit.dv.size() != 0 ? Eigen::VectorXd(r.v + r.commit.dv) : r.v;
+    vs[static_cast<std::size_t>(j)] = r.commit.dv.size() != 0 && r.commit.events.empty() ? Eigen::VectorXd(r.v + r.commit.dv) : r.v;
   };
   int passes = 0;
   bool converged = true;
@@ -968,13 +971,33 @@ double Run::extrapolated_attempt(std::int64_t k, double t_next, double h, core::
   const scene_model::InitialState consistent = scene_model::consistent_initial_state(model_, y.q, y.v, t_next);
   y.a = consistent.a;
   y.lambda = consistent.lambda;
+  const double err_dense = dense_error(h, y);
   // The step as the run sees it: y, no corrections left to apply.
   step.q = y.q;
   step.v = y.v;
   step.lambda = y.lambda;
   step.phi = model_.phi(y.q, y.v, t_next);
   step.commit = core::Commit{};
-  return n == 0 ? 0.0 : std::sqrt(sum / n);
+  return n == 0 ? 0.0 : std::max(std::sqrt(sum / n), err_dense);
+}
+
+// The error of the rows between the ends of a local-extrapolation step (its quintic Hermite, write_dense), as
+// ODEX controls its dense output: the quartic Hermites that leave out the second derivative at one end differ
+// from the quintic at s = 1/2 by D/64, D = that end's h^2 a less the quartic's (an O(h^5) estimate, of the order
+// of the step's own for L = 3); weighted and averaged as the step's estimate. 0 for a spatial scene (cubic rows).
+double Run::dense_error(double h, const RestartState& y) const {
+  const int n = model_.n();
+  if (model_.spatial() || n == 0 || start_.a.size() != n || y.a.size() != n) return 0.0;
+  double sum = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const double p0 = q_[i], p1 = y.q[i], m0 = h * v_[i], m1 = h * y.v[i], c0 = h * h * start_.a[i], c1 = h * h * y.a[i];
+    // The quartic through p0, m0, c0, p1, m1 has x''(1) = c0 - 12 r1 + 6 r2; the other, by reversing time.
+    const double d1 = c1 - (c0 - 12 * (p1 - p0 - m0 - 0.5 * c0) + 6 * (m1 - m0 - c0));
+    const double d0 = c0 - (c1 - 12 * (p0 - p1 + m1 - 0.5 * c1) + 6 * (-m0 + m1 - c1));
+    const double e = std::max(std::abs(d0), std::abs(d1)) / 64.0 / error_scale(y.q, i);
+    sum += e * e;
+  }
+  return std::sqrt(sum / n);
 }
 
 // Event location (docs/method.md 5.12): an event whose residual, interpolated over the step by the cubic
@@ -983,7 +1006,11 @@ double Run::extrapolated_attempt(std::int64_t k, double t_next, double h, core::
 // time in every process, whatever the steps around it.
 bool Run::locate_event(const core::StepResult& step, double h, double* h_cut) {
   if (events_.empty()) return false;
-  const double s = events_.first_crossing(q_, v_, step.q, step.v, h);
+  // Local extrapolation: the quintic Hermite with the consistent a at both ends (as its rows, write_dense).
+  const bool quintic = local_extrapolation_ && !model_.spatial() && start_.a.size() == v_.size() &&
+                       combined_.a.size() == v_.size();
+  const double s = quintic ? events_.first_crossing(q_, v_, step.q, step.v, h, &start_.a, &combined_.a)
+                           : events_.first_crossing(q_, v_, step.q, step.v, h);
   if (s <= 0.0) return false;
   const double tol_t = event_time_tolerance();
   if ((1.0 - s) * h <= tol_t) return false;
@@ -1036,8 +1063,8 @@ void Run::write_dense(double t, const core::StepResult& step, const std::vector<
   const bool same_rows = lambda_before_.size() == lambda_.size();
   // With local extrapolation q, v and a are of order 2L at both ends: the quintic Hermite (q, v, a at both ends,
   // O(h^6)) instead of the cubic (O(h^4)); a spatial scene's q is on the unit sphere, and keeps the cubic.
-  const bool quintic = local_extrapolation_ && !model_.spatial() && fired.empty() && a_before_.size() == v_.size() &&
-                       start_.a.size() == v_.size();
+  const bool quintic = local_extrapolation_ && !model_.spatial() && a_before_.size() == v_.size() &&
+                       combined_.a.size() == v_.size();
   // Inside a step that ends at an event, the velocity before the event's impact (section 5.12).
   const Eigen::VectorXd& v_end = fired.empty() ? v_ : step.v;
   for (;; ++next_output_) {
@@ -1051,9 +1078,9 @@ void Run::write_dense(double t, const core::StepResult& step, const std::vector<
     if (quintic) {  // local extrapolation: a at both ends is the consistent one of an accurate state
       const core::QuinticHermite w(s);
       const Eigen::VectorXd& a0 = a_before_;
-      const Eigen::VectorXd& a1 = start_.a;
-      q.noalias() = w.p0 * q_before_ + w.p1 * q_ + h * (w.m0 * v_before_ + w.m1 * v_) + (h * h) * (w.c0 * a0 + w.c1 * a1);
-      v.noalias() = (w.dp / h) * (q_ - q_before_) + w.dm0 * v_before_ + w.dm1 * v_ + h * (w.dc0 * a0 + w.dc1 * a1);
+      const Eigen::VectorXd& a1 = combined_.a;  // the step's end before an event's impact, as v_end
+      q.noalias() = w.p0 * q_before_ + w.p1 * q_ + h * (w.m0 * v_before_ + w.m1 * v_end) + (h * h) * (w.c0 * a0 + w.c1 * a1);
+      v.noalias() = (w.dp / h) * (q_ - q_before_) + w.dm0 * v_before_ + w.dm1 * v_end + h * (w.dc0 * a0 + w.dc1 * a1);
     } else if (!model_.spatial()) {
       q.noalias() = h00 * q_before_ + (h10 * h) * v_before_ + h01 * q_ + (h11 * h) * v_end;
       v.noalias() = (d00 / h) * q_before_ + d10 * v_before_ + (d01 / h) * q_ + d11 * v_end;

@@ -1,5 +1,7 @@
 #include "stagger_core/events.hpp"
 
+#include "stagger_core/hermite.hpp"
+
 namespace stagger::scene_model {
 
 std::string event_name(const SceneDescription& scene, std::size_t i) {
@@ -70,14 +72,21 @@ std::vector<std::string> EventMonitor::update(const Eigen::VectorXd& q_prev, con
 }
 
 double EventMonitor::first_crossing(const Eigen::VectorXd& q0, const Eigen::VectorXd& v0, const Eigen::VectorXd& q1,
-                                    const Eigen::VectorXd& v1, double h) const {
+                                    const Eigen::VectorXd& v1, double h, const Eigen::VectorXd* a0,
+                                    const Eigen::VectorXd* a1) const {
   double first = -1.0;
+  const bool quintic = a0 != nullptr && a1 != nullptr;
   for (const Entry& e : events_) {
     if (e.fired) continue;
     const double r0 = residual(e, q0), r1 = residual(e, q1), d0 = h * relative(e, v0), d1 = h * relative(e, v1);
+    const double c0 = quintic ? h * h * relative(e, *a0) : 0.0, c1 = quintic ? h * h * relative(e, *a1) : 0.0;
     if (r0 == 0.0) continue;  // update() fires only on leaving a nonzero sign
-    // r(s) = h00 r0 + h10 d0 + h01 r1 + h11 d1 (cubic Hermite, s in [0, 1]).
+    // r(s) = h00 r0 + h10 d0 + h01 r1 + h11 d1 (cubic Hermite, s in [0, 1]); or the quintic with c0, c1.
     auto r = [&](double x) {
+      if (quintic) {
+        const core::QuinticHermite w(x);
+        return w.p0 * r0 + w.p1 * r1 + w.m0 * d0 + w.m1 * d1 + w.c0 * c0 + w.c1 * c1;
+      }
       const double h00 = (2 * x - 3) * x * x + 1, h10 = ((x - 2) * x + 1) * x, h01 = (3 - 2 * x) * x * x, h11 = (x - 1) * x * x;
       return h00 * r0 + h10 * d0 + h01 * r1 + h11 * d1;
     };

@@ -252,7 +252,8 @@ TEST(ErrorControl, DenseOutputBetweenLongStepsIsExactOnAParabola) {
 // substeps from the same state, combined by the Aitken-Neville tableau, projected onto the rows, both modules
 // restarted from it. Reference: tests/reference/ref_pendulum.csv (DOP853 at 1e-13), the scene's other settings,
 // eps and tol chosen from rtol. Measured at rtol 1e-4, 1e-6, 1e-8: L = 2 164, 750, 3502 steps, error 6.0e-6,
-// 7.6e-8, 4.5e-10; L = 3 44, 98, 234 steps, error 1.1e-3, 3.3e-6, 8.9e-8; max |Phi| below 1e-12. The plain
+// 7.6e-8, 4.5e-10; L = 3 84, 201, 503 steps, error 1.3e-5, 9.0e-8, 7.9e-10 (its rows' error controlled too); max
+// |Phi| below 1e-12. The plain
 // controlled trapezoid at 1e-8: 227446 steps for 1.5e-7.
 TEST(ErrorControl, LocalExtrapolationIsOfHigherOrderAndFollowsTheTolerance) {
   const std::string dir = fresh_dir("rtol-local-extrapolation");
@@ -262,7 +263,7 @@ TEST(ErrorControl, LocalExtrapolationIsOfHigherOrderAndFollowsTheTolerance) {
   for (int levels : {2, 3}) {
     double previous_err = 1.0, previous_steps = 0.0;
     // Two decades of rtol multiply the steps by 100^(1/(2L - 1)), the estimate being of order 2L - 1: 4.6 for
-    // L = 2 (measured 4.57x, 4.67x), 2.5 for L = 3 (2.23x, 2.39x); the second-order trapezoid needs 10x.
+    // L = 2 (measured 4.57x, 4.67x), 2.5 for L = 3 (2.39x, 2.50x); the second-order trapezoid needs 10x.
     const double growth = std::pow(100.0, 1.0 / (2.0 * levels - 1.0));
     for (const char* rtol : {"1e-4", "1e-6", "1e-8"}) {
       const std::string out = dir + "/" + std::to_string(levels) + "-" + rtol;
@@ -277,7 +278,7 @@ TEST(ErrorControl, LocalExtrapolationIsOfHigherOrderAndFollowsTheTolerance) {
       EXPECT_LE(s.number("max_constraint_violation"), 1e-11) << levels << " " << rtol;
       EXPECT_EQ(Csv(out + "/trajectory.csv").rows(), 1001u) << levels << " " << rtol;
       if (previous_steps > 0.0) {
-        // The error falls by 25x or more per two decades (measured 79x, 170x; 333x, 37x).
+        // The error falls by 25x or more per two decades (measured 79x, 170x; 144x, 114x).
         EXPECT_LT(err, previous_err / 25.0) << levels << " " << rtol;
         EXPECT_LT(steps, 1.4 * growth * previous_steps) << levels << " " << rtol;
         EXPECT_GT(steps, 0.7 * growth * previous_steps) << levels << " " << rtol;
@@ -287,7 +288,7 @@ TEST(ErrorControl, LocalExtrapolationIsOfHigherOrderAndFollowsTheTolerance) {
     }
     steps_at_1e8[levels] = previous_steps;
   }
-  // Order 6 against order 4 at 1e-8: 234 steps against 3502 (each of 12 substeps against 6).
+  // Order 6 against order 4 at 1e-8: 503 steps against 3502 (each of 12 substeps against 6).
   EXPECT_LT(steps_at_1e8[3], steps_at_1e8[2] / 5.0);
   // The plain controlled trapezoid at the same tolerance needs about 65x the steps of L = 2.
   const CommandResult plain = run_coordinator(scene + " --rtol 1e-8", dir + "/plain");
@@ -296,19 +297,23 @@ TEST(ErrorControl, LocalExtrapolationIsOfHigherOrderAndFollowsTheTolerance) {
   std::filesystem::remove_all(dir);
 }
 
-// The rows between the steps of local extrapolation come from the quintic Hermite (q, v and a at both ends):
-// the pendulum at L = 3, rtol 1e-10 takes steps of up to 0.04 s for rows every 0.01 s; its error at the rows
-// is 1.4e-9, where the cubic Hermite of q and v (tried) gives 1.8e-6.
+// The rows between the steps of local extrapolation come from the quintic Hermite (q, v and a at both ends), and
+// their error is controlled with the step's (Run::dense_error). The pendulum at L = 3, rtol 1e-8 takes steps of up
+// to 0.036 s for rows every 0.01 s: error 7.9e-10 (with the cubic of q and v, tried at 1e-10: 1.8e-6). Three-link
+// A at 1e-8, steps up to 0.55 s: 2.4e-8 (without the control of the rows' error, 3.0e-6: its springs' fast motion
+// between long steps).
 TEST(ErrorControl, LocalExtrapolationRowsBetweenTheStepsAreOfTheStepsOrder) {
   const std::string dir = fresh_dir("rtol-local-dense");
-  const CommandResult r = run_coordinator("--scene " + source_path("scenes/pendulum.pbtxt") + " --reference " +
-                                              source_path("tests/reference/ref_pendulum.csv") +
-                                              " --transport direct --rtol 1e-10 --extrapolate 3",
-                                          dir + "/out");
-  ASSERT_EQ(r.exit_code, 0) << r.output;
-  const Summary s(dir + "/out/summary.json");
-  EXPECT_GT(s.number("h_max_used"), 0.03);  // three rows or more inside a step
-  EXPECT_LT(s.number("trajectory_error_max"), 1e-8);
+  for (const std::string scene : {"pendulum", "three_link_deploy_a"}) {
+    const CommandResult r = run_coordinator("--scene " + source_path("scenes/" + scene + ".pbtxt") + " --reference " +
+                                                source_path("tests/reference/ref_" + scene + ".csv") +
+                                                " --transport direct --rtol 1e-8 --extrapolate 3",
+                                            dir + "/" + scene);
+    ASSERT_EQ(r.exit_code, 0) << scene << ": " << r.output;
+    const Summary s(dir + "/" + scene + "/summary.json");
+    EXPECT_GT(s.number("h_max_used"), 0.03) << scene;  // three rows or more inside a step
+    EXPECT_LT(s.number("trajectory_error_max"), scene == "pendulum" ? 1e-8 : 1e-7) << scene;
+  }
   std::filesystem::remove_all(dir);
 }
 
@@ -348,7 +353,7 @@ TEST(ErrorControl, LocalExtrapolationHoldsANonholonomicRowAndIsTheSameOverEveryT
 // Local extrapolation with events (docs/method.md 5.10): three-link A's three locks located on the combined step's
 // Hermite and the step cut there, as in a plain run; at each, the coordinator applies the plastic impact to the
 // combined state and restarts both modules with the lock's rows (Init.events_fired). Measured at rtol 1e-6, L = 3:
-// 49 steps (23 event retakes), the locks at the times below to 2.1e-7 s, error 8.0e-6 against
+// 37 steps (6 event retakes), the locks at the times below to 9.1e-7 s, error 2.8e-6 against
 // tests/reference/ref_three_link_deploy_a.csv (IDA-GGL at 1e-12; plain --rtol 1e-6: 3.5e-6); over ipc the same bits.
 TEST(ErrorControl, LocalExtrapolationLocatesTheEventsAndRestartsAtThem) {
   const std::string dir = fresh_dir("rtol-local-events");

@@ -34,8 +34,11 @@ class EventMonitor {
   /// yet fired, interpolated by the cubic Hermite of q (v its derivative), leaves the sign it had at
   /// q0 (reaches 0 or crosses it); -1 where none does. Located to 1e-14 relative by bisection after
   /// a scan of 32 intervals.
+  /// With the accelerations a0, a1 at both ends (local extrapolation, whose a is as accurate as q), the quintic
+  /// Hermite instead (order 6 against 4: the crossing located in fewer cuts of the step).
   double first_crossing(const Eigen::VectorXd& q0, const Eigen::VectorXd& v0, const Eigen::VectorXd& q1,
-                        const Eigen::VectorXd& v1, double h) const;
+                        const Eigen::VectorXd& v1, double h, const Eigen::VectorXd* a0 = nullptr,
+                        const Eigen::VectorXd* a1 = nullptr) const;
 
   /// Which events have fired (one per event), and the restoration of that state: marks them fired
   /// and applies their changes to `model`, in the scene's order (checkpoints).

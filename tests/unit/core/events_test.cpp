@@ -54,5 +54,22 @@ TEST(Events, FirstCrossingOfACubicIsExact) {
   EXPECT_NEAR(s.events.first_crossing(b, w0, c, w1, 1.0), 0.5 - std::sqrt(0.15), 1e-13);
 }
 
+// With the accelerations at both ends the quintic Hermite: exact for a quintic, th1(s) = (s - 0.3)(s - 2)(s + 1)(s^2 + 1)
+// over h = 1 (first root 0.3), which the cubic of the same ends misses (it puts the crossing at 0.2766).
+TEST(Events, FirstCrossingWithAccelerationsIsExactForAQuintic) {
+  ThreeLink s;
+  const Eigen::VectorXd q0 = s.model.initial_q();
+  Eigen::VectorXd p0 = q0, p1 = q0, v0 = Eigen::VectorXd::Zero(q0.size()), v1 = v0, a0 = v0, a1 = v0;
+  // f = (s^3 - 1.3 s^2 - 1.7 s + 0.6)(s^2 + 1) = s^5 - 1.3 s^4 - 0.7 s^3 - 0.7 s^2 - 1.7 s + 0.6
+  p0[2] = 0.6;   // f(0)
+  p1[2] = -2.8;  // f(1) = 1 - 1.3 - 0.7 - 0.7 - 1.7 + 0.6
+  v0[2] = -1.7;  // f'(0)
+  v1[2] = -5.4;  // f'(1) = 5 - 5.2 - 2.1 - 1.4 - 1.7
+  a0[2] = -1.4;  // f''(0)
+  a1[2] = -1.2;  // f''(1) = 20 - 15.6 - 4.2 - 1.4
+  EXPECT_NEAR(s.events.first_crossing(p0, v0, p1, v1, 1.0, &a0, &a1), 0.3, 1e-13);
+  EXPECT_GT(std::abs(s.events.first_crossing(p0, v0, p1, v1, 1.0) - 0.3), 1e-3);
+}
+
 }  // namespace
 }  // namespace stagger::scene_model
