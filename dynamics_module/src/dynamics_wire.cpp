@@ -99,9 +99,9 @@ class Session {
         const Eigen::VectorXd q = wire::get(request.init().q(), model_.nq(), "Init.q");
         const Eigen::VectorXd v = wire::get(request.init().v(), n, "Init.v");
         const Eigen::VectorXd a = wire::get(request.init().a(), n, "Init.a");
-        if (request.init().step() > 0) {  // a restart as step k, with the events fired by then if given
+        if (request.init().step() > 0) {  // a restart as step k, with the events fired by then if given (checked first)
+          if (request.init().events_fired_size() > 0) restore_events(request.init().events_fired(), "Init.events_fired");
           integrator.restore(request.init().step(), q, v, a);
-          if (request.init().events_fired_size() > 0) restore_events(request.init().events_fired());
         } else {
           integrator.init(q, v, a);
         }
@@ -164,7 +164,7 @@ class Session {
         const double* x = state.values().data();
         integrator.restore(state.step(), Eigen::Map<const Eigen::VectorXd>(x, nq), Eigen::Map<const Eigen::VectorXd>(x + nq, n),
                            Eigen::Map<const Eigen::VectorXd>(x + nq + n, n));
-        restore_events(state.events_fired());
+        restore_events(state.events_fired(), "Restore.state.events_fired");
         reply.mutable_ack();
         return;
       }
@@ -229,7 +229,11 @@ class Session {
   }
 
   // The forces as after the scene's events `fired` (Restore, and Init's restart), from the initial ones.
-  void restore_events(const google::protobuf::RepeatedField<bool>& fired) {
+  void restore_events(const google::protobuf::RepeatedField<bool>& fired, const char* what) {
+    if (fired.size() != static_cast<int>(description_.events.size())) {
+      throw Error(ErrorCode::bad_message, std::string(what) + " has " + std::to_string(fired.size()) + " flags, the scene " +
+                                              std::to_string(description_.events.size()) + " events");
+    }
     model_.set_active(model_.initial_active());
     if (subsystem_.empty()) {
       events_.restore(std::vector<bool>(fired.begin(), fired.end()), model_);

@@ -166,6 +166,10 @@ TEST(BadMessages, DynamicsModuleNamesEveryProblemAndGoesOn) {
   EXPECT_EQ(m.error_of(hello("dynamics")), "");
   expect_contains(m.error_of(init(3)), "Init.q has 3 entries, expected 2", "Init size");
   EXPECT_EQ(m.error_of(init(2)), "");
+  wire::Request restart = init(2);  // a restart (local extrapolation) with the fired flags of events the scene lacks
+  restart.mutable_init()->set_step(1);
+  restart.mutable_init()->add_events_fired(true);
+  expect_contains(m.error_of(restart), "Init.events_fired has 1 flags, the scene 0 events", "events_fired");
   wire::Request apply;
   apply.mutable_apply()->add_f(0.0);
   apply.mutable_apply()->add_f(0.0);
@@ -212,6 +216,10 @@ TEST(BadMessages, ConstraintModuleNamesEveryProblemAndGoesOn) {
   expect_contains(m.error_of(h), "Hello.solver.predictor is 4, expected 0..3", "predictor");
   EXPECT_EQ(m.error_of(hello("constraint")), "");
   EXPECT_EQ(m.error_of(init(2)), "");
+  wire::Request restart = init(2);  // a restart (local extrapolation) with the fired flags of events the scene lacks
+  restart.mutable_init()->set_step(1);
+  restart.mutable_init()->add_events_fired(true);
+  expect_contains(m.error_of(restart), "Init.events_fired has 1 flags, the scene 0 events", "events_fired");
   wire::Request pass;
   pass.mutable_pass()->set_step(1);
   for (int i = 0; i < 2; ++i) {
