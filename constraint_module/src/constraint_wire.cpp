@@ -99,13 +99,8 @@ class Session {
         if (request.init().step() > 0) {  // a restart as step k (local extrapolation), with the events fired by then
           const auto& fired = request.init().events_fired();
           if (fired.size() > 0) {
-            if (fired.size() != static_cast<int>(events_.fired().size())) {
-              throw Error(ErrorCode::bad_message, "Init.events_fired has " + std::to_string(fired.size()) +
-                                                      " flags, the scene " + std::to_string(events_.fired().size()) + " events");
-            }
             const std::vector<int> before = model_.active_row_ids();
-            model_.set_active(model_.initial_active());
-            events_.restore(std::vector<bool>(fired.begin(), fired.end()), model_);
+            set_fired(std::vector<bool>(fired.begin(), fired.end()), "Init.events_fired");
             if (model_.active_row_ids() != before) solver.remap(scene_model::row_map(before, model_.active_row_ids()), q_prev_, v0, request.init().t());
           }
           const Eigen::VectorXd lambda0 = wire::get(request.init().lambda(), model_.m(), "Init.lambda");
@@ -164,7 +159,7 @@ class Session {
         const std::vector<double> values(state.values().begin(), state.values().end());
         std::size_t at = 0;
         q_prev_ = unpack(values, at);
-        events_.restore(std::vector<bool>(state.events_fired().begin(), state.events_fired().end()), model_);
+        set_fired(std::vector<bool>(state.events_fired().begin(), state.events_fired().end()), "Restore.state.events_fired");
         solver.restore(std::vector<double>(values.begin() + static_cast<std::ptrdiff_t>(at), values.end()));
         committed_step_ = state.step();
         reply.mutable_ack();
@@ -262,6 +257,17 @@ class Session {
     h_ = h;
   }
 
+  // The rows and forces as after the scene's events `fired` (Init's restart, Restore, Rollback), replayed from the
+  // initial ones; `what` names the field when the number of flags is not the scene's.
+  void set_fired(const std::vector<bool>& fired, const char* what) {
+    if (fired.size() != events_.fired().size()) {
+      throw Error(ErrorCode::bad_message, std::string(what) + " has " + std::to_string(fired.size()) + " flags, the scene " +
+                                              std::to_string(events_.fired().size()) + " events");
+    }
+    model_.set_active(model_.initial_active());
+    events_.restore(fired, model_);
+  }
+
   // Rollback of the last commit (step k): back to the state saved before it, exactly.
   void rollback(std::int64_t k) {
     auto& solver = require_solver("Rollback");
@@ -271,9 +277,8 @@ class Session {
                                               (before_.of_step == k ? " (step " + std::to_string(k) + " was rolled back already)" : ""));
     }
     q_prev_ = before_.q_prev;
-    // The fired flags (restore() replays them from the initial rows), then the active rows exactly.
-    model_.set_active(model_.initial_active());
-    events_.restore(before_.fired, model_);
+    // The fired flags (replayed from the initial rows), then the active rows exactly.
+    set_fired(before_.fired, "Rollback");
     model_.set_active(before_.active);
     solver.restore(before_.solver);
     committed_step_ = before_.step;

@@ -178,7 +178,7 @@ class Run {
     return settings_.atol + settings_.rtol * std::max(coordinate_size(q_, i), coordinate_size(q_next, i));
   }
   // Local extrapolation (--rtol with --extrapolate L, docs/method.md 5.10): each step taken L times from the same
-  // state, in 1, 2, ..., L substeps, combined by the Aitken-Neville tableau, put back on the rows, and both
+  // state, in 2, 4, ..., 2L substeps, combined by the Aitken-Neville tableau, put back on the rows, and both
   // modules restarted from it.
   struct RestartState {
     Eigen::VectorXd q, v, a, lambda;
@@ -188,6 +188,11 @@ class Run {
   double attempt(std::int64_t k, double t_next, double h, core::StepResult& step);
   double extrapolated_attempt(std::int64_t k, double t_next, double h, core::StepResult& step);
   double dense_error(double h, const RestartState& y) const;
+  /// Whether a step between states with accelerations a0 and a1 is interpolated by the quintic Hermite (rows, event
+  /// location, dense_error): local extrapolation (whose a is consistent) in a planar scene, both a known.
+  bool quintic_between(const Eigen::VectorXd& a0, const Eigen::VectorXd& a1) const {
+    return local_extrapolation_ && !model_.spatial() && model_.n() > 0 && a0.size() == model_.n() && a1.size() == model_.n();
+  }
   /// Local extrapolation: the substeps of the j-th sequence (1 <= j <= L), 2j: an even number, so that the
   /// trapezoid's undamped alternating error (R(inf) = -1) enters every sequence with the same sign.
   static int substeps(int j) { return 2 * j; }
@@ -233,7 +238,7 @@ class Run {
   // for the rows between its ends, and the next output time's index.
   bool controlled_ = false;
   bool local_extrapolation_ = false;  // --rtol with --extrapolate L
-  int levels_ = 0;                    // local extrapolation: L, the sequences of 1, ..., L substeps
+  int levels_ = 0;                    // local extrapolation: L, the sequences of 2, 4, ..., 2L substeps
   RestartState start_, combined_;     // local extrapolation: the committed step's state, and the candidate's
   Eigen::VectorXd a_before_;          // local extrapolation: a at the start of the step just accepted (dense output)
   int last_substep_ = 0;              // local extrapolation: the last substep committed (step k + it)
@@ -887,10 +892,10 @@ void Run::restart_after_event(std::int64_t k, double t) {
 }
 
 // Local extrapolation (docs/method.md 5.10). From the state of step k (q, v, a, lambda: consistent), the step
-// taken L times, in j = 1, ..., L substeps of h/j (the harmonic sequence), each with the scheme's passes and
-// commits; between two sequences both modules go back to step k (a rollback after one substep, a restart
-// after more). The trapezoid is symmetric, so y_j = y + c_1 (h/j)^2 + c_2 (h/j)^4 + ... and the Aitken-Neville
-// tableau T_{j,i+1} = T_{j,i} + (T_{j,i} - T_{j-1,i}) / ((j/(j-i))^2 - 1) eliminates one power per column:
+// taken L times, the j-th in n_j = 2j substeps of h/n_j (substeps(j)), each with the scheme's passes and commits;
+// between two sequences both modules go back to step k (the last substep rolled back, then a restart). The
+// trapezoid is symmetric, so y_j = y + c_1 (h/n_j)^2 + c_2 (h/n_j)^4 + ... and the Aitken-Neville tableau
+// T_{j,i+1} = T_{j,i} + (T_{j,i} - T_{j-1,i}) / ((n_j/n_{j-i})^2 - 1) eliminates one power per column:
 // T_{L,L} is of order 2L in q and v (L = 2: y_2 (+) (y_2 (-) y_1)/3). Only q and v are combined: the
 // trapezoid carries an error of alternating sign in a and lambda (R(inf) = -1), which the combination would
 // amplify at every step; instead y is projected onto the rows (positions, then velocities) and a and lambda
@@ -944,7 +949,7 @@ double Run::extrapolated_attempt(std::int64_t k, double t_next, double h, core::
   step.converged = converged;
   // The tableau on the tangent space at the finest value (Model::difference: q (-) q_L; v as it is).
   const Eigen::VectorXd& base = qs.back();
-  std::vector<Eigen::VectorXd> dq(static_cast<std::size_t>(levels)), tv = vs;
+  std::vector<Eigen::VectorXd> dq(static_cast<std::size_t>(levels)), tv = std::move(vs);
   for (int j = 0; j < levels; ++j) dq[static_cast<std::size_t>(j)] = model_.difference(qs[static_cast<std::size_t>(j)], base);
   Eigen::VectorXd below;  // T_{L,L-1} in q
   for (int i = 1; i < levels; ++i) {
@@ -987,7 +992,7 @@ double Run::extrapolated_attempt(std::int64_t k, double t_next, double h, core::
 // of the step's own for L = 3); weighted and averaged as the step's estimate. 0 for a spatial scene (cubic rows).
 double Run::dense_error(double h, const RestartState& y) const {
   const int n = model_.n();
-  if (model_.spatial() || n == 0 || start_.a.size() != n || y.a.size() != n) return 0.0;
+  if (!quintic_between(start_.a, y.a)) return 0.0;
   double sum = 0.0;
   for (int i = 0; i < n; ++i) {
     const double p0 = q_[i], p1 = y.q[i], m0 = h * v_[i], m1 = h * y.v[i], c0 = h * h * start_.a[i], c1 = h * h * y.a[i];
@@ -1007,9 +1012,7 @@ double Run::dense_error(double h, const RestartState& y) const {
 bool Run::locate_event(const core::StepResult& step, double h, double* h_cut) {
   if (events_.empty()) return false;
   // Local extrapolation: the quintic Hermite with the consistent a at both ends (as its rows, write_dense).
-  const bool quintic = local_extrapolation_ && !model_.spatial() && start_.a.size() == v_.size() &&
-                       combined_.a.size() == v_.size();
-  const double s = quintic ? events_.first_crossing(q_, v_, step.q, step.v, h, &start_.a, &combined_.a)
+  const double s = quintic_between(start_.a, combined_.a) ? events_.first_crossing(q_, v_, step.q, step.v, h, &start_.a, &combined_.a)
                            : events_.first_crossing(q_, v_, step.q, step.v, h);
   if (s <= 0.0) return false;
   const double tol_t = event_time_tolerance();
@@ -1063,8 +1066,7 @@ void Run::write_dense(double t, const core::StepResult& step, const std::vector<
   const bool same_rows = lambda_before_.size() == lambda_.size();
   // With local extrapolation q, v and a are of order 2L at both ends: the quintic Hermite (q, v, a at both ends,
   // O(h^6)) instead of the cubic (O(h^4)); a spatial scene's q is on the unit sphere, and keeps the cubic.
-  const bool quintic = local_extrapolation_ && !model_.spatial() && a_before_.size() == v_.size() &&
-                       combined_.a.size() == v_.size();
+  const bool quintic = quintic_between(a_before_, combined_.a);
   // Inside a step that ends at an event, the velocity before the event's impact (section 5.12).
   const Eigen::VectorXd& v_end = fired.empty() ? v_ : step.v;
   for (;; ++next_output_) {
